@@ -21,7 +21,7 @@ function(sedloss_add_test name)
   endif()
 endfunction()
 
-foreach(part IN ITEMS losses metrics io interop package torch tools sednet)
+foreach(part IN ITEMS losses detail metrics io interop package torch tools sednet)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
   endif()
