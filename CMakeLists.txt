@@ -40,6 +40,11 @@ if(SEDLOSS_WITH_OPENMP)
   endif()
 endif()
 
+# Compiled I/O part (PNG/PFM/NPY readers), used by the tools, examples and tests.
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/io/CMakeLists.txt)
+  add_subdirectory(src/io)
+endif()
+
 # ---------------------------------------------------------------- optional dependencies
 find_package(Eigen3 3.3 CONFIG QUIET)
 find_package(xtensor CONFIG QUIET)
