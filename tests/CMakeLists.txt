@@ -21,7 +21,10 @@ function(sedloss_add_test name)
   endif()
 endfunction()
 
-foreach(part IN ITEMS losses detail metrics io interop package torch tools sednet)
+# Which parts to test (default: all); e.g. -DSEDLOSS_TEST_PARTS="losses;interop;package".
+set(SEDLOSS_TEST_PARTS "losses;detail;metrics;io;interop;package;torch;tools;sednet"
+    CACHE STRING "Test folders under tests/ to build")
+foreach(part IN LISTS SEDLOSS_TEST_PARTS)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
   endif()

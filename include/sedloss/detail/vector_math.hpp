@@ -1,16 +1,327 @@
 #pragma once
 /// \file vector_math.hpp
-/// Array maths used by the fused kernels. The portable version below is written so that
-/// compilers can vectorise it; a SIMD implementation may replace the bodies (same contract).
+/// `vexp`: the one place every batch of exponentials of the losses goes through.
+///
+/// Implementations, same contract (see vexp), chosen at compile time:
+/// - default with GCC/Clang: a branch-free exp written with the compilers' generic vector
+///   extensions (`vector_size`; no intrinsics, so it is portable to every target they
+///   support). On x86-64 it is compiled for AVX-512, AVX2+FMA and the baseline, and the widest
+///   one the CPU runs is picked once at run time, so an ordinary -O2 build gets the wide
+///   vectors too. When the compiler flags already enable AVX-512 the dispatch is compiled away.
+/// - SEDLOSS_HAS_EIGEN_SIMD defined (CMake option SEDLOSS_WITH_EIGEN_SIMD, off by default):
+///   Eigen's packet `pexp` on the widest packet the compiler flags enable, plus a fix-up of the
+///   lanes outside the range where Eigen 3.4's result is right (it clamps its argument:
+///   exp(−1000) ≈ 3e-39, and exp(88.5f) = ∞ on AVX-512). Measured here it is slower than the
+///   kernel above (float, 1 core: 0.42 G/s with SSE2 flags, 4.8 G/s with -march=native; see
+///   bench/README.md), and it cannot dispatch at run time, hence off by default.
+/// - neither: a plain std::exp loop.
+/// All TUs of one program must agree on SEDLOSS_HAS_EIGEN_SIMD (it is an INTERFACE definition
+/// of the sedloss target).
+///
+/// Why not the compiler's vector `expf` (glibc libmvec under -ffast-math): it needs fast-math
+/// flags the library must not impose on its users, and it drops to a scalar path ≈16× slower
+/// for arguments below ≈ −87, which are common here (far outliers of the soft histogram).
+///
+/// Algorithm of the vector-extension kernel: k = ⌊x·log2(e) + ½⌋, r = x − k·ln2 (Cody–Waite,
+/// two constants, the first product exact), exp(r) by its Taylor polynomial (degree 7 for
+/// float, 13 for double: truncation error < 0.05 ulp on |r| ≤ ln2/2), times 2^k as the two
+/// factors 2^⌊k/2⌋·2^(k−⌊k/2⌋), so that results near overflow and subnormal results are formed
+/// with a single rounding and no integer overflow.
 
+#include <array>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+#include <type_traits>
+
+#if defined(SEDLOSS_HAS_EIGEN_SIMD)
+#include <Eigen/Core>
+#elif defined(__GNUC__) || defined(__clang__)
+#define SEDLOSS_VEXP_VECTOR_EXTENSIONS 1
+#if defined(__x86_64__) && !defined(__AVX512F__)
+#define SEDLOSS_VEXP_DISPATCH 1
+#endif
+#endif
 
 namespace sedloss::detail {
 
-/// y[i] = exp(x[i]) for i < n. `x` and `y` may alias exactly. Relative error ≤ 2 ulp of T.
+/// Constants of exp for one floating-point type.
+template <class T>
+struct exp_constants;
+
+template <>
+struct exp_constants<float> {
+  using bits_type = std::int32_t;
+  static constexpr int mantissa_bits = 23;
+  static constexpr int exponent_bias = 127;
+  static constexpr float underflow = -103.97207641601562f;  ///< x below: exp(x) rounds to 0
+  static constexpr float overflow = 88.72283172607422f;     ///< x above: exp(x) rounds to +∞
+  static constexpr float log2e = 1.44269504088896341f;
+  static constexpr float ln2_hi = 0.693115234375f;  ///< 12 significant bits: k·ln2_hi is exact
+  static constexpr float ln2_lo = 3.194618329871446e-05f;
+  static constexpr int degree = 7;
+  static constexpr float round_offset = 256.0f;  ///< makes x·log2e + ½ positive before truncation
+};
+
+template <>
+struct exp_constants<double> {
+  using bits_type = std::int64_t;
+  static constexpr int mantissa_bits = 52;
+  static constexpr int exponent_bias = 1023;
+  static constexpr double underflow = -745.1332191019411;
+  static constexpr double overflow = 709.782712893384;
+  static constexpr double log2e = 1.4426950408889634;
+  static constexpr double ln2_hi = 0.6931471803691238;  ///< 32 significant bits
+  static constexpr double ln2_lo = 1.9082149292705877e-10;
+  static constexpr int degree = 13;
+  static constexpr double round_offset = 2048.0;
+};
+
+/// Taylor coefficients 1/k!, k = 0..Degree, rounded to T.
+template <class T, int Degree>
+struct taylor_exp_coefficients {
+  static constexpr std::array<T, Degree + 1> make() {
+    std::array<T, Degree + 1> c{};
+    double factorial = 1.0;
+    for (int k = 0; k <= Degree; ++k) {
+      if (k > 1) factorial *= k;
+      c[static_cast<std::size_t>(k)] = static_cast<T>(1.0 / factorial);
+    }
+    return c;
+  }
+  static constexpr std::array<T, Degree + 1> value = make();
+};
+
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+namespace vexp_kernel {
+
+/// Vector types of `Bytes` bytes (16 = SSE2/NEON, 32 = AVX2, 64 = AVX-512). Each
+/// instantiation must match the native width of the code it is compiled for: GCC splits wider
+/// vectors, and turns their lane selections into scalar code.
+template <class T, std::size_t Bytes>
+struct vector_types {
+  static constexpr std::size_t lanes = Bytes / sizeof(T);
+  typedef T real __attribute__((vector_size(Bytes)));
+  typedef std::make_unsigned_t<typename exp_constants<T>::bits_type> bits
+      __attribute__((vector_size(Bytes)));
+  typedef std::int32_t index __attribute__((vector_size(lanes * sizeof(std::int32_t))));
+};
+
+/// v = exp(v) on one vector; branch-free and free of undefined conversions. In place by
+/// reference, because passing vectors by value changes the ABI between instruction sets.
+template <class T, std::size_t Bytes>
+__attribute__((always_inline)) inline void exp_vector(
+    typename vector_types<T, Bytes>::real& v) {
+  using C = exp_constants<T>;
+  using types = vector_types<T, Bytes>;
+  using real = typename types::real;
+  using bits = typename types::bits;
+  using index = typename types::index;
+  const real x = v;
+  // Clamp to [underflow − 1, overflow + 1]: outside, the result is 0 or ∞ anyway, and k stays
+  // in range. NaN lanes fail `x >= ...` and are clamped too (no NaN reaches the conversion);
+  // they are restored at the end.
+  real xc = x >= C::underflow - 1 ? x : real{} + (C::underflow - 1);
+  xc = xc > C::overflow + 1 ? real{} + (C::overflow + 1) : xc;
+
+  // k = floor(x·log2e + ½), as the truncation of a positive number.
+  const index k = __builtin_convertvector(xc * C::log2e + (T(0.5) + C::round_offset), index) -
+                  static_cast<std::int32_t>(C::round_offset);
+  const real kr = __builtin_convertvector(k, real);
+  const real r = (xc - kr * C::ln2_hi) - kr * C::ln2_lo;
+
+  constexpr auto& coef = taylor_exp_coefficients<T, C::degree>::value;
+  real p = real{} + coef[C::degree];
+#pragma GCC unroll 16
+  for (int power = C::degree - 1; power >= 0; --power)
+    p = p * r + coef[static_cast<std::size_t>(power)];
+
+  // 2^k = 2^k1 · 2^k2 with k1 = floor(k/2): both factors are normal numbers for every k in
+  // range, so results near overflow and subnormal results get a single rounding.
+  const index k1 = k >> 1;
+  const index k2 = k - k1;
+  bits b1 = __builtin_convertvector(k1 + C::exponent_bias, bits) << C::mantissa_bits;
+  bits b2 = __builtin_convertvector(k2 + C::exponent_bias, bits) << C::mantissa_bits;
+  // Where exp(x) rounds to 0, multiply by an exact 0 instead of underflowing: subnormal
+  // arithmetic costs a micro-code assist on many CPUs, and far outliers are common.
+  b2 = x < C::underflow ? bits{} : b2;
+  real s1, s2;
+  std::memcpy(&s1, &b1, sizeof s1);
+  std::memcpy(&s2, &b2, sizeof s2);
+  const real y = (p * s1) * s2;
+  v = x == x ? y : x;
+}
+
+template <class T, std::size_t Bytes>
+__attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size_t n) {
+  using real = typename vector_types<T, Bytes>::real;
+  constexpr std::size_t w = vector_types<T, Bytes>::lanes;
+  std::size_t i = 0;
+  for (; i + w <= n; i += w) {
+    real v;
+    std::memcpy(&v, x + i, sizeof v);
+    exp_vector<T, Bytes>(v);
+    std::memcpy(y + i, &v, sizeof v);
+  }
+  if (i < n) {  // tail through a padded vector, so that it gets the same values as the body
+    real v{};
+    const std::size_t rest = n - i;
+    std::memcpy(&v, x + i, rest * sizeof(T));
+    exp_vector<T, Bytes>(v);
+    std::memcpy(y + i, &v, rest * sizeof(T));
+  }
+}
+
+#if defined(__AVX512F__)
+inline constexpr std::size_t native_bytes = 64;
+#elif defined(__AVX2__)
+inline constexpr std::size_t native_bytes = 32;
+#else
+inline constexpr std::size_t native_bytes = 16;
+#endif
+
+#if defined(SEDLOSS_VEXP_DISPATCH)
+// Compiled for AVX-512 and AVX2 in addition to the baseline; `level()` picks one per process.
+template <class T>
+__attribute__((target("avx512f,fma"))) inline void vexp_avx512(const T* x, T* y,
+                                                                std::size_t n) {
+  vexp_body<T, 64>(x, y, n);
+}
+template <class T>
+__attribute__((target("avx2,fma"))) inline void vexp_avx2(const T* x, T* y, std::size_t n) {
+  vexp_body<T, 32>(x, y, n);
+}
+
+/// 2 = AVX-512F, 1 = AVX2 + FMA, 0 = the compile-time baseline.
+inline int level() noexcept {
+  static const int value = [] {
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) return 2;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return 1;
+    return 0;
+  }();
+  return value;
+}
+#endif
+
+}  // namespace vexp_kernel
+#elif defined(SEDLOSS_HAS_EIGEN_SIMD)
+namespace eigen_simd {
+
+template <class T>
+using packet = typename Eigen::internal::packet_traits<T>::type;
+
+/// Where Eigen 3.4's pexp gives a normal, finite result as it is: it clamps its argument, and
+/// its 2^k factor overflows for k = 128 / 1024 on AVX-512.
+template <class T>
+struct eigen_range;
+template <>
+struct eigen_range<float> {
+  static constexpr float lo = -87.33654f, hi = 88.0f;
+};
+template <>
+struct eigen_range<double> {
+  static constexpr double lo = -708.3964185322641, hi = 709.0;
+};
+
+/// Eigen's pexp, with IEEE results outside eigen_range: exact 0 / ∞ / NaN where exp(x) rounds
+/// to those, std::exp for the lanes in the narrow bands between (subnormal results, and
+/// results near overflow), which are rare.
+template <class T>
+inline packet<T> exp_packet(const packet<T>& x) {
+  namespace ei = Eigen::internal;
+  using P = packet<T>;
+  using C = exp_constants<T>;
+  P y = ei::pexp(x);
+  const P outside = ei::por(ei::pcmp_lt_or_nan(x, ei::pset1<P>(eigen_range<T>::lo)),
+                            ei::pcmp_lt(ei::pset1<P>(eigen_range<T>::hi), x));
+  if (ei::predux_any(outside)) {  // rare: two compares and one test in the common case
+    const P zero = ei::pcmp_lt(x, ei::pset1<P>(C::underflow));
+    const P infinite = ei::pcmp_lt(ei::pset1<P>(C::overflow), x);
+    const P nan = ei::pandnot(ei::ptrue(x), ei::pcmp_eq(x, x));
+    const P band = ei::pandnot(outside, ei::por(ei::por(zero, infinite), nan));
+    y = ei::pselect(zero, ei::pzero(x), y);
+    y = ei::pselect(infinite, ei::pset1<P>(std::numeric_limits<T>::infinity()), y);
+    y = ei::pselect(nan, x, y);
+    if (ei::predux_any(band)) {
+      constexpr int w = Eigen::internal::packet_traits<T>::size;
+      T xs[w], ys[w], in_band[w];
+      ei::pstoreu(xs, x);
+      ei::pstoreu(ys, y);
+      ei::pstoreu(in_band, band);
+      for (int k = 0; k < w; ++k) {
+        std::uint64_t mask_bits = 0;
+        std::memcpy(&mask_bits, &in_band[k], sizeof(T));
+        if (mask_bits != 0) ys[k] = std::exp(xs[k]);
+      }
+      y = ei::ploadu<P>(ys);
+    }
+  }
+  return y;
+}
+
+}  // namespace eigen_simd
+#endif
+
+/// Name of the vexp implementation this translation unit uses (printed by the benchmarks).
+inline const char* vexp_implementation() noexcept {
+#if defined(SEDLOSS_VEXP_DISPATCH)
+  static const char* const names[] = {"vector-extensions (run-time: baseline)",
+                                      "vector-extensions (run-time: avx2+fma)",
+                                      "vector-extensions (run-time: avx512f+fma)"};
+  return names[vexp_kernel::level()];
+#elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+  return "vector-extensions (compile-time target)";
+#elif defined(SEDLOSS_HAS_EIGEN_SIMD)
+  return "eigen-packet (compile-time target)";
+#else
+  return "scalar std::exp";
+#endif
+}
+
+/// y[i] = exp(x[i]) for i < n. `x` and `y` may alias exactly (x == y); partial overlap is not
+/// allowed. Each y[i] depends only on x[i] (not on n or the position).
+///
+/// Accuracy (tested over the whole range in tests/detail): ≤ 2 ulp of T where exp(x) is a
+/// normal number (Eigen path: ≤ 5 ulp, Eigen 3.4's AVX-512 exp loses up to 4.5 ulp for
+/// |x| > 60); subnormal results within 2 units of the smallest subnormal; exactly 0 where
+/// exp(x) rounds to 0 (x < −103.972 in float, < −745.133 in double), exactly +∞ where it
+/// overflows (x > 88.7228 / 709.7827); exp(−∞) = 0, exp(+∞) = +∞, exp(NaN) = NaN.
+/// Results are bitwise reproducible within one process; they may differ in the last bit
+/// between instruction sets (FMA contraction).
 template <class T>
 inline void vexp(const T* x, T* y, std::size_t n) {
+  if constexpr (std::is_same_v<T, float> || std::is_same_v<T, double>) {
+#if defined(SEDLOSS_VEXP_DISPATCH)
+    switch (vexp_kernel::level()) {
+      case 2:
+        return vexp_kernel::vexp_avx512(x, y, n);
+      case 1:
+        return vexp_kernel::vexp_avx2(x, y, n);
+      default:
+        return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
+    }
+#elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+    return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
+#elif defined(SEDLOSS_HAS_EIGEN_SIMD)
+    namespace ei = Eigen::internal;
+    using P = eigen_simd::packet<T>;
+    constexpr std::size_t w = Eigen::internal::packet_traits<T>::size;
+    if constexpr (w > 1) {
+      std::size_t i = 0;
+      for (; i + w <= n; i += w) ei::pstoreu(y + i, eigen_simd::exp_packet<T>(ei::ploadu<P>(x + i)));
+      if (i < n) {
+        T buffer[w] = {};
+        for (std::size_t k = 0; k < n - i; ++k) buffer[k] = x[i + k];
+        ei::pstoreu(buffer, eigen_simd::exp_packet<T>(ei::ploadu<P>(buffer)));
+        for (std::size_t k = 0; k < n - i; ++k) y[i + k] = buffer[k];
+      }
+      return;
+    }
+#endif
+  }
   for (std::size_t i = 0; i < n; ++i) y[i] = std::exp(x[i]);
 }
 

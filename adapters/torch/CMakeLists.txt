@@ -1,0 +1,13 @@
+# sedloss::torch — LibTorch adapter (autograd Functions and the SEDLoss module).
+# Built by the top-level CMakeLists.txt when find_package(Torch) succeeded.
+add_library(sedloss_torch
+  src/sed_loss.cpp
+  src/aten_path.cpp)
+add_library(sedloss::torch ALIAS sedloss_torch)
+target_include_directories(sedloss_torch PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(sedloss_torch PUBLIC sedloss::sedloss ${TORCH_LIBRARIES})
+target_compile_features(sedloss_torch PUBLIC cxx_std_17)
+set_target_properties(sedloss_torch PROPERTIES POSITION_INDEPENDENT_CODE ON)
+sedloss_warnings(sedloss_torch)

@@ -1,0 +1,240 @@
+/// \file aten_path.cpp
+/// The analytic forward and backward of the loss written with ATen tensor ops, so that it runs
+/// on any device (CUDA, MPS, ...). Same formulas, passes and reducer stages as the fused core
+/// (sedloss/losses/sed_loss.hpp); unlike the core it materialises the n×m soft assignments.
+/// Explicit formulas throughout: no autograd is recorded here.
+
+#include <cmath>
+#include <sstream>
+
+#include "detail.hpp"
+
+namespace sedloss {
+namespace torch {
+namespace detail {
+
+std::vector<double> to_host(const at::Tensor& t) {
+  const at::Tensor host = t.detach().to(at::kCPU, at::kDouble).contiguous();
+  const double* data = host.data_ptr<double>();
+  return std::vector<double>(data, data + host.numel());
+}
+
+at::Tensor from_host(const std::vector<double>& values, const at::TensorOptions& like) {
+  return at::tensor(values, at::dtype(at::kDouble)).to(like.device(), like.dtype());
+}
+
+namespace {
+
+using at::Tensor;
+
+/// Soft assignment of n samples to m centres (paper eq. 4–5), kept for the backward.
+struct soft_assignment {
+  Tensor diff;  // C_j − x_i, [n, m]
+  Tensor w;     // λ1·exp(−(C_j − x_i)²/λ2)
+  Tensor p;     // softmax_j(w)
+};
+
+soft_assignment soft_assign(const Tensor& x, const Tensor& centres, double lambda1,
+                            double lambda2) {
+  soft_assignment a;
+  a.diff = centres.unsqueeze(0) - x.unsqueeze(1);
+  a.w = at::exp(a.diff.square() * (-1.0 / lambda2)) * lambda1;
+  a.p = at::softmax(a.w, 1);
+  return a;
+}
+
+/// VJP of Σ_i p_ij given g_j = ∂L/∂(Σ_i p_ij): {∂L/∂x_i, ∂L/∂C_j}.
+/// softmax: ∂L/∂w_ij = p_ij (g_j − Σ_k p_ik g_k); ∂w_ij/∂x_i = −∂w_ij/∂C_j = w_ij·2(C_j − x_i)/λ2.
+std::pair<Tensor, Tensor> soft_assign_backward(const soft_assignment& a, const Tensor& g,
+                                               double lambda2) {
+  const Tensor grad_w = a.p * (g.unsqueeze(0) - at::mv(a.p, g).unsqueeze(1));
+  const Tensor t = grad_w * a.w * a.diff * (2.0 / lambda2);
+  return {t.sum(1), -t.sum(0)};
+}
+
+void all_reduce(const sedloss::reducer* r, std::vector<double>& values) {
+  if (r != nullptr) r->all_reduce_sum(values.data(), values.size());
+}
+
+/// The core's finiteness contract (every element, valid or not), with the first bad index.
+void check_finite(const Tensor& x, const char* name) {
+  if (!x.defined() || at::isfinite(x).all().item<bool>()) return;
+  const int64_t index = at::logical_not(at::isfinite(x)).reshape(-1).nonzero()[0][0].item<int64_t>();
+  TORCH_CHECK(false, "sed_loss_scale: argument '", name, "' is not finite at index ", index);
+}
+
+Tensor valid_mask(const Tensor& gt, const Tensor& mask, double max_disp) {
+  if (mask.defined()) return mask.ne(0);
+  return at::logical_and(gt.gt(0), gt.lt(max_disp));
+}
+
+Tensor inlier_mask(const Tensor& e, const sedloss::inlier_options& o, double mean, double std) {
+  switch (o.rule) {
+    case sedloss::inlier_rule::none: return at::ones_like(e, e.options().dtype(at::kBool));
+    case sedloss::inlier_rule::fixed: return e.lt(o.k);
+    case sedloss::inlier_rule::adaptive: return (e - mean).abs().lt(o.k * std);
+    case sedloss::inlier_rule::adaptive_one_sided: return e.lt(mean + o.k * std);
+  }
+  return at::ones_like(e, e.options().dtype(at::kBool));
+}
+
+}  // namespace
+
+scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
+                                 const Tensor& mask, const scale_config& config,
+                                 bool need_grad_pred, bool need_grad_log_sigma) {
+  const sedloss::sed_loss_options& o = config.core;
+  const bool uses_sigma = o.type != sedloss::loss_type::smooth_l1;
+  const bool is_uc = o.type == sedloss::loss_type::uc;
+  const std::size_t m = config.alpha.size();
+  const double lambda1 = o.histogram.lambda1, lambda2 = o.histogram.lambda2;
+  check_finite(pred, "pred");
+  check_finite(gt, "gt");
+  if (uses_sigma) check_finite(log_sigma, "log_sigma");
+
+  scale_result out;
+  const bool want_pred = need_grad_pred, want_sigma = need_grad_log_sigma && uses_sigma;
+  if (want_pred) out.grad_pred = at::zeros_like(pred);
+  if (want_sigma) out.grad_log_sigma = at::zeros_like(log_sigma);
+
+  const Tensor valid = valid_mask(gt, mask, o.max_disp);
+  const Tensor d = pred.masked_select(valid) - gt.masked_select(valid);
+  const Tensor e = d.abs();
+
+  // Stage 1: count and Σε → μ.
+  std::vector<double> stage1{static_cast<double>(e.numel()), e.sum().item<double>()};
+  all_reduce(o.reduce, stage1);
+  const double n = stage1[0];
+  if (n == 0.0) return out;
+  const double mean = stage1[1] / n;
+  out.mean = mean;
+
+  // Stage 2: Σ(ε − μ)² → b (unbiased).
+  std::vector<double> stage2{(e - mean).square().sum().item<double>()};
+  all_reduce(o.reduce, stage2);
+  const double std_dev = n >= 2.0 ? std::sqrt(stage2[0] / (n - 1.0)) : 0.0;
+  out.std = std_dev;
+
+  // Stage 3: both histograms, likelihood sums over inliers and valid pixels, inlier count.
+  const Tensor inliers = inlier_mask(e, o.inliers, mean, std_dev);
+  Tensor s, inv_sigma, sigma, ell;
+  if (uses_sigma) {
+    s = log_sigma.masked_select(valid);
+    inv_sigma = at::exp(-s);
+    sigma = at::exp(s);
+    ell = o.nll == sedloss::likelihood::laplace ? e * inv_sigma + s
+                                                : 0.5 * (e * inv_sigma).square() + s;
+  } else {
+    ell = at::where(e.lt(1.0), 0.5 * e.square(), e - 0.5);
+  }
+  const Tensor centres =
+      from_host(config.alpha, e.options()) * std_dev + mean;  // C_j = μ + α_j·b
+  soft_assignment for_error, for_sigma;
+  std::vector<double> stage3(2 * m + 3, 0.0);
+  if (is_uc) {
+    for_error = soft_assign(e, centres, lambda1, lambda2);
+    for_sigma = soft_assign(sigma, centres, lambda1, lambda2);
+    const std::vector<double> h_error = to_host(for_error.p.sum(0));
+    const std::vector<double> h_sigma = to_host(for_sigma.p.sum(0));
+    std::copy(h_error.begin(), h_error.end(), stage3.begin());
+    std::copy(h_sigma.begin(), h_sigma.end(), stage3.begin() + static_cast<std::ptrdiff_t>(m));
+  }
+  stage3[2 * m] = ell.masked_select(inliers).sum().item<double>();
+  stage3[2 * m + 1] = ell.sum().item<double>();
+  stage3[2 * m + 2] = inliers.sum().item<double>();
+  all_reduce(o.reduce, stage3);
+
+  const double n_inliers = stage3[2 * m + 2];
+  const bool no_inlier = n_inliers == 0.0;
+  out.inlier_fraction = n_inliers / n;
+  out.nll = no_inlier ? stage3[2 * m + 1] / n : stage3[2 * m] / n_inliers;
+  const bool kl_active = is_uc && !no_inlier && std_dev > 0.0;
+  std::vector<double> grad_hist_error(m, 0.0), grad_hist_sigma(m, 0.0);
+  if (kl_active) {
+    std::vector<double> h_error(m), h_sigma(m);
+    for (std::size_t j = 0; j < m; ++j) {
+      h_error[j] = stage3[j] / n;
+      h_sigma[j] = stage3[m + j] / n;
+    }
+    out.kl = sedloss::kl_divergence(h_error, h_sigma, grad_hist_error, grad_hist_sigma);
+  }
+  out.loss = out.nll + out.kl;
+  if (!want_pred && !want_sigma) return out;
+
+  // Gradients for an upstream gradient of 1.
+  const Tensor used = no_inlier ? at::ones_like(e) : inliers.to(e.scalar_type());
+  const Tensor coef = used * (1.0 / (no_inlier ? n : n_inliers));
+  Tensor grad_error, grad_s;
+  if (uses_sigma) {
+    if (o.nll == sedloss::likelihood::laplace) {
+      grad_error = coef * inv_sigma;
+      grad_s = coef * (1.0 - e * inv_sigma);
+    } else {
+      const Tensor scaled = (e * inv_sigma).square();
+      grad_error = coef * e * inv_sigma.square();
+      grad_s = coef * (1.0 - scaled);
+    }
+  } else {
+    grad_error = coef * at::where(e.lt(1.0), e, at::ones_like(e));
+  }
+  const bool centre_path = kl_active && want_pred && !o.detach_centres;
+  if (kl_active) {
+    // ∂L/∂(Σ_i p_ij) = ∂KL/∂H(j) / n.
+    std::vector<double> g_error(m), g_sigma(m);
+    for (std::size_t j = 0; j < m; ++j) {
+      g_error[j] = grad_hist_error[j] / n;
+      g_sigma[j] = grad_hist_sigma[j] / n;
+    }
+    auto [dx_error, dc_error] =
+        soft_assign_backward(for_error, from_host(g_error, e.options()), lambda2);
+    auto [dx_sigma, dc_sigma] =
+        soft_assign_backward(for_sigma, from_host(g_sigma, e.options()), lambda2);
+    grad_error = grad_error + dx_error;
+    // ∂L/∂s = ∂L/∂σ·σ; 0·∞ guarded as in the core.
+    grad_s = grad_s + at::where(dx_sigma.eq(0), at::zeros_like(dx_sigma), dx_sigma * sigma);
+    if (centre_path) {
+      std::vector<double> grad_centres = to_host(dc_error + dc_sigma);
+      all_reduce(o.reduce, grad_centres);
+      const sedloss::centre_gradient g = sedloss::bin_centres_backward(config.alpha, grad_centres);
+      const sedloss::moments stats{static_cast<std::size_t>(n), mean, std_dev};
+      const sedloss::moments_vjp path =
+          sedloss::moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
+      grad_error = grad_error + path.constant + path.slope * (e - mean);
+    }
+  }
+  if (want_pred) out.grad_pred.masked_scatter_(valid, grad_error * at::sign(d));
+  if (want_sigma) out.grad_log_sigma.masked_scatter_(valid, grad_s);
+  return out;
+}
+
+at::Tensor aten_soft_histogram(const Tensor& x, const Tensor& centres, const Tensor& mask,
+                               double lambda1, double lambda2) {
+  const Tensor samples = mask.defined() ? x.masked_select(mask.ne(0)) : x.reshape(-1);
+  const Tensor c = centres.to(x.scalar_type());
+  if (samples.numel() == 0) return at::zeros_like(c);
+  return soft_assign(samples, c, lambda1, lambda2).p.sum(0) / static_cast<double>(samples.numel());
+}
+
+std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(const Tensor& x,
+                                                               const Tensor& centres,
+                                                               const Tensor& mask, double lambda1,
+                                                               double lambda2,
+                                                               const Tensor& grad_hist) {
+  const Tensor samples = mask.defined() ? x.masked_select(mask.ne(0)) : x.reshape(-1);
+  const Tensor c = centres.to(x.scalar_type());
+  Tensor grad_x = at::zeros_like(x);
+  if (samples.numel() == 0) return {grad_x, at::zeros_like(c)};
+  const soft_assignment a = soft_assign(samples, c, lambda1, lambda2);
+  auto [dx, dc] = soft_assign_backward(
+      a, grad_hist.to(x.scalar_type()) / static_cast<double>(samples.numel()), lambda2);
+  if (mask.defined()) {
+    grad_x.masked_scatter_(mask.ne(0), dx);
+  } else {
+    grad_x = dx.view_as(x);
+  }
+  return {grad_x, dc};
+}
+
+}  // namespace detail
+}  // namespace torch
+}  // namespace sedloss

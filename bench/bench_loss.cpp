@@ -1,0 +1,183 @@
+// Benchmarks of the per-scale loss (fused forward + backward vs LibTorch autograd), the soft
+// histogram alone, and the exp() floor. Args: /<n pixels>[/<threads>]; items/s = pixels/s.
+
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <vector>
+
+#include "bench_data.hpp"
+#include "sedloss/detail/vector_math.hpp"
+#include "sedloss/losses/bins.hpp"
+#include "sedloss/losses/sed_loss.hpp"
+#include "sedloss/losses/soft_histogram.hpp"
+#ifdef SEDLOSS_BENCH_HAS_TORCH
+#include "torch_reference.hpp"
+#endif
+
+namespace {
+
+using sedloss_bench::loss_inputs;
+using sedloss_bench::loss_inputs_of_size;
+
+constexpr int bins = 11;  // m, log schedule (the library's default)
+
+const std::vector<long> sizes = {1L << 16, 1L << 20, 1L << 22};
+
+void set_pixel_counters(benchmark::State& state, std::size_t n) {
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()) *
+                          static_cast<std::int64_t>(n));
+}
+
+// ---------------------------------------------------------------- per-scale loss, fused
+void BM_SedLoss_Fused(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const loss_inputs& in = loss_inputs_of_size(n);
+  std::vector<float> grad_pred(n), grad_log_sigma(n);  // zero-filled: pages touched here
+  sedloss::sed_loss_options options;
+  options.bins.count = bins;
+  options.threads = static_cast<int>(state.range(1));
+  double loss = 0.0;
+  for (auto _ : state) {
+    const sedloss::scale_breakdown b = sedloss::sed_loss_scale<float>(
+        in.pred, in.gt, in.log_sigma, options, grad_pred, grad_log_sigma);
+    loss = b.loss;
+    benchmark::DoNotOptimize(grad_pred.data());
+    benchmark::DoNotOptimize(grad_log_sigma.data());
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+  state.counters["loss"] = loss;
+}
+BENCHMARK(BM_SedLoss_Fused)
+    ->ArgsProduct({sizes, {1, 2}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// ---------------------------------------------------------------- the same with LibTorch
+#ifdef SEDLOSS_BENCH_HAS_TORCH
+void BM_SedLoss_TorchAutograd(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const loss_inputs& in = loss_inputs_of_size(n);
+  sedloss::bin_options bin_opts;
+  bin_opts.count = bins;
+  sedloss_bench::torch_set_threads(static_cast<int>(state.range(1)));
+  sedloss_bench::torch_reference reference(in, sedloss::bin_coefficients(bin_opts));
+
+  // Same formula, same inputs: the two implementations must agree before one is timed.
+  sedloss::sed_loss_options options;
+  options.bins = bin_opts;
+  const double fused = sedloss::sed_loss_scale<float>(in.pred, in.gt, in.log_sigma, options).loss;
+  const double torch_loss = reference.forward_backward();
+  const double rel = std::fabs(torch_loss - fused) / std::fabs(fused);
+  if (!(rel < 1e-4)) {
+    state.SkipWithError("LibTorch loss differs from the fused loss by more than 1e-4 relative");
+    return;
+  }
+  double loss = 0.0;
+  for (auto _ : state) {
+    loss = reference.forward_backward();
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+  state.counters["loss"] = loss;
+  state.counters["rel_diff_vs_fused"] = rel;
+}
+BENCHMARK(BM_SedLoss_TorchAutograd)
+    ->ArgsProduct({sizes, {1, 2}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+#endif
+
+// ---------------------------------------------------------------- soft histogram alone
+struct histogram_inputs {
+  std::vector<float> error;     // ε of the valid pixels
+  std::vector<double> centres;  // μ + α_j b
+};
+
+histogram_inputs make_histogram_inputs(std::size_t n) {
+  const loss_inputs& in = loss_inputs_of_size(n);
+  histogram_inputs h;
+  h.error.resize(n);
+  double sum = 0.0, squares = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    h.error[i] = std::fabs(in.pred[i] - in.gt[i]);
+    sum += h.error[i];
+  }
+  const double mean = sum / static_cast<double>(n);
+  for (float e : h.error) squares += (e - mean) * (e - mean);
+  const double std_dev = std::sqrt(squares / static_cast<double>(n - 1));
+  sedloss::bin_options bin_opts;
+  bin_opts.count = bins;
+  h.centres.resize(bins);
+  sedloss::bin_centres(sedloss::bin_coefficients(bin_opts), mean, std_dev, h.centres);
+  return h;
+}
+
+void BM_SoftHistogram_Fwd(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const histogram_inputs h = make_histogram_inputs(n);
+  std::vector<double> hist(bins);
+  for (auto _ : state) {
+    sedloss::soft_histogram<float>(h.error, h.centres, {}, hist, {}, 1);
+    benchmark::DoNotOptimize(hist.data());
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+}
+BENCHMARK(BM_SoftHistogram_Fwd)
+    ->ArgsProduct({sizes})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_SoftHistogram_FwdBwd(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const histogram_inputs h = make_histogram_inputs(n);
+  std::vector<double> hist(bins), grad_hist(bins), grad_centres(bins);
+  for (int j = 0; j < bins; ++j) grad_hist[static_cast<std::size_t>(j)] = std::cos(j);
+  std::vector<float> grad_x(n);
+  for (auto _ : state) {
+    sedloss::soft_histogram<float>(h.error, h.centres, {}, hist, {}, 1);
+    sedloss::soft_histogram_backward<float>(h.error, h.centres, {}, grad_hist, grad_x,
+                                            grad_centres, {}, 1);
+    benchmark::DoNotOptimize(grad_x.data());
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+}
+BENCHMARK(BM_SoftHistogram_FwdBwd)
+    ->ArgsProduct({sizes})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// ---------------------------------------------------------------- exp() floor
+// The fused forward + backward needs 8m + 2 exponentials per pixel: per histogram (error and
+// σ) and per pass (forward, backward recomputation) m kernel weights and m softmax terms, plus
+// σ = e^s once per pass. This is a tight loop over that many float exps through the same vexp,
+// on an L1-resident buffer of arguments in the range the kernels see.
+void BM_ExpFloor(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const std::size_t total = (8 * bins + 2) * n;
+  constexpr std::size_t chunk = 4096;
+  std::vector<float> x(chunk), y(chunk);
+  sedloss_bench::random_source rng(7);
+  for (auto& v : x) v = static_cast<float>(-20.0 * rng.uniform());
+  for (auto _ : state) {
+    for (std::size_t done = 0; done < total; done += chunk)
+      sedloss::detail::vexp(x.data(), y.data(), std::min(chunk, total - done));
+    benchmark::DoNotOptimize(y.data());
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+  state.counters["exp_per_second"] = benchmark::Counter(
+      static_cast<double>(total) * static_cast<double>(state.iterations()),
+      benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_ExpFloor)
+    ->ArgsProduct({sizes})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+}  // namespace

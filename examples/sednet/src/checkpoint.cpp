@@ -1,0 +1,502 @@
+#include "checkpoint.hpp"
+
+#include "unpickler.hpp"
+
+#include <sedloss/error.hpp>
+
+#include <ATen/core/Generator.h>
+#include <ATen/CPUGeneratorImpl.h>
+#include <caffe2/serialize/inline_container.h>
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <sstream>
+
+namespace sednet {
+
+namespace {
+
+using named_tensors = std::vector<std::pair<std::string, torch::Tensor>>;
+
+constexpr const char* training_state_format = "sednet-training-state-1";
+
+std::string quoted_file(const std::string& path) { return "file '" + path + "'"; }
+
+// c10::Error messages end with a C++ backtrace; keep the first line only.
+std::string first_line(const std::exception& e) {
+  const auto* c10_error = dynamic_cast<const c10::Error*>(&e);
+  std::string message = c10_error != nullptr ? c10_error->what_without_backtrace() : e.what();
+  const auto newline = message.find('\n');
+  return newline == std::string::npos ? message : message.substr(0, newline);
+}
+
+void collect_state(const torch::nn::Module& module, const std::string& prefix, named_tensors& out) {
+  for (const auto& p : module.named_parameters(/*recurse=*/false)) {
+    if (p.value().defined()) out.emplace_back(prefix + p.key(), p.value());
+  }
+  for (const auto& b : module.named_buffers(/*recurse=*/false)) {
+    if (b.value().defined()) out.emplace_back(prefix + b.key(), b.value());
+  }
+  for (const auto& child : module.named_children()) collect_state(*child.value(), prefix + child.key() + ".", out);
+}
+
+torch::ScalarType storage_dtype(const std::string& name) {
+  static const std::map<std::string, torch::ScalarType> types = {
+      {"Float", torch::kFloat},    {"Double", torch::kDouble}, {"Half", torch::kHalf}, {"BFloat16", torch::kBFloat16},
+      {"Long", torch::kLong},      {"Int", torch::kInt},       {"Short", torch::kShort}, {"Char", torch::kChar},
+      {"Byte", torch::kByte},      {"Bool", torch::kBool}};
+  return types.at(name);  // the unpickler only lets these names through
+}
+
+// Turns the unpickled tensor descriptions into CPU tensors, reading each storage record once.
+class storage_loader {
+ public:
+  storage_loader(caffe2::serialize::PyTorchStreamReader& reader, const std::string& path)
+      : reader_(reader), path_(path) {}
+
+  torch::Tensor tensor(const pickle::tensor_ref& ref, const std::string& key) {
+    torch::Tensor storage = load(ref, key);
+    return storage.as_strided(ref.sizes, ref.strides, ref.offset).clone(at::MemoryFormat::Contiguous);
+  }
+
+ private:
+  torch::Tensor load(const pickle::tensor_ref& ref, const std::string& key) {
+    auto cached = storages_.find(ref.storage_key);
+    if (cached != storages_.end()) return cached->second;
+    const std::string record = "data/" + ref.storage_key;
+    const torch::ScalarType dtype = storage_dtype(ref.dtype);
+    if (!reader_.hasRecord(record)) {
+      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": tensor '" + key +
+                              "' refers to missing record '" + record + "'");
+    }
+    at::DataPtr data;
+    std::size_t size = 0;
+    try {
+      std::tie(data, size) = reader_.getRecord(record);
+    } catch (const std::exception& e) {
+      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": cannot read record '" + record +
+                              "' (" + first_line(e) + ")");
+    }
+    torch::Tensor storage = torch::empty({ref.storage_numel}, torch::TensorOptions().dtype(dtype));
+    const std::size_t expected = static_cast<std::size_t>(storage.nbytes());
+    if (size != expected) {
+      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": record '" + record + "' of '" +
+                              key + "' has " + std::to_string(size) + " bytes, expected " + std::to_string(expected) +
+                              " (" + std::to_string(ref.storage_numel) + " " + ref.dtype + " elements)");
+    }
+    if (size > 0) std::memcpy(storage.data_ptr(), data.get(), size);
+    storages_.emplace(ref.storage_key, storage);
+    return storage;
+  }
+
+  caffe2::serialize::PyTorchStreamReader& reader_;
+  const std::string& path_;
+  std::map<std::string, torch::Tensor> storages_;
+};
+
+named_tensors generic_dict_to_tensors(const c10::IValue& value, const std::string& origin) {
+  if (!value.isGenericDict()) throw sedloss::io_error(origin + ": 'model' is not a dict");
+  named_tensors out;
+  for (const auto& entry : value.toGenericDict()) {
+    if (!entry.key().isString() || !entry.value().isTensor()) {
+      throw sedloss::io_error(origin + ": 'model' holds a non-tensor entry");
+    }
+    out.emplace_back(entry.key().toStringRef(), entry.value().toTensor());
+  }
+  return out;
+}
+
+// The pickle side of torch.save for plain data: protocol 2, no memo (the data has no cycles or
+// sharing), one storage per tensor.
+class torch_save_pickler {
+ public:
+  void value(const c10::IValue& v, const std::string& key) {
+    if (v.isBool()) {
+      out_ += v.toBool() ? '\x88' : '\x89';
+    } else if (v.isInt()) {
+      integer(v.toInt());
+    } else if (v.isDouble()) {
+      out_ += 'G';
+      uint64_t bits;
+      const double d = v.toDouble();
+      std::memcpy(&bits, &d, 8);
+      for (int i = 7; i >= 0; --i) out_ += static_cast<char>((bits >> (8 * i)) & 0xff);  // big-endian
+    } else if (v.isString()) {
+      string(v.toStringRef());
+    } else if (v.isTensor()) {
+      tensor(v.toTensor());
+    } else if (v.isGenericDict()) {
+      global("collections", "OrderedDict");
+      out_ += ")R";
+      const auto dict = v.toGenericDict();
+      if (dict.size() == 0) return;
+      out_ += '(';
+      for (const auto& entry : dict) {
+        SEDLOSS_CHECK(entry.key().isString() && entry.value().isTensor(),
+                      "save_torch_dict: entry '" << key << "' must map strings to tensors");
+        string(entry.key().toStringRef());
+        tensor(entry.value().toTensor());
+      }
+      out_ += 'u';
+    } else {
+      SEDLOSS_CHECK(false, "save_torch_dict: entry '" << key << "' has unsupported type " << v.tagKind());
+    }
+  }
+  void string(const std::string& s) {
+    out_ += 'X';
+    u32(static_cast<uint32_t>(s.size()));
+    out_ += s;
+  }
+  void begin_dict() { out_ += "\x80\x02}("; }
+  void end_dict() { out_ += "u."; }
+  const std::string& bytes() const { return out_; }
+  const std::vector<torch::Tensor>& storages() const { return storages_; }
+
+ private:
+  void u32(uint32_t n) {
+    for (int i = 0; i < 4; ++i) out_ += static_cast<char>((n >> (8 * i)) & 0xff);
+  }
+  void integer(int64_t n) {
+    if (n >= 0 && n < 256) {
+      out_ += 'K';
+      out_ += static_cast<char>(n);
+    } else if (n >= INT32_MIN && n <= INT32_MAX) {
+      out_ += 'J';
+      u32(static_cast<uint32_t>(static_cast<int32_t>(n)));
+    } else {
+      out_ += "\x8a\x08";  // LONG1, 8 bytes little-endian two's complement
+      const auto bits = static_cast<uint64_t>(n);
+      for (int i = 0; i < 8; ++i) out_ += static_cast<char>((bits >> (8 * i)) & 0xff);
+    }
+  }
+  void int_tuple(at::IntArrayRef values) {
+    if (values.empty()) {
+      out_ += ')';
+      return;
+    }
+    out_ += '(';
+    for (int64_t x : values) integer(x);
+    out_ += 't';
+  }
+  void global(const std::string& module, const std::string& name) { out_ += "c" + module + "\n" + name + "\n"; }
+  void tensor(const torch::Tensor& t) {
+    const torch::Tensor data = t.detach().to(torch::kCPU).contiguous().clone();  // own, exact-size storage
+    const std::string key = std::to_string(storages_.size());
+    storages_.push_back(data);
+    global("torch._utils", "_rebuild_tensor_v2");
+    out_ += "((";  // args, then the persistent id ('storage', type, key, location, numel)
+    string("storage");
+    global("torch", storage_name(data.scalar_type()));
+    string(key);
+    string("cpu");
+    integer(data.numel());
+    out_ += "tQ";
+    integer(0);
+    int_tuple(data.sizes());
+    int_tuple(data.strides());
+    out_ += '\x89';  // requires_grad = False
+    global("collections", "OrderedDict");
+    out_ += ")RtR";
+  }
+  static std::string storage_name(torch::ScalarType type) {
+    switch (type) {
+      case torch::kFloat: return "FloatStorage";
+      case torch::kDouble: return "DoubleStorage";
+      case torch::kHalf: return "HalfStorage";
+      case torch::kBFloat16: return "BFloat16Storage";
+      case torch::kLong: return "LongStorage";
+      case torch::kInt: return "IntStorage";
+      case torch::kShort: return "ShortStorage";
+      case torch::kChar: return "CharStorage";
+      case torch::kByte: return "ByteStorage";
+      case torch::kBool: return "BoolStorage";
+      default: SEDLOSS_CHECK(false, "save_torch_dict: unsupported tensor dtype " << type);
+    }
+    return {};
+  }
+
+  std::string out_;
+  std::vector<torch::Tensor> storages_;
+};
+
+c10::Dict<std::string, at::Tensor> tensors_to_dict(const torch::nn::Module& model) {
+  c10::Dict<std::string, at::Tensor> dict;
+  for (const auto& [name, tensor] : state_dict(model)) dict.insert(name, tensor.detach().cpu().clone());
+  return dict;
+}
+
+std::string shape_string(at::IntArrayRef sizes) {
+  std::ostringstream s;
+  s << sizes;
+  return s.str();
+}
+
+}  // namespace
+
+std::vector<std::pair<std::string, torch::Tensor>> state_dict(const torch::nn::Module& module) {
+  named_tensors out;
+  collect_state(module, "", out);
+  return out;
+}
+
+std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(const std::string& path,
+                                                                              const std::string& key) {
+  const std::string where = "read_torch_save_state_dict: " + quoted_file(path);
+  {
+    std::ifstream probe(path, std::ios::binary);
+    if (!probe) throw sedloss::io_error(where + " cannot be opened: " + std::strerror(errno));
+    char magic[4] = {};
+    probe.read(magic, 4);
+    if (probe.gcount() < 4 || std::memcmp(magic, "PK\x03\x04", 4) != 0) {
+      const bool legacy = probe.gcount() >= 1 && static_cast<unsigned char>(magic[0]) == 0x80;
+      throw sedloss::io_error(where + " is not a zip-format torch.save archive" +
+                              (legacy ? std::string(" (it looks like the legacy pre-1.6 format; re-save it with "
+                                                    "torch.save(obj, path, _use_new_zipfile_serialization=True))")
+                                      : std::string()));
+    }
+  }
+  std::unique_ptr<caffe2::serialize::PyTorchStreamReader> reader;
+  at::DataPtr pickle_data;
+  std::size_t pickle_size = 0;
+  try {
+    reader = std::make_unique<caffe2::serialize::PyTorchStreamReader>(path);
+    if (!reader->hasRecord("data.pkl")) throw sedloss::io_error(where + " has no 'data.pkl' record");
+    if (reader->hasRecord("byteorder")) {
+      auto [order, n] = reader->getRecord("byteorder");
+      if (std::string(static_cast<const char*>(order.get()), n) != "little") {
+        throw sedloss::io_error(where + " was written on a big-endian machine (not supported)");
+      }
+    }
+    std::tie(pickle_data, pickle_size) = reader->getRecord("data.pkl");
+  } catch (const sedloss::io_error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw sedloss::io_error(where + " is not a readable torch.save zip archive (" + first_line(e) + ")");
+  }
+
+  const pickle::value_ptr root =
+      pickle::unpickle(static_cast<const char*>(pickle_data.get()), pickle_size, where + ", record 'data.pkl'");
+  if (root->type != pickle::value::kind::dict) {
+    throw sedloss::io_error(where + " holds a " + root->type_name() + ", expected a dict");
+  }
+  pickle::value_ptr dict = key.empty() ? root : root->find(key);
+  if (!dict) {
+    bool all_tensors = !root->entries.empty();
+    for (const auto& entry : root->entries) all_tensors = all_tensors && entry.second->type == pickle::value::kind::tensor;
+    if (!all_tensors) {
+      std::string keys;
+      for (const auto& entry : root->entries) {
+        if (entry.first->type == pickle::value::kind::string) keys += (keys.empty() ? "'" : ", '") + entry.first->text + "'";
+      }
+      throw sedloss::io_error(where + " has no key '" + key + "' (top-level keys: " + keys + ")");
+    }
+    dict = root;  // a bare state dict
+  }
+  if (dict->type != pickle::value::kind::dict) {
+    throw sedloss::io_error(where + ": '" + key + "' is a " + dict->type_name() + ", expected a dict of tensors");
+  }
+
+  storage_loader loader(*reader, path);
+  named_tensors out;
+  for (const auto& [k, v] : dict->entries) {
+    if (k->type != pickle::value::kind::string) throw sedloss::io_error(where + ": state dict key is a " + k->type_name());
+    if (v->type != pickle::value::kind::tensor) {
+      throw sedloss::io_error(where + ": state dict entry '" + k->text + "' is a " + v->type_name() + ", not a tensor");
+    }
+    out.emplace_back(k->text, loader.tensor(v->tensor, k->text));
+  }
+  return out;
+}
+
+void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
+                       const std::string& origin) {
+  static const std::string parallel_prefix = "module.";
+  std::map<std::string, torch::Tensor> given;
+  for (const auto& [name, tensor] : tensors) {
+    const std::string stripped =
+        name.compare(0, parallel_prefix.size(), parallel_prefix) == 0 ? name.substr(parallel_prefix.size()) : name;
+    if (!given.emplace(stripped, tensor).second) {
+      throw sedloss::io_error(origin + ": key '" + stripped + "' appears twice (with and without 'module.')");
+    }
+  }
+  const named_tensors expected = state_dict(module);
+  std::vector<std::string> missing, unexpected;
+  std::map<std::string, bool> known;
+  for (const auto& [name, tensor] : expected) {
+    known[name] = true;
+    if (given.count(name) == 0) missing.push_back(name);
+  }
+  for (const auto& [name, tensor] : given) {
+    if (known.count(name) == 0) unexpected.push_back(name);
+  }
+  if (!missing.empty() || !unexpected.empty()) {
+    auto list = [](const std::vector<std::string>& names) {
+      std::string s;
+      for (std::size_t i = 0; i < names.size() && i < 5; ++i) s += (i ? ", '" : "'") + names[i] + "'";
+      if (names.size() > 5) s += ", ... (" + std::to_string(names.size()) + " in all)";
+      return s;
+    };
+    std::string message = origin + ": the state dict does not match the model:";
+    if (!missing.empty()) message += " missing keys " + list(missing) + ";";
+    if (!unexpected.empty()) message += " unexpected keys " + list(unexpected) + ";";
+    throw sedloss::io_error(message + " (a checkpoint of another --model or width?)");
+  }
+  for (const auto& [name, target] : expected) {
+    const torch::Tensor& source = given.at(name);
+    if (source.sizes() != target.sizes()) {
+      throw sedloss::io_error(origin + ": key '" + name + "' has shape " + shape_string(source.sizes()) +
+                              ", the model expects " + shape_string(target.sizes()));
+    }
+  }
+  torch::NoGradGuard no_grad;
+  for (const auto& [name, target] : expected) target.copy_(given.at(name));
+}
+
+void load_model_weights(torch::nn::Module& model, const std::string& path) {
+  assign_state_dict(model, read_torch_save_state_dict(path, "model"), "load_model_weights: " + quoted_file(path));
+}
+
+void save_torch_dict(const std::string& path, const std::vector<std::pair<std::string, c10::IValue>>& entries) {
+  torch_save_pickler pickler;
+  pickler.begin_dict();
+  for (const auto& [key, v] : entries) {
+    pickler.string(key);
+    pickler.value(v, key);
+  }
+  pickler.end_dict();
+  std::string bytes;
+  {
+    caffe2::serialize::PyTorchStreamWriter writer([&bytes](const void* data, std::size_t size) {
+      bytes.append(static_cast<const char*>(data), size);
+      return size;
+    });
+    writer.writeRecord("data.pkl", pickler.bytes().data(), pickler.bytes().size());
+    writer.writeRecord("byteorder", "little", 6);
+    for (std::size_t i = 0; i < pickler.storages().size(); ++i) {
+      const torch::Tensor& t = pickler.storages()[i];
+      writer.writeRecord("data/" + std::to_string(i), t.data_ptr(), t.nbytes());
+    }
+    writer.writeEndOfFile();
+  }
+  atomic_write_file(path, bytes);
+}
+
+void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch) {
+  save_torch_dict(path, {{"epoch", c10::IValue(epoch)}, {"model", c10::IValue(tensors_to_dict(model))}});
+}
+
+void save_training_state(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer& optimizer,
+                         const TrainingState& state) {
+  torch::serialize::OutputArchive archive;
+  archive.write("format", c10::IValue(std::string(training_state_format)));
+  archive.write("epoch", c10::IValue(state.epoch));
+  archive.write("step", c10::IValue(state.step));
+  archive.write("extra_json", c10::IValue(state.extra_json));
+  archive.write("model", c10::IValue(tensors_to_dict(model)));
+  torch::serialize::OutputArchive optimizer_archive;
+  optimizer.save(optimizer_archive);
+  archive.write("optimizer", optimizer_archive);
+  {
+    auto generator = at::detail::getDefaultCPUGenerator();
+    std::lock_guard<std::mutex> lock(generator.mutex());
+    archive.write("rng_cpu", generator.get_state(), /*is_buffer=*/true);
+  }
+  std::string bytes;
+  archive.save_to([&bytes](const void* data, std::size_t size) {
+    bytes.append(static_cast<const char*>(data), size);
+    return size;
+  });
+  atomic_write_file(path, bytes);
+}
+
+TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
+                                  torch::optim::Optimizer& optimizer) {
+  const std::string where = "load_training_state: " + quoted_file(path);
+  if (!std::ifstream(path, std::ios::binary)) throw sedloss::io_error(where + " cannot be opened: " + std::strerror(errno));
+  TrainingState state;
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from(path);
+    c10::IValue format, epoch, step, extra_json, weights;
+    if (!archive.try_read("format", format) || !format.isString() || format.toStringRef() != training_state_format) {
+      throw sedloss::io_error(where + " is not a sednet training state (format '" + std::string(training_state_format) +
+                              "')");
+    }
+    archive.read("epoch", epoch);
+    archive.read("step", step);
+    archive.read("extra_json", extra_json);
+    archive.read("model", weights);
+    state.epoch = epoch.toInt();
+    state.step = step.toInt();
+    state.extra_json = extra_json.toStringRef();
+    assign_state_dict(model, generic_dict_to_tensors(weights, where), where);
+    torch::serialize::InputArchive optimizer_archive;
+    archive.read("optimizer", optimizer_archive);
+    optimizer.load(optimizer_archive);
+    torch::Tensor rng;
+    archive.read("rng_cpu", rng, /*is_buffer=*/true);
+    auto generator = at::detail::getDefaultCPUGenerator();
+    std::lock_guard<std::mutex> lock(generator.mutex());
+    generator.set_state(rng);
+  } catch (const sedloss::io_error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw sedloss::io_error(where + " cannot be loaded (" + first_line(e) + ")");
+  }
+  return state;
+}
+
+void atomic_write_file(const std::string& path, const std::string& bytes) {
+  namespace fs = std::filesystem;
+  const fs::path target(path);
+  const fs::path directory = target.has_parent_path() ? target.parent_path() : fs::path(".");
+  std::string temp = (directory / ("." + target.filename().string() + ".tmp.XXXXXX")).string();
+  const int fd = ::mkstemp(temp.data());
+  auto fail = [&](const std::string& what) {
+    const std::string reason = std::strerror(errno);
+    throw sedloss::io_error("atomic_write_file: " + quoted_file(path) + ": " + what + ": " + reason);
+  };
+  if (fd < 0) fail("cannot create a temporary file in '" + directory.string() + "'");
+  auto fail_and_clean = [&](const std::string& what) {
+    const int saved = errno;
+    ::close(fd);
+    ::unlink(temp.c_str());
+    errno = saved;
+    fail(what);
+  };
+  std::size_t written = 0;
+  while (written < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) fail_and_clean("write to '" + temp + "' failed");
+    written += static_cast<std::size_t>(n);
+  }
+  if (::fchmod(fd, 0644) != 0) fail_and_clean("chmod failed");  // mkstemp creates 0600
+  if (::fsync(fd) != 0) fail_and_clean("fsync failed");
+  if (::close(fd) != 0) {
+    ::unlink(temp.c_str());
+    fail("close failed");
+  }
+  if (::rename(temp.c_str(), path.c_str()) != 0) {
+    const int saved = errno;
+    ::unlink(temp.c_str());
+    errno = saved;
+    fail("rename failed");
+  }
+  // Make the rename itself durable.
+  const int dir_fd = ::open(directory.c_str(), O_RDONLY | O_DIRECTORY);
+  if (dir_fd >= 0) {
+    ::fsync(dir_fd);
+    ::close(dir_fd);
+  }
+}
+
+}  // namespace sednet

@@ -1,0 +1,79 @@
+#pragma once
+/// \file checkpoint.hpp
+/// Checkpoints compatible with the reference PyTorch trainer.
+///
+/// - Model checkpoints: the reference writes `torch.save({'epoch', 'model', 'optimizer'})` (zip
+///   format, names prefixed `module.` by nn.DataParallel). We read the zip with LibTorch's
+///   `caffe2::serialize::PyTorchStreamReader` and the pickle with our strict unpickler
+///   (unpickler.hpp); the optimizer entry is parsed but ignored. We write `{'epoch', 'model'}` with
+///   the reference names (`torch::pickle_save`, the zip format `torch.load` reads).
+/// - Training state for resuming (model + optimizer + CPU RNG + epoch/step): LibTorch's own
+///   archive format.
+/// All writes are atomic: a crash leaves either the old file or the complete new one.
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace sednet {
+
+/// The module's state dict in PyTorch order and with PyTorch names: for every module in
+/// pre-order, its own parameters, then its own buffers (BatchNorm: weight, bias, running_mean,
+/// running_var, num_batches_tracked). Undefined (absent) parameters are skipped.
+std::vector<std::pair<std::string, torch::Tensor>> state_dict(const torch::nn::Module& module);
+
+/// Reads the tensors of the dict stored under `key` of a zip-format `torch.save` file (CPU, in the
+/// file's order, names as stored). `key` empty: the top-level object is the state dict itself;
+/// a top-level dict without `key` whose values are all tensors is accepted as the state dict too.
+/// Throws sedloss::io_error naming the file (and the key / record / pickle offset) when the file
+/// is missing, not a zip archive, truncated, or holds anything else.
+std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(const std::string& path,
+                                                                              const std::string& key = "model");
+
+/// Copies a state dict into the module, strictly: the names (after stripping one leading
+/// "module.") must be exactly the module's, and every shape must match; dtypes are converted.
+/// `origin` names the source in error messages. Throws sedloss::io_error listing the missing /
+/// unexpected keys or the first mismatching shape.
+void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
+                       const std::string& origin);
+
+/// Loads `path` (a reference or our own checkpoint: the 'model' entry) into the model, strictly
+/// (see assign_state_dict).
+void load_model_weights(torch::nn::Module& model, const std::string& path);
+
+/// Writes `{'epoch': epoch, 'model': state_dict}` (reference names, CPU tensors) in the zip format
+/// that Python's `torch.load` reads (see save_torch_dict), atomically.
+void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch);
+
+/// Writes a dict in the zip format of Python's `torch.save` (pickle protocol 2, storages in
+/// `data/<n>` records, little-endian), atomically. Values may be int, bool, double, string,
+/// tensor (stored as a contiguous CPU copy) or a dict of str → tensor (stored as a
+/// collections.OrderedDict, as nn.Module.state_dict()). Throws sedloss::invalid_argument for other
+/// values and sedloss::io_error when the file cannot be written.
+void save_torch_dict(const std::string& path, const std::vector<std::pair<std::string, c10::IValue>>& entries);
+
+/// Where training stands, stored beside the weights when resuming.
+struct TrainingState {
+  int64_t epoch = 0;       ///< the caller's convention (e.g. the next epoch to run)
+  int64_t step = 0;        ///< global optimisation step
+  std::string extra_json;  ///< free-form (e.g. the CLI options), stored verbatim
+};
+
+/// Writes model (reference names), optimizer state, the CPU generator state and `state` to `path`
+/// (LibTorch archive format), atomically.
+void save_training_state(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer& optimizer,
+                         const TrainingState& state);
+
+/// Restores what save_training_state wrote: model (strictly), optimizer, CPU generator state;
+/// returns epoch, step and extra_json. Throws sedloss::io_error naming the file on any problem.
+TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
+                                  torch::optim::Optimizer& optimizer);
+
+/// Replaces `path` by `bytes` atomically: writes a temporary file in the same directory, fsyncs
+/// it, renames it over `path` and fsyncs the directory. Throws sedloss::io_error naming the file.
+void atomic_write_file(const std::string& path, const std::string& bytes);
+
+}  // namespace sednet

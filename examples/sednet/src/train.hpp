@@ -1,0 +1,108 @@
+#pragma once
+/// \file train.hpp
+/// `sednet train`: the SEDNet / GwcNet training loop (reference `main.py`), with per-epoch
+/// evaluation, scalar logs, checkpoints, resume and data-parallel training over c10d.
+/// Torch-free header (the CLI includes it); the implementation is in train.cpp.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "datasets.hpp"
+
+namespace sednet {
+
+/// Model, data and loss settings shared by train, eval and infer.
+struct model_options {
+  std::string model = "gwcnet-gcs";  ///< gwcnet-g | gwcnet-gc | gwcnet-gcs (SEDNet)
+  int maxdisp = 192;                 ///< before zoom (the effective value is int(maxdisp·zoom))
+  int width_divisor = 1;             ///< 1 = published width; 4 = the reduced CPU model
+  double dropout = 0.2;              ///< uncertainty decoder dropout
+};
+
+/// Everything `sednet train` takes. Defaults follow the reference trainer where it has one.
+struct train_options {
+  model_options net;
+  // loss (reference flags)
+  std::string loss_type = "UC";  ///< smooth_l1 | KG | UC
+  double inliers = 3.0;          ///< k of the inlier rule
+  std::string mask = "soft";     ///< soft (|ε−μ| < k·b) | hard (ε < k)
+  std::string bin_scale = "log"; ///< line | log
+  int n_bins = 11;
+  bool per_rank_statistics = false;  ///< distributed: loss statistics per process (not global)
+  // data
+  std::string dataset = "synthetic";
+  std::string datapath, trainlist, testlist;
+  double zoom = 0.0;            ///< 0 = the dataset's default (0.5 SceneFlow, else 1)
+  int crop_w = 256, crop_h = 128;  ///< network-input crop (after zoom)
+  std::int64_t synthetic_train = 2000;  ///< synthetic: training pairs per epoch
+  std::int64_t synthetic_test = 8;      ///< synthetic: test pairs
+  int synthetic_test_w = 0, synthetic_test_h = 0;  ///< 0 = crop size
+  int workers = 1;              ///< data loading threads
+  // schedule
+  int batch_size = 2;           ///< per process
+  int test_batch_size = 1;
+  int epochs = 16;
+  double lr = 1e-3;
+  std::string lrepochs = "10,12,14,16:2";
+  std::int64_t steps_per_epoch = 0;  ///< 0 = the whole training set
+  std::int64_t max_steps = 0;        ///< 0 = no limit; stops (with a checkpoint) at this global step
+  std::int64_t test_steps = 0;       ///< 0 = the whole test set
+  std::uint64_t seed = 999;
+  bool bn_eval = false;         ///< BatchNorm uses its running statistics while training
+  // output
+  std::string logdir = "logs";
+  bool resume = false;
+  std::string loadckpt;
+  int summary_freq = 20;
+  int save_freq = 1;            ///< epochs between checkpoint_XXXXXX.ckpt files
+  std::int64_t save_steps = 0;  ///< also write the resume state every this many steps (0 = epoch ends only)
+  int sample_images = 2;        ///< test images written per evaluation
+  int threads = 0;              ///< intra-op threads (0 = hardware concurrency / world size)
+  bool progress = true;
+  // distributed
+  int world_size = 1, rank = 0;
+  std::string dist_url;         ///< file:///path or tcp://127.0.0.1:port
+  std::string dump_step;        ///< testing: write loss and gradients of the first step (rank 0)
+  bool evaluate_each_epoch = true;
+};
+
+/// Runs training. Returns 0, or 130 after SIGINT/SIGTERM (state saved).
+/// \throws sedloss::invalid_argument / sedloss::io_error for bad options or data.
+int run_train(const train_options& options);
+
+/// Parses "10,12,14,16:2" into the epochs and the divisor. \throws sedloss::invalid_argument.
+struct lr_schedule {
+  std::vector<int> epochs;
+  double divisor = 1.0;
+  double rate(double base, int epoch) const;  ///< base / divisor^(number of listed epochs ≤ epoch)
+};
+lr_schedule parse_lrepochs(const std::string& text);
+
+/// `sednet eval`: a checkpoint on a test list → sedloss-eval JSON, plots, images in `out`.
+struct eval_options {
+  model_options net;
+  std::string loadckpt;
+  std::string dataset = "synthetic";
+  std::string datapath, testlist;
+  double zoom = 0.0;
+  std::int64_t synthetic_test = 8;
+  int synthetic_w = 256, synthetic_h = 128;
+  std::uint64_t seed = 999;
+  std::string out = "eval";
+  int sample_images = 4;
+  int threads = 0;
+  bool progress = true;
+};
+int run_eval(const eval_options& options);
+
+/// `sednet infer`: one stereo pair → disp.npy, log_sigma.npy, colour-mapped PNGs in `out`.
+struct infer_options {
+  model_options net;
+  std::string loadckpt;  ///< empty: an untrained network (for tests)
+  std::string left, right, out = "infer";
+  int threads = 0;
+};
+int run_infer(const infer_options& options);
+
+}  // namespace sednet

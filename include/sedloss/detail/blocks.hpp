@@ -1,0 +1,89 @@
+#pragma once
+/// \file blocks.hpp
+/// Deterministic block decomposition and the OpenMP loop over blocks.
+///
+/// Why: reductions are summed within a block in index order and the per-block partials are
+/// summed in block order. The block size depends only on n, never on the thread count, so a
+/// result is bitwise identical for any number of threads (or without OpenMP at all).
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <vector>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+namespace sedloss::detail {
+
+/// Pixels handled together by one tile kernel (the exponent batches are tile_size × m).
+inline constexpr std::size_t tile_size = 64;
+
+/// Split of [0, n) into `count` contiguous blocks of `block_size` pixels (the last may be shorter).
+struct block_partition {
+  std::size_t n = 0;
+  std::size_t block_size = 1;
+  std::size_t count = 0;
+  std::size_t begin(std::size_t block) const noexcept { return block * block_size; }
+  std::size_t end(std::size_t block) const noexcept { return std::min(n, (block + 1) * block_size); }
+};
+
+/// At most 1024 blocks of at least 4096 pixels, sizes a multiple of the tile size.
+inline block_partition partition_blocks(std::size_t n) noexcept {
+  constexpr std::size_t min_block = 4096;
+  constexpr std::size_t max_blocks = 1024;
+  std::size_t size = (n + max_blocks - 1) / max_blocks;
+  size = (size + tile_size - 1) / tile_size * tile_size;
+  size = std::max(size, min_block);
+  return {n, size, (n + size - 1) / size};
+}
+
+/// Runs body(block, workspace) for every block, in parallel when OpenMP is enabled.
+/// `make_workspace()` is called once per thread (no allocation inside the block loop).
+/// `threads` > 0 fixes the thread count; 0 uses the OpenMP default. `body` must not throw.
+template <class MakeWorkspace, class Body>
+void for_each_block(const block_partition& blocks, int threads, MakeWorkspace make_workspace,
+                    Body body) {
+#ifdef _OPENMP
+  const int thread_count = threads > 0 ? threads : omp_get_max_threads();
+  const auto count = static_cast<std::ptrdiff_t>(blocks.count);
+#pragma omp parallel num_threads(thread_count) if (count > 1)
+  {
+    auto workspace = make_workspace();
+#pragma omp for schedule(static)
+    for (std::ptrdiff_t b = 0; b < count; ++b) body(static_cast<std::size_t>(b), workspace);
+  }
+#else
+  (void)threads;
+  auto workspace = make_workspace();
+  for (std::size_t b = 0; b < blocks.count; ++b) body(b, workspace);
+#endif
+}
+
+/// out[k] = Σ_b partials[b·width + k], summed in block order (deterministic).
+inline void sum_partials(const std::vector<double>& partials, std::size_t block_count,
+                         std::size_t width, double* out) noexcept {
+  for (std::size_t k = 0; k < width; ++k) out[k] = 0.0;
+  for (std::size_t b = 0; b < block_count; ++b)
+    for (std::size_t k = 0; k < width; ++k) out[k] += partials[b * width + k];
+}
+
+/// Gradient store: values beyond the range of T are saturated to ±max (documented clamp: only
+/// reachable with extreme log σ, e.g. ∂/∂s of ε·e^{−s} at s = −100 in float).
+template <class T>
+inline T saturate(double value) noexcept {
+  constexpr double hi = static_cast<double>(std::numeric_limits<T>::max());
+  return static_cast<T>(std::clamp(value, -hi, hi));
+}
+
+/// Index of the first non-finite element of x[begin, end), or `end`.
+template <class T>
+inline std::size_t first_non_finite(const T* x, std::size_t begin, std::size_t end) noexcept {
+  for (std::size_t i = begin; i < end; ++i)
+    if (!std::isfinite(x[i])) return i;
+  return end;
+}
+
+}  // namespace sedloss::detail

@@ -1,0 +1,155 @@
+#pragma once
+/// \file soft_histogram.hpp
+/// Differentiable soft histogram (paper eq. 4–5):
+///   w_ij = λ1·exp(−(C_j − x_i)²/λ2),  p_ij = softmax_j(w_ij),  H_j = (1/n) Σ_i p_ij.
+/// H sums to 1 and, since w ∈ [0, λ1], every bin gets at least 1/(m·e^λ1) from each sample.
+
+#include <cmath>
+#include <cstddef>
+#include <vector>
+
+#include "sedloss/detail/blocks.hpp"
+#include "sedloss/detail/fused_kernels.hpp"
+#include "sedloss/error.hpp"
+#include "sedloss/view.hpp"
+
+namespace sedloss {
+
+/// Reference values λ1 = 10 (weight scale) and λ2 = 5 (kernel width).
+struct soft_histogram_options {
+  double lambda1 = 10.0;
+  double lambda2 = 5.0;
+};
+
+/// \throws invalid_argument unless λ1 is finite and λ2 is finite and > 0.
+inline void check_soft_histogram_options(const soft_histogram_options& options) {
+  SEDLOSS_CHECK(std::isfinite(options.lambda1),
+                "soft_histogram_options: 'lambda1' is " << options.lambda1 << ", need finite");
+  SEDLOSS_CHECK(std::isfinite(options.lambda2) && options.lambda2 > 0.0,
+                "soft_histogram_options: 'lambda2' is " << options.lambda2
+                                                        << ", need a finite value > 0");
+}
+
+namespace detail {
+
+template <class Scalar>
+void check_histogram_arguments(const char* function, span<const Scalar> x,
+                               span<const double> centres, const soft_histogram_options& options,
+                               mask_view mask) {
+  check_soft_histogram_options(options);
+  SEDLOSS_CHECK(centres.size() >= 2, function << ": argument 'centres' has " << centres.size()
+                                              << " elements, need at least 2");
+  const std::size_t bad_centre = first_non_finite(centres.data(), 0, centres.size());
+  SEDLOSS_CHECK(bad_centre == centres.size(),
+                function << ": argument 'centres' is not finite at index " << bad_centre);
+  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(),
+                function << ": argument 'mask' has " << mask.size() << " elements, 'x' has "
+                         << x.size());
+  const std::size_t bad = first_non_finite(x.data(), 0, x.size());
+  SEDLOSS_CHECK(bad == x.size(), function << ": argument 'x' is not finite at index " << bad);
+}
+
+/// Calls tile(values, indices, cnt) for consecutive tiles of the masked-in samples of one block.
+template <class Scalar, class Tile>
+void for_each_tile(span<const Scalar> x, mask_view mask, std::size_t begin, std::size_t end,
+                   Tile tile) {
+  double values[tile_size];
+  std::size_t indices[tile_size];
+  std::size_t cnt = 0;
+  for (std::size_t i = begin; i < end; ++i) {
+    if (!mask.empty() && !mask[i]) continue;
+    values[cnt] = static_cast<double>(x[i]);
+    indices[cnt++] = i;
+    if (cnt == tile_size) {
+      tile(values, indices, cnt);
+      cnt = 0;
+    }
+  }
+  if (cnt > 0) tile(values, indices, cnt);
+}
+
+}  // namespace detail
+
+/// Forward. `hist` (m = centres.size() values) receives H; samples are the elements of `x`
+/// where `mask` is nonzero (all when empty). Defined: no sample → H = 0 in every bin.
+/// \throws invalid_argument on size mismatch, m < 2, λ2 ≤ 0 or non-finite x / centres.
+template <class Scalar>
+void soft_histogram(span<const Scalar> x, span<const double> centres,
+                    const soft_histogram_options& options, span<double> hist,
+                    mask_view mask = {}, int threads = 0) {
+  detail::check_histogram_arguments("soft_histogram", x, centres, options, mask);
+  const std::size_t m = centres.size();
+  SEDLOSS_CHECK(hist.size() == m, "soft_histogram: argument 'hist' has "
+                                      << hist.size() << " elements, 'centres' has " << m);
+  const detail::block_partition blocks = detail::partition_blocks(x.size());
+  const std::size_t width = m + 1;  // bins, then the sample count
+  std::vector<double> partials(width * blocks.count);
+  detail::for_each_block(
+      blocks, threads, [m] { return detail::tile_workspace(m); },
+      [&](std::size_t b, detail::tile_workspace& ws) {
+        double* out = partials.data() + b * width;
+        detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
+                              [&](const double* values, const std::size_t*, std::size_t cnt) {
+                                detail::soft_histogram_tile(values, cnt, centres.data(),
+                                                            options.lambda1, options.lambda2, ws,
+                                                            out);
+                                out[m] += static_cast<double>(cnt);
+                              });
+      });
+  std::vector<double> totals(width);
+  detail::sum_partials(partials, blocks.count, width, totals.data());
+  const double n = totals[m];
+  for (std::size_t j = 0; j < m; ++j) hist[j] = n > 0.0 ? totals[j] / n : 0.0;
+}
+
+/// Backward (VJP) from grad_hist = ∂L/∂H (m values). Optional outputs (empty = skip):
+/// grad_x (n values, written; 0 where masked out) and grad_centres (m values, written).
+template <class Scalar>
+void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
+                             const soft_histogram_options& options,
+                             span<const double> grad_hist, span<Scalar> grad_x,
+                             span<double> grad_centres, mask_view mask = {}, int threads = 0) {
+  detail::check_histogram_arguments("soft_histogram_backward", x, centres, options, mask);
+  const std::size_t m = centres.size();
+  SEDLOSS_CHECK(grad_hist.size() == m, "soft_histogram_backward: argument 'grad_hist' has "
+                                           << grad_hist.size() << " elements, 'centres' has "
+                                           << m);
+  SEDLOSS_CHECK(grad_x.empty() || grad_x.size() == x.size(),
+                "soft_histogram_backward: argument 'grad_x' has " << grad_x.size()
+                                                                  << " elements, 'x' has "
+                                                                  << x.size());
+  SEDLOSS_CHECK(grad_centres.empty() || grad_centres.size() == m,
+                "soft_histogram_backward: argument 'grad_centres' has "
+                    << grad_centres.size() << " elements, 'centres' has " << m);
+  std::size_t n = 0;
+  if (mask.empty()) {
+    n = x.size();
+  } else {
+    for (std::uint8_t v : mask) n += v != 0;
+  }
+  for (auto& g : grad_x) g = Scalar(0);
+  for (auto& g : grad_centres) g = 0.0;
+  if (n == 0 || (grad_x.empty() && grad_centres.empty())) return;
+  std::vector<double> g(m);
+  for (std::size_t j = 0; j < m; ++j) g[j] = grad_hist[j] / static_cast<double>(n);
+  const detail::block_partition blocks = detail::partition_blocks(x.size());
+  std::vector<double> partials(m * blocks.count);
+  detail::for_each_block(
+      blocks, threads, [m] { return detail::tile_workspace(m); },
+      [&](std::size_t b, detail::tile_workspace& ws) {
+        double* out = partials.data() + b * m;
+        double grad_tile[detail::tile_size];
+        detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
+                              [&](const double* values, const std::size_t* idx, std::size_t cnt) {
+                                detail::soft_histogram_tile_backward(
+                                    values, cnt, centres.data(), options.lambda1,
+                                    options.lambda2, g.data(), ws, grad_tile, out);
+                                if (!grad_x.empty())
+                                  for (std::size_t t = 0; t < cnt; ++t)
+                                    grad_x[idx[t]] = detail::saturate<Scalar>(grad_tile[t]);
+                              });
+      });
+  if (!grad_centres.empty()) detail::sum_partials(partials, blocks.count, m, grad_centres.data());
+}
+
+}  // namespace sedloss

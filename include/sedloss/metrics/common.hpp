@@ -1,0 +1,125 @@
+#pragma once
+/// \file common.hpp
+/// Options, the validity rule and the gathering of valid pixels shared by every metric.
+///
+/// Every metric of sedloss::metrics is defined over the *valid* pixels of an image:
+/// `0 < gt < max_disp` (SPEC "Metrics"), or the nonzero entries of an explicit mask_view.
+/// Inputs are span<const Scalar> with Scalar = float or double; all results are double.
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "sedloss/error.hpp"
+#include "sedloss/view.hpp"
+
+namespace sedloss::metrics {
+
+/// What the third per-pixel input of an evaluation means.
+enum class uncertainty_kind {
+  none,        ///< no uncertainty: only the disparity metrics and the optimal curves exist
+  sigma,       ///< σ, the predicted error scale (lower = more certain)
+  log_sigma,   ///< s = log σ as the network regresses it; σ = exp(s)
+  confidence,  ///< a confidence (higher = more certain, e.g. LAF); no σ, so no APE/KL/Pearson
+};
+
+/// Settings shared by all metrics. Defaults reproduce the reference evaluation.
+struct metric_options {
+  double max_disp = 192.0;             ///< validity rule 0 < gt < max_disp (when no mask)
+  int curve_points = 21;               ///< density curve points at 0, 5, ..., 100 %
+  int sparsification_intervals = 50;   ///< I of Poggi et al. (2020)
+  std::vector<double> bad_thresholds{1.0, 2.0, 3.0};  ///< thres-k: fraction with ε > k
+  double ape_fraction = 0.95;          ///< APE median over this fraction of lowest-ε pixels
+  double min_valid_fraction = 0.1;     ///< per-image averaging skips images below this (SPEC)
+};
+
+/// The validity rule of SPEC "Notation": 0 < gt < max_disp (false for NaN).
+inline bool is_valid_gt(double gt, double max_disp) noexcept { return gt > 0.0 && gt < max_disp; }
+
+/// D1 outlier (KITTI 2015): ε > 3 px **and** ε / |gt| > 5 %.
+inline bool is_d1_outlier(double error, double gt) noexcept {
+  return error > 3.0 && error > 0.05 * std::fabs(gt);
+}
+
+/// The valid pixels of one image (or of many, concatenated), as the exact metrics consume them.
+struct sample_set {
+  std::vector<double> error;  ///< ε_i = |d̂_i − d_i|
+  std::vector<double> gt;     ///< d_i
+  std::vector<double> sigma;  ///< σ_i; empty unless the uncertainty is σ or log σ
+  std::vector<double> key;    ///< sort key, ascending = most certain first (σ, or −confidence); empty if none
+  std::size_t n_gt = 0;       ///< pixels with gt > 0 (any ground truth), for the per-image skip rule
+
+  bool has_key = false;       ///< an uncertainty was given (key holds one entry per sample)
+  bool has_sigma = false;     ///< that uncertainty is a σ (sigma holds one entry per sample)
+
+  std::size_t size() const noexcept { return error.size(); }
+
+  /// Appends the samples of `other` (pooling over images).
+  void append(const sample_set& other) {
+    error.insert(error.end(), other.error.begin(), other.error.end());
+    gt.insert(gt.end(), other.gt.begin(), other.gt.end());
+    sigma.insert(sigma.end(), other.sigma.begin(), other.sigma.end());
+    key.insert(key.end(), other.key.begin(), other.key.end());
+    n_gt += other.n_gt;
+    has_key = has_key || other.has_key;
+    has_sigma = has_sigma || other.has_sigma;
+  }
+};
+
+namespace detail {
+/// σ from the user's uncertainty input, or the sort key. Throws on NaN and on negative σ.
+inline double checked_uncertainty(double u, uncertainty_kind kind, std::size_t index) {
+  SEDLOSS_CHECK(!std::isnan(u), "metrics: uncertainty at pixel " << index << " is NaN");
+  if (kind == uncertainty_kind::sigma)
+    SEDLOSS_CHECK(u >= 0.0, "metrics: sigma at pixel " << index << " is negative (" << u << ")");
+  return kind == uncertainty_kind::log_sigma ? std::exp(u) : u;
+}
+}  // namespace detail
+
+/// Collects the valid pixels of one image.
+/// \param pred         predicted disparity d̂, n pixels
+/// \param gt           ground truth d, n pixels
+/// \param uncertainty  σ, log σ or confidence (n pixels) per `kind`; empty when kind == none
+/// \param mask         optional; nonzero = valid. Empty: the rule 0 < gt < max_disp.
+/// \throws sedloss::invalid_argument on size mismatch, or a NaN prediction / uncertainty
+///         (or a negative σ) at a valid pixel, naming the pixel index.
+template <class Scalar>
+sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty,
+                  uncertainty_kind kind, const metric_options& options = {}, mask_view mask = {}) {
+  const std::size_t n = gt.size();
+  SEDLOSS_CHECK(pred.size() == n, "metrics: pred has " << pred.size() << " elements, gt has " << n);
+  SEDLOSS_CHECK(mask.empty() || mask.size() == n,
+                "metrics: mask has " << mask.size() << " elements, gt has " << n);
+  SEDLOSS_CHECK((kind == uncertainty_kind::none) == uncertainty.empty(),
+                "metrics: uncertainty has " << uncertainty.size()
+                    << " elements but the uncertainty kind is "
+                    << (kind == uncertainty_kind::none ? "none" : "given"));
+  SEDLOSS_CHECK(uncertainty.empty() || uncertainty.size() == n,
+                "metrics: uncertainty has " << uncertainty.size() << " elements, gt has " << n);
+  const bool has_key = kind != uncertainty_kind::none;
+  const bool has_sigma = kind == uncertainty_kind::sigma || kind == uncertainty_kind::log_sigma;
+  sample_set s;
+  s.has_key = has_key;
+  s.has_sigma = has_sigma;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double g = static_cast<double>(gt[i]);
+    if (g > 0.0) ++s.n_gt;
+    const bool valid = mask.empty() ? is_valid_gt(g, options.max_disp) : mask[i] != 0;
+    if (!valid) continue;
+    const double p = static_cast<double>(pred[i]);
+    SEDLOSS_CHECK(!std::isnan(p) && !std::isnan(g),
+                  "metrics: prediction or ground truth at valid pixel " << i << " is NaN");
+    // ε in the input precision, as the reference computes it (float32 |d̂ − d|).
+    s.error.push_back(static_cast<double>(std::fabs(pred[i] - gt[i])));
+    s.gt.push_back(g);
+    if (has_key) {
+      const double u = detail::checked_uncertainty(static_cast<double>(uncertainty[i]), kind, i);
+      if (has_sigma) s.sigma.push_back(u);
+      s.key.push_back(kind == uncertainty_kind::confidence ? -u : u);
+    }
+  }
+  return s;
+}
+
+}  // namespace sedloss::metrics

@@ -1,0 +1,176 @@
+#pragma once
+/// \file report.hpp
+/// Every metric of one image or of a pooled set of pixels in one struct, computed exactly.
+/// `evaluate()` is the exact reference the dataset-scale accumulator (accumulator.hpp) is
+/// tested against; `average_over_images()` gives the reference's per-image averaging.
+
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <vector>
+
+#include "sedloss/metrics/common.hpp"
+#include "sedloss/metrics/density_curve.hpp"
+#include "sedloss/metrics/disparity_errors.hpp"
+#include "sedloss/metrics/distribution_match.hpp"
+#include "sedloss/metrics/sparsification.hpp"
+#include "sedloss/metrics/uncertainty_errors.hpp"
+
+namespace sedloss::metrics {
+
+/// All metrics of a set of valid pixels. Values that need an uncertainty (or a σ) are NaN
+/// without one; every value is NaN when there is no valid pixel.
+struct metrics_report {
+  std::size_t n_pixels = 0;  ///< valid pixels
+  std::size_t n_gt = 0;      ///< pixels with any ground truth (gt > 0)
+  bool has_uncertainty = false;
+  bool has_sigma = false;
+
+  double epe = 0.0, d1 = 0.0;        ///< mean ε; D1 fraction
+  std::vector<double> bad_thresholds;  ///< k of thres-k
+  std::vector<double> bad;             ///< fraction with ε > k
+
+  double ape_mean = 0.0, ape_median = 0.0;  ///< mean |ε − σ|; its median over the 95 % lowest ε
+  double pearson = 0.0;                     ///< correlation of ε and σ
+  distribution_match kl;                    ///< KL(H_ε ‖ H_σ) and the two soft histograms
+
+  std::vector<double> curve_opt, curve_est;        ///< density–EPE, ranked by ε / by the key
+  std::vector<double> curve_d1_opt, curve_d1_est;  ///< density–D1, ranked by ε / by the key
+  double auc_opt = 0.0, auc_est = 0.0;             ///< ×100
+  double auc_d1_opt = 0.0;        ///< closed form b + (1−b) ln(1−b), ×100 (as the reference)
+  double auc_d1_opt_curve = 0.0;  ///< trapezoid AUC of curve_d1_opt, ×100
+  double auc_d1_est = 0.0;
+
+  sparsification_result sparsification_epe;  ///< AUSE / AURG on EPE
+  sparsification_result sparsification_d1;   ///< AUSE / AURG on D1
+
+  /// Guaranteed bounds on |reported − exact| of the AUCs (0 for exact evaluation; the
+  /// histogram accumulator fills them in, see accumulator.hpp).
+  double auc_opt_error_bound = 0.0, auc_est_error_bound = 0.0, auc_d1_est_error_bound = 0.0;
+};
+
+/// Exact evaluation of gathered samples (one image, or many appended).
+inline metrics_report evaluate(const sample_set& s, const metric_options& options = {}) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  metrics_report r;
+  r.n_pixels = s.size();
+  r.n_gt = s.n_gt;
+  r.has_uncertainty = s.has_key;
+  r.has_sigma = s.has_sigma;
+  const disparity_errors e = compute_disparity_errors(s, options.bad_thresholds);
+  r.epe = e.epe;
+  r.d1 = e.d1;
+  r.bad_thresholds = e.thresholds;
+  r.bad = e.bad;
+
+  std::vector<double> outlier(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) outlier[i] = is_d1_outlier(s.error[i], s.gt[i]) ? 1.0 : 0.0;
+
+  r.curve_opt = density_curve(s.error, s.error, options.curve_points);
+  r.curve_d1_opt = density_curve(s.error, outlier, options.curve_points);
+  r.auc_opt = curve_auc(r.curve_opt);
+  r.auc_d1_opt_curve = curve_auc(r.curve_d1_opt);
+  r.auc_d1_opt = s.size() == 0 ? nan : optimal_d1_auc(r.d1);
+
+  r.ape_mean = r.ape_median = r.pearson = nan;
+  r.auc_est = r.auc_d1_est = nan;
+  r.kl.value = nan;
+  if (s.has_key) {
+    r.curve_est = density_curve(s.key, s.error, options.curve_points);
+    r.curve_d1_est = density_curve(s.key, outlier, options.curve_points);
+    r.auc_est = curve_auc(r.curve_est);
+    r.auc_d1_est = curve_auc(r.curve_d1_est);
+    r.sparsification_epe = sparsification(s.key, s.error, options.sparsification_intervals);
+    r.sparsification_d1 = sparsification(s.key, outlier, options.sparsification_intervals);
+  } else {
+    r.sparsification_epe.ause = r.sparsification_epe.aurg = nan;
+    r.sparsification_d1.ause = r.sparsification_d1.aurg = nan;
+  }
+  if (s.has_sigma) {
+    r.ape_mean = ape_mean(s.error, s.sigma);
+    r.ape_median = ape_median(s.error, s.sigma, options.ape_fraction);
+    r.pearson = pearson(s.error, s.sigma);
+    r.kl = compute_distribution_match(s.error, s.sigma);
+  }
+  return r;
+}
+
+/// Exact evaluation of one image.
+/// \param uncertainty σ, log σ or confidence per `kind` (empty for kind == none)
+template <class Scalar>
+metrics_report evaluate_image(span<const Scalar> pred, span<const Scalar> gt,
+                              span<const Scalar> uncertainty, uncertainty_kind kind,
+                              const metric_options& options = {}, mask_view mask = {}) {
+  return evaluate(gather(pred, gt, uncertainty, kind, options, mask), options);
+}
+
+/// Per-image averages (the reference's training-time way).
+struct image_average {
+  std::size_t n_images = 0;   ///< images averaged
+  std::size_t n_skipped = 0;  ///< images skipped by the valid-fraction rule
+  metrics_report mean;        ///< arithmetic mean over the images of every scalar and curve point
+};
+
+namespace detail {
+inline void accumulate_vector(std::vector<double>& sum, const std::vector<double>& v) {
+  if (sum.size() < v.size()) sum.resize(v.size(), 0.0);
+  for (std::size_t i = 0; i < v.size(); ++i) sum[i] += v[i];
+}
+inline void scale_vector(std::vector<double>& v, double f) {
+  for (double& x : v) x *= f;
+}
+}  // namespace detail
+
+/// Averages per-image reports. An image whose valid pixel count is below
+/// `min_valid_fraction` × its ground-truth pixel count (or zero) is skipped (SPEC "Metrics").
+/// The pixel counts of the result are totals over the averaged images.
+inline image_average average_over_images(span<const metrics_report> reports,
+                                         double min_valid_fraction = 0.1) {
+  image_average a;
+  metrics_report& m = a.mean;
+  m.epe = m.d1 = 0.0;
+  double* scalars_sum[] = {&m.epe, &m.d1, &m.ape_mean, &m.ape_median, &m.pearson, &m.kl.value,
+                           &m.auc_opt, &m.auc_est, &m.auc_d1_opt, &m.auc_d1_opt_curve, &m.auc_d1_est,
+                           &m.sparsification_epe.ause, &m.sparsification_epe.aurg,
+                           &m.sparsification_epe.metric_all, &m.sparsification_d1.ause,
+                           &m.sparsification_d1.aurg, &m.sparsification_d1.metric_all};
+  for (double* p : scalars_sum) *p = 0.0;
+  for (const metrics_report& r : reports) {
+    if (r.n_pixels == 0 ||
+        static_cast<double>(r.n_pixels) < min_valid_fraction * static_cast<double>(r.n_gt)) {
+      ++a.n_skipped;
+      continue;
+    }
+    ++a.n_images;
+    m.n_pixels += r.n_pixels;
+    m.n_gt += r.n_gt;
+    m.has_uncertainty = r.has_uncertainty;
+    m.has_sigma = r.has_sigma;
+    m.bad_thresholds = r.bad_thresholds;
+    const double values[] = {r.epe, r.d1, r.ape_mean, r.ape_median, r.pearson, r.kl.value,
+                             r.auc_opt, r.auc_est, r.auc_d1_opt, r.auc_d1_opt_curve, r.auc_d1_est,
+                             r.sparsification_epe.ause, r.sparsification_epe.aurg,
+                             r.sparsification_epe.metric_all, r.sparsification_d1.ause,
+                             r.sparsification_d1.aurg, r.sparsification_d1.metric_all};
+    for (std::size_t i = 0; i < std::size(values); ++i) *scalars_sum[i] += values[i];
+    detail::accumulate_vector(m.bad, r.bad);
+    detail::accumulate_vector(m.curve_opt, r.curve_opt);
+    detail::accumulate_vector(m.curve_est, r.curve_est);
+    detail::accumulate_vector(m.curve_d1_opt, r.curve_d1_opt);
+    detail::accumulate_vector(m.curve_d1_est, r.curve_d1_est);
+    detail::accumulate_vector(m.sparsification_epe.curve, r.sparsification_epe.curve);
+    detail::accumulate_vector(m.sparsification_epe.oracle, r.sparsification_epe.oracle);
+    detail::accumulate_vector(m.sparsification_d1.curve, r.sparsification_d1.curve);
+    detail::accumulate_vector(m.sparsification_d1.oracle, r.sparsification_d1.oracle);
+  }
+  const double f = a.n_images > 0 ? 1.0 / static_cast<double>(a.n_images)
+                                  : std::numeric_limits<double>::quiet_NaN();
+  for (double* p : scalars_sum) *p *= f;
+  for (auto* v : {&m.bad, &m.curve_opt, &m.curve_est, &m.curve_d1_opt, &m.curve_d1_est,
+                  &m.sparsification_epe.curve, &m.sparsification_epe.oracle,
+                  &m.sparsification_d1.curve, &m.sparsification_d1.oracle})
+    detail::scale_vector(*v, f);
+  return a;
+}
+
+}  // namespace sedloss::metrics

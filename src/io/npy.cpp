@@ -1,0 +1,231 @@
+// NPY reader / writer (format versions 1.0-3.0): magic, header dict, raw little/big-endian data.
+#include <algorithm>
+#include <cstring>
+#include <string>
+
+#include "file_bytes.hpp"
+#include "sedloss/io/formats.hpp"
+
+namespace sedloss::io {
+namespace {
+
+struct dtype_info {
+  npy_dtype type;
+  std::size_t size;
+};
+
+dtype_info parse_descr(const std::string& path, const std::string& d, bool& big_endian) {
+  if (d.size() < 3) detail::fail(path, "NPY header: unsupported dtype '" + d + "'");
+  const char order = d[0];
+  if (order != '<' && order != '>' && order != '|' && order != '=')
+    detail::fail(path, "NPY header: unsupported dtype '" + d + "'");
+  big_endian = order == '>' || (order == '=' && !detail::host_is_little_endian());
+  const std::string t = d.substr(1);
+  static const struct {
+    const char* name;
+    npy_dtype type;
+    std::size_t size;
+  } table[] = {{"f4", npy_dtype::float32, 4}, {"f8", npy_dtype::float64, 8}, {"u1", npy_dtype::uint8, 1},
+               {"i1", npy_dtype::int8, 1},    {"u2", npy_dtype::uint16, 2},  {"i2", npy_dtype::int16, 2},
+               {"u4", npy_dtype::uint32, 4},  {"i4", npy_dtype::int32, 4},   {"u8", npy_dtype::uint64, 8},
+               {"i8", npy_dtype::int64, 8},   {"b1", npy_dtype::boolean, 1}};
+  for (const auto& e : table)
+    if (t == e.name) return {e.type, e.size};
+  detail::fail(path, "NPY header: unsupported dtype '" + d + "' (need a float, integer or bool type)");
+}
+
+/// Value of `key` in the header dict text, up to the next top-level ',' or '}'.
+std::string dict_value(const std::string& path, const std::string& h, const std::string& key) {
+  std::size_t k = h.find("'" + key + "'");
+  if (k == std::string::npos) k = h.find("\"" + key + "\"");
+  if (k == std::string::npos) detail::fail(path, "NPY header: missing '" + key + "'");
+  std::size_t at = h.find(':', k);
+  if (at == std::string::npos) detail::fail(path, "NPY header: malformed entry '" + key + "'");
+  ++at;
+  while (at < h.size() && h[at] == ' ') ++at;
+  std::size_t end = at;
+  int depth = 0;
+  while (end < h.size()) {
+    const char c = h[end];
+    if (c == '(') ++depth;
+    if (c == ')') --depth;
+    if (depth == 0 && (c == ',' || c == '}')) break;
+    if (depth < 0) break;
+    ++end;
+  }
+  if (depth > 0 || end >= h.size()) detail::fail(path, "NPY header: malformed entry '" + key + "'");
+  std::string v = h.substr(at, end - at);
+  while (!v.empty() && v.back() == ' ') v.pop_back();
+  return v;
+}
+
+std::vector<std::size_t> parse_shape(const std::string& path, const std::string& v) {
+  if (v.size() < 2 || v.front() != '(' || v.back() != ')')
+    detail::fail(path, "NPY header: shape '" + v + "' is not a tuple");
+  std::vector<std::size_t> shape;
+  std::string num;
+  const auto flush = [&] {
+    if (num.empty()) return;
+    if (num.size() > 12) detail::fail(path, "NPY header: absurd dimension " + num);
+    shape.push_back(static_cast<std::size_t>(std::stoull(num)));
+    num.clear();
+  };
+  for (std::size_t i = 1; i + 1 < v.size(); ++i) {
+    const char c = v[i];
+    if (c >= '0' && c <= '9') num.push_back(c);
+    else if (c == ',' || c == ' ' || c == 'L') flush();
+    else detail::fail(path, "NPY header: shape '" + v + "' is not a tuple of integers");
+  }
+  flush();
+  if (shape.size() > 8) detail::fail(path, "NPY header: more than 8 dimensions");
+  return shape;
+}
+
+template <class T>
+T load(const std::uint8_t* p, bool swap) {
+  std::uint8_t b[sizeof(T)];
+  std::memcpy(b, p, sizeof(T));
+  if (swap) std::reverse(b, b + sizeof(T));
+  T v;
+  std::memcpy(&v, b, sizeof(T));
+  return v;
+}
+
+double element(const std::uint8_t* p, npy_dtype t, bool swap) {
+  switch (t) {
+    case npy_dtype::float32: return static_cast<double>(load<float>(p, swap));
+    case npy_dtype::float64: return load<double>(p, swap);
+    case npy_dtype::uint8: return static_cast<double>(*p);
+    case npy_dtype::int8: return static_cast<double>(static_cast<std::int8_t>(*p));
+    case npy_dtype::boolean: return *p ? 1.0 : 0.0;
+    case npy_dtype::uint16: return static_cast<double>(load<std::uint16_t>(p, swap));
+    case npy_dtype::int16: return static_cast<double>(load<std::int16_t>(p, swap));
+    case npy_dtype::uint32: return static_cast<double>(load<std::uint32_t>(p, swap));
+    case npy_dtype::int32: return static_cast<double>(load<std::int32_t>(p, swap));
+    case npy_dtype::uint64: return static_cast<double>(load<std::uint64_t>(p, swap));
+    case npy_dtype::int64: return static_cast<double>(load<std::int64_t>(p, swap));
+  }
+  return 0.0;
+}
+
+}  // namespace
+
+npy_array read_npy(const std::string& path) {
+  const std::vector<std::uint8_t> b = detail::read_file(path, max_image_values * 8 + 65536 + 16);
+  static const std::uint8_t magic[6] = {0x93, 'N', 'U', 'M', 'P', 'Y'};
+  if (b.size() < 10 || !std::equal(magic, magic + 6, b.begin()))
+    detail::fail(path, "not an NPY file (bad magic)");
+  const int major = b[6];
+  std::size_t header_len = 0, at = 0;
+  if (major == 1) {
+    header_len = static_cast<std::size_t>(b[8]) | (static_cast<std::size_t>(b[9]) << 8);
+    at = 10;
+  } else if (major == 2 || major == 3) {
+    if (b.size() < 12) detail::fail(path, "truncated NPY header");
+    header_len = static_cast<std::size_t>(b[8]) | (static_cast<std::size_t>(b[9]) << 8) |
+                 (static_cast<std::size_t>(b[10]) << 16) | (static_cast<std::size_t>(b[11]) << 24);
+    at = 12;
+  } else {
+    detail::fail(path, "unsupported NPY format version " + std::to_string(major));
+  }
+  if (header_len > 65536 || b.size() - at < header_len)
+    detail::fail(path, "truncated or absurd NPY header (" + std::to_string(header_len) + " bytes)");
+  const std::string h(b.begin() + static_cast<std::ptrdiff_t>(at),
+                      b.begin() + static_cast<std::ptrdiff_t>(at + header_len));
+  at += header_len;
+  std::string descr = dict_value(path, h, "descr");
+  if (descr.size() < 2 || (descr.front() != '\'' && descr.front() != '"') || descr.back() != descr.front())
+    detail::fail(path, "NPY header: descr " + descr + " is not a simple dtype string");
+  descr = descr.substr(1, descr.size() - 2);
+  bool big_endian = false;
+  const dtype_info info = parse_descr(path, descr, big_endian);
+  const std::string fortran = dict_value(path, h, "fortran_order");
+  if (fortran != "False" && fortran != "True")
+    detail::fail(path, "NPY header: fortran_order '" + fortran + "' is not True or False");
+  npy_array a;
+  a.shape = parse_shape(path, dict_value(path, h, "shape"));
+  a.dtype = info.type;
+  unsigned long long count = 1;
+  for (std::size_t d : a.shape) {
+    if (d > static_cast<std::size_t>(max_image_values) || (d != 0 && count > max_image_values / d))
+      detail::fail(path, "NPY array too large (limit " + std::to_string(max_image_values) + " values)");
+    count *= d;
+  }
+  if (count > max_image_values)
+    detail::fail(path, "NPY array too large (limit " + std::to_string(max_image_values) + " values)");
+  const std::size_t need = static_cast<std::size_t>(count) * info.size;
+  if (b.size() - at < need)
+    detail::fail(path, "truncated NPY data: " + std::to_string(b.size() - at) + " bytes, expected " +
+                           std::to_string(need));
+  const bool swap = info.size > 1 && big_endian == detail::host_is_little_endian();
+  a.data.resize(static_cast<std::size_t>(count));
+  const std::uint8_t* src = b.data() + at;
+  if (fortran == "False" || a.shape.size() < 2) {
+    for (std::size_t i = 0; i < a.data.size(); ++i) a.data[i] = element(src + i * info.size, info.type, swap);
+  } else {
+    // Fortran order: the first index varies fastest. Map each C-order index to its F offset.
+    const std::size_t nd = a.shape.size();
+    std::vector<std::size_t> index(nd, 0), f_stride(nd, 1);
+    for (std::size_t d = 1; d < nd; ++d) f_stride[d] = f_stride[d - 1] * a.shape[d - 1];
+    for (std::size_t i = 0; i < a.data.size(); ++i) {
+      std::size_t off = 0;
+      for (std::size_t d = 0; d < nd; ++d) off += index[d] * f_stride[d];
+      a.data[i] = element(src + off * info.size, info.type, swap);
+      for (std::size_t d = nd; d-- > 0;) {  // C-order increment
+        if (++index[d] < a.shape[d]) break;
+        index[d] = 0;
+      }
+    }
+  }
+  return a;
+}
+
+image<float> read_npy_image(const std::string& path) {
+  npy_array a = read_npy(path);
+  std::vector<std::size_t> s = a.shape;
+  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
+  if (s.size() != 2 && s.size() != 3) {
+    std::string text;
+    for (std::size_t d : a.shape) text += (text.empty() ? "" : ", ") + std::to_string(d);
+    detail::fail(path, "NPY array of shape (" + text + ") is not an image (need (H, W) or (H, W, C))");
+  }
+  image<float> img;
+  const long long channels = s.size() == 3 ? static_cast<long long>(s[2]) : 1;
+  detail::checked_value_count(path, static_cast<long long>(s[0]), static_cast<long long>(s[1]), channels);
+  img.height = static_cast<int>(s[0]);
+  img.width = static_cast<int>(s[1]);
+  img.channels = static_cast<int>(channels);
+  img.data.resize(a.data.size());
+  std::transform(a.data.begin(), a.data.end(), img.data.begin(), [](double v) { return static_cast<float>(v); });
+  return img;
+}
+
+void write_npy(const std::string& path, const image<float>& img) {
+  const std::size_t values = detail::checked_value_count(path, img.width, img.height, img.channels);
+  if (img.data.size() != values)
+    detail::fail(path, "image data has " + std::to_string(img.data.size()) + " values, expected " +
+                           std::to_string(values));
+  std::string dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(img.height) +
+                     ", " + std::to_string(img.width) +
+                     (img.channels == 1 ? std::string(")") : ", " + std::to_string(img.channels) + ")") +
+                     ", }";
+  // magic (6) + version (2) + length (2) + dict + padding + '\n' is a multiple of 64
+  const std::size_t unpadded = 10 + dict.size() + 1;
+  dict.append((64 - unpadded % 64) % 64, ' ');
+  dict.push_back('\n');
+  std::vector<std::uint8_t> out = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
+                                   static_cast<std::uint8_t>(dict.size() & 0xff),
+                                   static_cast<std::uint8_t>(dict.size() >> 8)};
+  out.insert(out.end(), dict.begin(), dict.end());
+  const bool swap = !detail::host_is_little_endian();
+  out.reserve(out.size() + values * 4);
+  for (float v : img.data) {
+    std::uint8_t bytes[4];
+    std::memcpy(bytes, &v, 4);
+    if (swap) std::reverse(bytes, bytes + 4);
+    out.insert(out.end(), bytes, bytes + 4);
+  }
+  detail::write_file(path, out);
+}
+
+}  // namespace sedloss::io

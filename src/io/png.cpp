@@ -1,0 +1,187 @@
+// PNG reading and writing with libpng: the only translation unit that includes <png.h>.
+// libpng reports errors by longjmp; every call into it happens below a setjmp in this file, the
+// message is kept in a plain struct and turned into sedloss::io_error after the png structs are
+// destroyed, so no C++ exception ever crosses C frames.
+#include <png.h>
+
+#include <csetjmp>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <string>
+
+#include "file_bytes.hpp"
+#include "sedloss/io/formats.hpp"
+
+namespace sedloss::io {
+namespace {
+
+struct png_error_state {
+  char message[256] = {0};
+};
+
+extern "C" void on_png_error(png_structp png, png_const_charp message) {
+  auto* state = static_cast<png_error_state*>(png_get_error_ptr(png));
+  std::snprintf(state->message, sizeof state->message, "%s", message ? message : "libpng error");
+  png_longjmp(png, 1);
+}
+extern "C" void on_png_warning(png_structp, png_const_charp) {}
+
+struct file_closer {
+  void operator()(std::FILE* f) const noexcept { std::fclose(f); }
+};
+using file_ptr = std::unique_ptr<std::FILE, file_closer>;
+
+/// Destroys the read struct however the function is left.
+struct read_guard {
+  png_structp png = nullptr;
+  png_infop info = nullptr;
+  ~read_guard() { png_destroy_read_struct(&png, info ? &info : nullptr, nullptr); }
+};
+struct write_guard {
+  png_structp png = nullptr;
+  png_infop info = nullptr;
+  ~write_guard() { png_destroy_write_struct(&png, info ? &info : nullptr); }
+};
+
+/// What a reader wants libpng to deliver.
+enum class png_target { gray16, any8 };
+
+/// Reads into `bytes` (row-major, top row first); returns channels and bit depth.
+struct png_result {
+  int width = 0, height = 0, channels = 0, bit_depth = 0;
+  std::vector<std::uint8_t> bytes;
+};
+
+png_result read_png_file(const std::string& path, png_target target) {
+  file_ptr f(std::fopen(path.c_str(), "rb"));
+  if (!f) detail::fail(path, std::string("cannot open for reading (") + std::strerror(errno) + ")");
+  png_byte signature[8] = {0};
+  if (std::fread(signature, 1, 8, f.get()) != 8 || png_sig_cmp(signature, 0, 8) != 0)
+    detail::fail(path, "not a PNG file (bad signature)");
+  png_error_state state;
+  read_guard g;
+  g.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
+  if (!g.png) detail::fail(path, "libpng: out of memory");
+  g.info = png_create_info_struct(g.png);
+  if (!g.info) detail::fail(path, "libpng: out of memory");
+  png_result r;
+  std::vector<png_bytep> rows;
+  std::string problem;  // a check of ours that failed (set before leaving normally)
+  if (setjmp(png_jmpbuf(g.png))) {
+    detail::fail(path, std::string("corrupt or truncated PNG: ") + state.message);
+  }
+  png_set_user_limits(g.png, static_cast<png_uint_32>(max_image_side), static_cast<png_uint_32>(max_image_side));
+  png_set_chunk_malloc_max(g.png, 64u << 20);
+  png_init_io(g.png, f.get());
+  png_set_sig_bytes(g.png, 8);
+  png_read_info(g.png, g.info);
+  const png_uint_32 width = png_get_image_width(g.png, g.info);
+  const png_uint_32 height = png_get_image_height(g.png, g.info);
+  const int color = png_get_color_type(g.png, g.info);
+  const int depth = png_get_bit_depth(g.png, g.info);
+  if (target == png_target::gray16) {
+    if (color != PNG_COLOR_TYPE_GRAY || depth != 16) {
+      problem = "expected a 16-bit grayscale PNG, found " + std::to_string(depth) + "-bit " +
+                (color == PNG_COLOR_TYPE_GRAY ? "gray" : color == PNG_COLOR_TYPE_RGB ? "RGB"
+                 : color == PNG_COLOR_TYPE_PALETTE ? "palette" : "gray/RGB with alpha");
+    } else if (detail::host_is_little_endian()) {
+      png_set_swap(g.png);
+    }
+  } else {
+    if (color == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(g.png);
+    if (color == PNG_COLOR_TYPE_GRAY && depth < 8) png_set_expand_gray_1_2_4_to_8(g.png);
+    if (png_get_valid(g.png, g.info, PNG_INFO_tRNS)) png_set_tRNS_to_alpha(g.png);
+    if (depth == 16) png_set_scale_16(g.png);
+  }
+  if (!problem.empty()) detail::fail(path, problem);
+  const int passes = png_set_interlace_handling(g.png);
+  (void)passes;
+  png_read_update_info(g.png, g.info);
+  r.width = static_cast<int>(width);
+  r.height = static_cast<int>(height);
+  r.channels = png_get_channels(g.png, g.info);
+  r.bit_depth = png_get_bit_depth(g.png, g.info);
+  const std::size_t values = detail::checked_value_count(path, width, height, r.channels);
+  const std::size_t rowbytes = png_get_rowbytes(g.png, g.info);
+  const std::size_t bytes_per_value = r.bit_depth == 16 ? 2 : 1;
+  if (rowbytes != static_cast<std::size_t>(width) * static_cast<std::size_t>(r.channels) * bytes_per_value)
+    detail::fail(path, "unsupported PNG layout after conversion");
+  r.bytes.resize(values * bytes_per_value);
+  rows.resize(height);
+  for (png_uint_32 y = 0; y < height; ++y) rows[y] = r.bytes.data() + y * rowbytes;
+  png_read_image(g.png, rows.data());
+  png_read_end(g.png, nullptr);
+  return r;
+}
+
+void write_png_file(const std::string& path, int width, int height, int channels, int bit_depth,
+                    const std::uint8_t* data) {
+  static const int color_of[5] = {0, PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_GRAY_ALPHA, PNG_COLOR_TYPE_RGB,
+                                  PNG_COLOR_TYPE_RGB_ALPHA};
+  file_ptr f(std::fopen(path.c_str(), "wb"));
+  if (!f) detail::fail(path, std::string("cannot open for writing (") + std::strerror(errno) + ")");
+  png_error_state state;
+  write_guard g;
+  g.png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
+  if (!g.png) detail::fail(path, "libpng: out of memory");
+  g.info = png_create_info_struct(g.png);
+  if (!g.info) detail::fail(path, "libpng: out of memory");
+  std::vector<png_bytep> rows(static_cast<std::size_t>(height));
+  const std::size_t rowbytes =
+      static_cast<std::size_t>(width) * static_cast<std::size_t>(channels) * (bit_depth == 16 ? 2 : 1);
+  for (std::size_t y = 0; y < rows.size(); ++y) rows[y] = const_cast<png_bytep>(data + y * rowbytes);
+  if (setjmp(png_jmpbuf(g.png))) detail::fail(path, std::string("PNG write failed: ") + state.message);
+  png_init_io(g.png, f.get());
+  png_set_IHDR(g.png, g.info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height), bit_depth,
+               color_of[channels], PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(g.png, g.info);
+  if (bit_depth == 16 && detail::host_is_little_endian()) png_set_swap(g.png);
+  png_write_image(g.png, rows.data());
+  png_write_end(g.png, nullptr);
+  std::FILE* raw = f.release();
+  if (std::fclose(raw) != 0) detail::fail(path, "write error on close");
+}
+
+}  // namespace
+
+image<std::uint16_t> read_png16(const std::string& path) {
+  png_result r = read_png_file(path, png_target::gray16);
+  image<std::uint16_t> img;
+  img.width = r.width;
+  img.height = r.height;
+  img.channels = 1;
+  img.data.resize(r.bytes.size() / 2);
+  std::memcpy(img.data.data(), r.bytes.data(), r.bytes.size());
+  return img;
+}
+
+void write_png16(const std::string& path, const image<std::uint16_t>& img) {
+  if (img.channels != 1) detail::fail(path, "16-bit PNG output needs 1 channel, the image has " +
+                                                std::to_string(img.channels));
+  const std::size_t values = detail::checked_value_count(path, img.width, img.height, 1);
+  if (img.data.size() != values) detail::fail(path, "image data has " + std::to_string(img.data.size()) +
+                                                        " values, expected " + std::to_string(values));
+  write_png_file(path, img.width, img.height, 1, 16, reinterpret_cast<const std::uint8_t*>(img.data.data()));
+}
+
+image<std::uint8_t> read_png8(const std::string& path) {
+  png_result r = read_png_file(path, png_target::any8);
+  image<std::uint8_t> img;
+  img.width = r.width;
+  img.height = r.height;
+  img.channels = r.channels;
+  img.data = std::move(r.bytes);
+  return img;
+}
+
+void write_png8(const std::string& path, const image<std::uint8_t>& img) {
+  if (img.channels < 1 || img.channels > 4)
+    detail::fail(path, "8-bit PNG output needs 1 to 4 channels, the image has " + std::to_string(img.channels));
+  const std::size_t values = detail::checked_value_count(path, img.width, img.height, img.channels);
+  if (img.data.size() != values) detail::fail(path, "image data has " + std::to_string(img.data.size()) +
+                                                        " values, expected " + std::to_string(values));
+  write_png_file(path, img.width, img.height, img.channels, 8, img.data.data());
+}
+
+}  // namespace sedloss::io

@@ -1,0 +1,287 @@
+// File formats: round trips, on-disk layout, and rejection of corrupt / truncated / absurd files.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "sedloss/io/formats.hpp"
+
+namespace fs = std::filesystem;
+using namespace sedloss::io;
+
+namespace {
+
+fs::path temp_dir() {
+  static const fs::path dir = [] {
+    fs::path d = fs::temp_directory_path() / ("sedloss_test_io_" + std::to_string(std::random_device{}()));
+    fs::create_directories(d);
+    return d;
+  }();
+  return dir;
+}
+std::string temp(const std::string& name) { return (temp_dir() / name).string(); }
+
+std::vector<std::uint8_t> bytes_of(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+}
+void write_bytes(const std::string& path, const std::vector<std::uint8_t>& b) {
+  std::ofstream f(path, std::ios::binary);
+  f.write(reinterpret_cast<const char*>(b.data()), static_cast<std::streamsize>(b.size()));
+}
+void write_text(const std::string& path, const std::string& s) {
+  write_bytes(path, std::vector<std::uint8_t>(s.begin(), s.end()));
+}
+
+image<float> ramp(int w, int h, int c) {
+  image<float> img{w, h, c, {}};
+  for (int i = 0; i < w * h * c; ++i) img.data.push_back(0.25f * static_cast<float>(i) - 3.0f);
+  return img;
+}
+
+/// Expects an io_error whose message names the file.
+template <class F>
+void expect_io_error(const std::string& path, F f, const std::string& also = "") {
+  try {
+    f();
+    FAIL("no io_error for " << path);
+  } catch (const sedloss::io_error& e) {
+    const std::string m = e.what();
+    CHECK_MESSAGE(m.find(path) != std::string::npos, m);
+    if (!also.empty()) CHECK_MESSAGE(m.find(also) != std::string::npos, m);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("PFM: round trips in both byte orders, 1 and 3 channels, rows bottom-up on disk") {
+  for (int channels : {1, 3})
+    for (bool little : {true, false}) {
+      const std::string p = temp("rt_" + std::to_string(channels) + (little ? "le" : "be") + ".pfm");
+      const image<float> img = ramp(5, 3, channels);
+      write_pfm(p, img, little);
+      const image<float> back = read_pfm(p);
+      CHECK(back.width == 5);
+      CHECK(back.height == 3);
+      CHECK(back.channels == channels);
+      CHECK(back.data == img.data);
+    }
+  // hand-made big-endian 2x2 file: the first stored row is the bottom image row
+  std::string header = "Pf\n2 2\n1.0\n";
+  std::vector<std::uint8_t> b(header.begin(), header.end());
+  for (float v : {3.0f, 4.0f, 1.0f, 2.0f}) {  // bottom row (3, 4), then top row (1, 2)
+    std::uint32_t u;
+    std::memcpy(&u, &v, 4);
+    for (int s = 24; s >= 0; s -= 8) b.push_back(static_cast<std::uint8_t>(u >> s));
+  }
+  write_bytes(temp("be.pfm"), b);
+  const image<float> img = read_pfm(temp("be.pfm"));
+  CHECK(img.data == std::vector<float>{1, 2, 3, 4});
+  CHECK(img.at(1, 1) == 4.0f);
+  // inf (no ground truth in some datasets) survives
+  image<float> with_inf{1, 1, 1, {INFINITY}};
+  write_pfm(temp("inf.pfm"), with_inf);
+  CHECK(std::isinf(read_pfm(temp("inf.pfm")).data[0]));
+}
+
+TEST_CASE("PFM: corrupt, truncated and absurd files are rejected naming the file") {
+  const std::string p = temp("bad.pfm");
+  write_text(p, "P6\n2 2\n255\n");
+  expect_io_error(p, [&] { read_pfm(p); }, "not a PFM");
+  write_text(p, "Pf\n2 2\n-1.0\n12345678");  // 8 of 16 bytes
+  expect_io_error(p, [&] { read_pfm(p); }, "truncated");
+  write_text(p, "Pf\n100000 100000\n-1.0\n");
+  expect_io_error(p, [&] { read_pfm(p); }, "exceeds");
+  write_text(p, "Pf\n10000 10000\n-1.0\n");  // within the limits, but no data: no allocation
+  expect_io_error(p, [&] { read_pfm(p); }, "truncated");
+  write_text(p, "Pf\n2 x\n-1.0\n");
+  expect_io_error(p, [&] { read_pfm(p); }, "height");
+  write_text(p, "Pf\n2 2\n0\n1234567812345678");
+  expect_io_error(p, [&] { read_pfm(p); }, "scale");
+  write_text(p, "Pf\n2");
+  expect_io_error(p, [&] { read_pfm(p); }, "truncated");
+  write_text(p, "");
+  expect_io_error(p, [&] { read_pfm(p); });
+  expect_io_error(temp("missing.pfm"), [&] { read_pfm(temp("missing.pfm")); }, "cannot open");
+  expect_io_error(temp("x.pfm"), [&] { write_pfm(temp("x.pfm"), ramp(2, 2, 2)); }, "1 or 3 channels");
+}
+
+TEST_CASE("NPY: round trips and the layouts numpy writes") {
+  const std::string p = temp("rt.npy");
+  for (int channels : {1, 3}) {
+    const image<float> img = ramp(4, 3, channels);
+    write_npy(p, img);
+    const std::vector<std::uint8_t> b = bytes_of(p);
+    CHECK((b.size() - img.data.size() * 4) % 64 == 0);  // header padded to 64 bytes
+    const image<float> back = read_npy_image(p);
+    CHECK(back.width == 4);
+    CHECK(back.height == 3);
+    CHECK(back.channels == channels);
+    CHECK(back.data == img.data);
+    const npy_array a = read_npy(p);
+    CHECK(a.dtype == npy_dtype::float32);
+    CHECK(a.shape == (channels == 1 ? std::vector<std::size_t>{3, 4} : std::vector<std::size_t>{3, 4, 3}));
+  }
+  // hand-made: big-endian float64, Fortran order, shape (1, 2, 3) (a batch of one image)
+  const std::string dict = "{'descr': '>f8', 'fortran_order': True, 'shape': (1, 2, 3), }";
+  std::vector<std::uint8_t> b = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
+                                 static_cast<std::uint8_t>(dict.size() + 1), 0};
+  b.insert(b.end(), dict.begin(), dict.end());
+  b.push_back('\n');
+  // C-order values v[0][i][j] = 10 i + j; Fortran order stores the first index fastest
+  for (int j = 0; j < 3; ++j)
+    for (int i = 0; i < 2; ++i) {
+      const double v = 10.0 * i + j;
+      std::uint64_t u;
+      std::memcpy(&u, &v, 8);
+      for (int s = 56; s >= 0; s -= 8) b.push_back(static_cast<std::uint8_t>(u >> s));
+    }
+  write_bytes(p, b);
+  const image<float> img = read_npy_image(p);
+  CHECK(img.height == 2);
+  CHECK(img.width == 3);
+  CHECK(img.data == std::vector<float>{0, 1, 2, 10, 11, 12});
+}
+
+TEST_CASE("NPY: corrupt, truncated and absurd files are rejected naming the file") {
+  const std::string p = temp("bad.npy");
+  const auto npy = [&](const std::string& dict, std::size_t data_bytes) {
+    std::vector<std::uint8_t> b = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
+                                   static_cast<std::uint8_t>(dict.size()), 0};
+    b.insert(b.end(), dict.begin(), dict.end());
+    b.resize(b.size() + data_bytes, 0);
+    write_bytes(p, b);
+  };
+  write_text(p, "NUMPY");
+  expect_io_error(p, [&] { read_npy(p); }, "not an NPY");
+  npy("{'descr': '<f4', 'fortran_order': False, 'shape': (4, 4), }\n", 10);
+  expect_io_error(p, [&] { read_npy(p); }, "truncated");
+  npy("{'descr': '<f4', 'fortran_order': False, 'shape': (4000000000, 4000000000), }\n", 0);
+  expect_io_error(p, [&] { read_npy(p); }, "too large");
+  npy("{'descr': '<c8', 'fortran_order': False, 'shape': (2, 2), }\n", 32);
+  expect_io_error(p, [&] { read_npy(p); }, "dtype");
+  npy("{'descr': '<f4', 'fortran_order': False, 'shape': (5,), }\n", 20);
+  expect_io_error(p, [&] { read_npy_image(p); }, "not an image");
+  npy("{'descr': '<f4', 'shape': (2, 2), }\n", 16);
+  expect_io_error(p, [&] { read_npy(p); }, "fortran_order");
+  npy("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2}\n", 16);
+  expect_io_error(p, [&] { read_npy(p); });
+  std::vector<std::uint8_t> big_header = {0x93, 'N', 'U', 'M', 'P', 'Y', 2, 0, 0xff, 0xff, 0xff, 0x7f};
+  write_bytes(p, big_header);
+  expect_io_error(p, [&] { read_npy(p); }, "header");
+}
+
+TEST_CASE("KITTI / DrivingStereo 16-bit PNG: value / 256, 0 stays invalid") {
+  const std::string p = temp("kitti.png");
+  image<float> d{4, 2, 1, {0.0f, 1.0f, 2.5f, 100.33f, 255.99f, -3.0f, NAN, 0.001f}};
+  write_kitti_disparity(p, d);
+  const image<std::uint16_t> raw = read_png16(p);
+  CHECK(raw.data == std::vector<std::uint16_t>{0, 256, 640, 25684, 65533, 0, 0, 1});
+  const image<float> back = read_kitti_disparity(p);
+  REQUIRE(back.data.size() == 8);
+  CHECK(back.data[0] == 0.0f);
+  CHECK(back.data[2] == 2.5f);
+  CHECK(back.data[3] == doctest::Approx(25684.0 / 256.0));
+  CHECK(back.data[7] == 1.0f / 256.0f);  // a positive disparity never becomes "invalid"
+  CHECK(read_disparity(p).data == back.data);
+  CHECK(read_disparity(p, disparity_format::kitti).data == back.data);
+}
+
+TEST_CASE("Virtual KITTI 2 depth PNG: disparity = 725.0087 * 53.2725 / depth_cm, 0 -> 0") {
+  const std::string p = temp("depth_00001.png");
+  write_png16(p, image<std::uint16_t>{3, 1, 1, {0, 100, 65535}});
+  const image<float> d = read_vkitti2_disparity(p);
+  CHECK(d.data[0] == 0.0f);
+  CHECK(d.data[1] == doctest::Approx(725.0087 * 53.2725 / 100.0));
+  CHECK(d.data[2] == doctest::Approx(725.0087 * 53.2725 / 65535.0));
+  CHECK(read_disparity(p).data == d.data);  // depth_*.png -> vkitti2 automatically
+}
+
+TEST_CASE("8-bit PNG: gray, RGB, RGBA round trips; 16-bit is scaled to 8 bits") {
+  for (int c : {1, 2, 3, 4}) {
+    const std::string p = temp("img" + std::to_string(c) + ".png");
+    image<std::uint8_t> img{5, 3, c, {}};
+    for (int i = 0; i < 15 * c; ++i) img.data.push_back(static_cast<std::uint8_t>(i * 17));
+    write_png8(p, img);
+    const image<std::uint8_t> back = read_png8(p);
+    CHECK(back.channels == c);
+    CHECK(back.data == img.data);
+  }
+  const std::string p16 = temp("sixteen.png");
+  write_png16(p16, image<std::uint16_t>{2, 1, 1, {0, 65535}});
+  CHECK(read_png8(p16).data == std::vector<std::uint8_t>{0, 255});
+  // the real demo image, if present
+  const std::string demo = "/work/shared/data/sednet-demo/left.png";
+  if (fs::exists(demo)) {
+    const image<std::uint8_t> left = read_png8(demo);
+    CHECK(left.width == 256);
+    CHECK(left.height == 128);
+  }
+}
+
+TEST_CASE("PNG: corrupt and truncated files, wrong kinds") {
+  const std::string good = temp("good.png");
+  write_kitti_disparity(good, image<float>{64, 64, 1, std::vector<float>(64 * 64, 7.5f)});
+  const std::vector<std::uint8_t> b = bytes_of(good);
+  const std::string p = temp("broken.png");
+  write_bytes(p, std::vector<std::uint8_t>(b.begin(), b.begin() + static_cast<std::ptrdiff_t>(b.size() / 2)));
+  expect_io_error(p, [&] { read_kitti_disparity(p); });
+  write_bytes(p, std::vector<std::uint8_t>(b.begin(), b.begin() + 30));
+  expect_io_error(p, [&] { read_png8(p); });
+  write_text(p, "not a png at all");
+  expect_io_error(p, [&] { read_kitti_disparity(p); }, "not a PNG");
+  std::vector<std::uint8_t> flipped = b;
+  for (std::size_t i = 40; i < flipped.size(); i += 7) flipped[i] ^= 0x5a;
+  write_bytes(p, flipped);
+  expect_io_error(p, [&] { read_kitti_disparity(p); });
+  const std::string rgb = temp("rgb.png");
+  write_png8(rgb, image<std::uint8_t>{2, 2, 3, std::vector<std::uint8_t>(12, 9)});
+  expect_io_error(rgb, [&] { read_kitti_disparity(rgb); }, "16-bit grayscale");
+  expect_io_error(temp("none.png"), [&] { read_png8(temp("none.png")); }, "cannot open");
+}
+
+TEST_CASE("read_disparity: format by extension, one channel only") {
+  const image<float> img = ramp(3, 2, 1);
+  write_pfm(temp("d.pfm"), img);
+  write_npy(temp("d.npy"), img);
+  CHECK(read_disparity(temp("d.pfm")).data == img.data);
+  CHECK(read_disparity(temp("d.npy")).data == img.data);
+  CHECK(read_disparity(temp("d.npy"), parse_disparity_format("npy")).data == img.data);
+  write_pfm(temp("rgb.pfm"), ramp(3, 2, 3));
+  expect_io_error(temp("rgb.pfm"), [&] { read_disparity(temp("rgb.pfm")); }, "1 channel");
+  write_text(temp("d.txt"), "1 2 3");
+  expect_io_error(temp("d.txt"), [&] { read_disparity(temp("d.txt")); }, "extension");
+  CHECK_THROWS_AS(parse_disparity_format("jpeg"), sedloss::invalid_argument);
+}
+
+TEST_CASE("NPY and PFM agree with Debian's numpy (when /usr/bin/python3 has numpy)") {
+  if (std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1") != 0) {
+    MESSAGE("numpy not available: cross-check skipped");
+    return;
+  }
+  const image<float> img = ramp(7, 5, 1);
+  write_npy(temp("ours.npy"), img);
+  const std::string script = temp("check.py");
+  write_text(script,
+             "import numpy as np, sys\n"
+             "a = np.load(sys.argv[1])\n"
+             "assert a.dtype == np.float32 and a.shape == (5, 7), (a.dtype, a.shape)\n"
+             "assert float(a[4, 6]) == 0.25 * 34 - 3 and float(a[0, 1]) == 0.25 - 3\n"
+             "np.save(sys.argv[2], np.arange(12, dtype='>f8').reshape(3, 4).T)\n"  // (4,3) Fortran, BE
+             "np.save(sys.argv[3], np.arange(6, dtype=np.uint16).reshape(2, 3))\n");
+  const std::string cmd = "/usr/bin/python3 " + script + " " + temp("ours.npy") + " " + temp("theirs.npy") +
+                          " " + temp("theirs_u16.npy");
+  REQUIRE(std::system(cmd.c_str()) == 0);
+  const image<float> t = read_npy_image(temp("theirs.npy"));
+  CHECK(t.height == 4);
+  CHECK(t.width == 3);
+  CHECK(t.at(2, 1) == 9.0f);  // transposed arange: element (1, 2) = 2·4 + 1
+  CHECK(read_npy_image(temp("theirs_u16.npy")).data == std::vector<float>{0, 1, 2, 3, 4, 5});
+}

@@ -1,0 +1,6 @@
+sedloss_add_test(sedloss_test_losses_ops test_ops.cpp LABELS core)
+sedloss_add_test(sedloss_test_losses_sed_loss test_sed_loss.cpp LABELS core)
+sedloss_add_test(sedloss_test_losses_edge_cases test_edge_cases.cpp LABELS core)
+sedloss_add_test(sedloss_test_losses_parallel test_parallel.cpp LABELS core)
+find_package(Threads REQUIRED)
+target_link_libraries(sedloss_test_losses_parallel PRIVATE Threads::Threads)

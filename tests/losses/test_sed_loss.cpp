@@ -1,0 +1,294 @@
+// The fused per-scale and multi-scale loss against the plain n×m oracle, central differences
+// and a case worked by hand.
+
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "oracle.hpp"
+#include "sedloss/sedloss.hpp"
+#include "sedloss/testing/gradient_check.hpp"
+#include "test_data.hpp"
+
+using sedloss::span;
+using test_data::max_rel_diff;
+using test_data::rel_diff;
+
+namespace {
+
+// Per-type tolerance against the oracle (evaluated in double on the same, Scalar-rounded inputs).
+template <class T> struct tolerance;
+template <> struct tolerance<double> { static constexpr double value = 1e-12, grad = 1e-12; };
+template <> struct tolerance<float> { static constexpr double value = 1e-6, grad = 1e-6; };
+
+struct library_result {
+  sedloss::scale_breakdown b;
+  std::vector<double> grad_pred, grad_log_sigma;
+};
+
+template <class T>
+library_result run(const test_data::sample& s, const sedloss::sed_loss_options& o,
+                   bool use_mask = false) {
+  const auto pred = test_data::cast<T>(s.pred), gt = test_data::cast<T>(s.gt),
+             ls = test_data::cast<T>(s.log_sigma);
+  std::vector<T> gp(pred.size()), gs(pred.size());
+  library_result r;
+  r.b = sedloss::sed_loss_scale<T>(pred, gt, ls, o, gp, gs,
+                                   use_mask ? sedloss::mask_view(s.mask) : sedloss::mask_view());
+  r.grad_pred.assign(gp.begin(), gp.end());
+  r.grad_log_sigma.assign(gs.begin(), gs.end());
+  return r;
+}
+
+// Inputs rounded to T, as the library sees them.
+template <class T>
+test_data::sample rounded(test_data::sample s) {
+  for (auto* v : {&s.pred, &s.gt, &s.log_sigma})
+    for (auto& x : *v) x = static_cast<double>(static_cast<T>(x));
+  return s;
+}
+
+double worst_oracle_value = 0, worst_oracle_grad = 0;
+
+template <class T>
+void check_against_oracle(const test_data::sample& raw, const sedloss::sed_loss_options& o,
+                          bool use_mask) {
+  const test_data::sample s = rounded<T>(raw);
+  const library_result lib = run<T>(s, o, use_mask);
+  const oracle::result ref =
+      oracle::sed_loss(s.pred, s.gt, s.log_sigma, o, use_mask ? s.mask : std::vector<std::uint8_t>{});
+  REQUIRE(lib.b.n_valid == ref.n_valid);
+  REQUIRE(lib.b.n_inliers == ref.n_inliers);
+  const double ev = std::max({rel_diff(lib.b.loss, ref.loss), rel_diff(lib.b.nll, ref.nll),
+                              std::fabs(lib.b.kl - ref.kl) / std::max(1.0, std::fabs(ref.loss)),
+                              rel_diff(lib.b.mean, ref.mean), rel_diff(lib.b.std, ref.std)});
+  const double eg = std::max(max_rel_diff(lib.grad_pred, ref.grad_pred),
+                             max_rel_diff(lib.grad_log_sigma, ref.grad_log_sigma));
+  double eh = 0;
+  if (o.type == sedloss::loss_type::uc) {
+    eh = std::max(max_rel_diff(lib.b.hist_error, ref.hist_error),
+                  max_rel_diff(lib.b.hist_sigma, ref.hist_sigma));
+  }
+  CHECK(ev <= tolerance<T>::value);
+  CHECK(eh <= tolerance<T>::value);
+  CHECK(eg <= tolerance<T>::grad);
+  if (std::is_same_v<T, double>) {
+    worst_oracle_value = std::max({worst_oracle_value, ev, eh});
+    worst_oracle_grad = std::max(worst_oracle_grad, eg);
+  }
+}
+
+}  // namespace
+
+TEST_CASE_TEMPLATE("sed_loss_scale matches the n×m oracle: every type, rule, schedule, m", T,
+                   double, float) {
+  using namespace sedloss;
+  unsigned seed = 100;
+  for (auto type : {loss_type::uc, loss_type::kg, loss_type::smooth_l1})
+    for (auto rule : {inlier_rule::adaptive, inlier_rule::adaptive_one_sided, inlier_rule::fixed,
+                      inlier_rule::none})
+      for (auto schedule : {bin_schedule::log, bin_schedule::linear})
+        for (int m : {2, 11, 20, 50}) {
+          if (type != loss_type::uc && m != 11) continue;  // bins only matter for uc
+          sed_loss_options o;
+          o.type = type;
+          o.inliers.rule = rule;
+          o.inliers.k = rule == inlier_rule::fixed ? 5.0 : 3.0;
+          o.bins.schedule = schedule;
+          o.bins.count = m;
+          for (int variant = 0; variant < 4; ++variant) {
+            o.nll = variant % 2 ? likelihood::gaussian : likelihood::laplace;
+            o.detach_centres = variant == 3;
+            const bool use_mask = variant == 2;
+            const double spread = variant == 1 ? 4.0 : 1.0;
+            const auto s = test_data::make(300, ++seed, spread);
+            CAPTURE(int(type));
+            CAPTURE(int(rule));
+            CAPTURE(int(schedule));
+            CAPTURE(m);
+            CAPTURE(variant);
+            check_against_oracle<T>(s, o, use_mask);
+          }
+        }
+  if (std::is_same_v<T, double>)
+    MESSAGE("oracle (double): max rel diff values " << worst_oracle_value << ", gradients "
+                                                    << worst_oracle_grad);
+}
+
+TEST_CASE("sed_loss_scale gradients vs central differences (double), through μ and b") {
+  using namespace sedloss;
+  double worst = 0;
+  unsigned seed = 7;
+  for (auto schedule : {bin_schedule::log, bin_schedule::linear})
+    for (int m : {2, 11, 50})
+      for (auto type : {loss_type::uc, loss_type::kg})
+        for (auto lik : {likelihood::laplace, likelihood::gaussian}) {
+          if (type == loss_type::kg && (m != 11 || schedule != bin_schedule::log)) continue;
+          sed_loss_options o;
+          o.type = type;
+          o.nll = lik;
+          o.bins.schedule = schedule;
+          o.bins.count = m;
+          // far-from-boundary data: moderate errors, no outlier near the 3b edge
+          auto s = test_data::make(80, ++seed, 1.0);
+          CAPTURE(int(schedule));
+          CAPTURE(m);
+          CAPTURE(int(type));
+          CAPTURE(int(lik));
+          std::vector<double> gp(s.pred.size()), gs(s.pred.size());
+          const auto b0 = sed_loss_scale<double>(s.pred, s.gt, s.log_sigma, o, gp, gs);
+          REQUIRE(b0.n_inliers > 0);
+          // Differentiate w.r.t. d = pred − gt (same derivative as w.r.t. pred) so the step
+          // is relative to the error, not to the disparity magnitude.
+          std::vector<double> d(s.pred.size()), p(s.pred.size());
+          for (std::size_t i = 0; i < d.size(); ++i) d[i] = s.pred[i] - s.gt[i];
+          auto by_pred = [&](span<const double> dd) {
+            for (std::size_t i = 0; i < dd.size(); ++i) p[i] = s.gt[i] + dd[i];
+            return sed_loss_scale<double>(p, s.gt, s.log_sigma, o).loss;
+          };
+          auto by_sigma = [&](span<const double> ls) {
+            return sed_loss_scale<double>(s.pred, s.gt, ls, o).loss;
+          };
+          testing::gradient_check_options fd;
+          // Five-point stencil (truncation O(h⁴)) with h = 1e-4·max(1, |x|): the softmax of
+          // λ1 = 10 is strongly curved, so the default step eps^(1/5) ≈ 7e-4 is too wide.
+          fd.order = 4;
+          fd.step = 1e-4;
+          const auto rp = testing::check_gradient<double>(by_pred, d, gp, fd);
+          const auto rs = testing::check_gradient<double>(by_sigma, s.log_sigma, gs, fd);
+          INFO(rp.report);
+          INFO(rs.report);
+          CHECK(rp.ok);
+          CHECK(rs.ok);
+          worst = std::max({worst, rp.max_relative_error, rs.max_relative_error});
+        }
+  MESSAGE("finite differences: max relative error " << worst);
+}
+
+TEST_CASE("the μ/b path matters: detached gradients differ from the full ones") {
+  using namespace sedloss;
+  const auto s = test_data::make(200, 3);
+  sed_loss_options o;
+  std::vector<double> full(200), detached(200);
+  sed_loss_scale<double>(s.pred, s.gt, s.log_sigma, o, full);
+  o.detach_centres = true;
+  sed_loss_scale<double>(s.pred, s.gt, s.log_sigma, o, detached);
+  CHECK(max_rel_diff(detached, full) > 1e-4);
+}
+
+TEST_CASE("grad_scale scales the VJP (random upstream gradient)") {
+  using namespace sedloss;
+  const auto s = test_data::make(150, 9);
+  sed_loss_options o;
+  std::vector<double> g1(150), s1(150), g2(150), s2(150);
+  sed_loss_scale<double>(s.pred, s.gt, s.log_sigma, o, g1, s1);
+  const double upstream = -0.37;
+  sed_loss_scale<double>(s.pred, s.gt, s.log_sigma, o, g2, s2, {}, upstream);
+  for (std::size_t i = 0; i < 150; ++i) {
+    CHECK(g2[i] == doctest::Approx(upstream * g1[i]).epsilon(1e-13));
+    CHECK(s2[i] == doctest::Approx(upstream * s1[i]).epsilon(1e-13));
+  }
+}
+
+TEST_CASE("worked by hand: two pixels, m = 2") {
+  // ε = {1, 3}: μ = 2, b = √2 (unbiased); α = {0, 5}; C = {2, 2 + 5√2}; s = 0 → σ = 1.
+  // Both pixels are inliers (|ε − μ| = 1 < 3√2); NLL = mean(ε) = 2.
+  using namespace sedloss;
+  const std::vector<double> pred{11, 7}, gt{10, 10}, ls{0, 0};
+  sed_loss_options o;
+  o.bins.count = 2;
+  const auto b = sed_loss_scale<double>(pred, gt, ls, o);
+  const double c0 = 2.0, c1 = 2.0 + 5.0 * std::sqrt(2.0);
+  auto p0 = [&](double x) {  // softmax weight of bin 0
+    const double w0 = 10 * std::exp(-(c0 - x) * (c0 - x) / 5), w1 = 10 * std::exp(-(c1 - x) * (c1 - x) / 5);
+    return 1.0 / (1.0 + std::exp(w1 - w0));
+  };
+  const double he0 = (p0(1) + p0(3)) / 2, hs0 = p0(1);
+  const double kl = he0 * std::log(he0 / hs0) + (1 - he0) * std::log((1 - he0) / (1 - hs0));
+  CHECK(b.mean == 2.0);
+  CHECK(b.std == doctest::Approx(std::sqrt(2.0)).epsilon(1e-15));
+  CHECK(b.n_inliers == 2);
+  CHECK(b.nll == doctest::Approx(2.0).epsilon(1e-15));
+  CHECK(b.hist_error[0] == doctest::Approx(he0).epsilon(1e-14));
+  CHECK(b.hist_sigma[0] == doctest::Approx(hs0).epsilon(1e-14));
+  CHECK(b.kl == doctest::Approx(kl).epsilon(1e-12));
+  CHECK(b.loss == doctest::Approx(2.0 + kl).epsilon(1e-13));
+  // kg: the same NLL, no KL; smooth_l1: mean(ε − 0.5) = 1.5
+  o.type = loss_type::kg;
+  CHECK(sed_loss_scale<double>(pred, gt, ls, o).loss == doctest::Approx(2.0));
+  o.type = loss_type::smooth_l1;
+  CHECK(sed_loss_scale<double>(pred, gt, {}, o).loss == doctest::Approx(1.5));
+  // smooth-L1 gradient: sign(d) for |d| ≥ 1, over 2 inliers
+  std::vector<double> g(2);
+  sed_loss_scale<double>(pred, gt, {}, o, g);
+  CHECK(g[0] == doctest::Approx(0.5));
+  CHECK(g[1] == doctest::Approx(-0.5));
+}
+
+TEST_CASE_TEMPLATE("multi-scale total: default weights, custom K, gradients scaled by c_k", T,
+                   double, float) {
+  using namespace sedloss;
+  std::vector<test_data::sample> scales;
+  for (unsigned k = 0; k < 4; ++k) scales.push_back(test_data::make(250, 40 + k));
+  const auto gt = test_data::cast<T>(scales[3].gt);
+  std::vector<std::vector<T>> preds, sigmas, gps(4, std::vector<T>(250)), gss = gps;
+  for (auto& s : scales) {
+    preds.push_back(test_data::cast<T>(s.pred));
+    sigmas.push_back(test_data::cast<T>(s.log_sigma));
+  }
+  std::vector<span<const T>> p, ls;
+  std::vector<span<T>> gp, gs;
+  for (std::size_t k = 0; k < 4; ++k) {
+    p.emplace_back(preds[k]);
+    ls.emplace_back(sigmas[k]);
+    gp.emplace_back(gps[k]);
+    gs.emplace_back(gss[k]);
+  }
+  sed_loss_options o;
+  const auto total = sed_loss_multi_scale<T>(p, gt, ls, o, {}, gp, gs);
+  const double c[4] = {0.5, 0.5, 0.7, 1.0};
+  double expected = 0;
+  for (std::size_t k = 0; k < 4; ++k) {
+    std::vector<T> g(250), h(250);
+    const auto one = sed_loss_scale<T>(p[k], gt, ls[k], o, g, h);
+    CHECK(total.scales[k].loss == one.loss);
+    expected += c[k] * one.loss;
+    for (std::size_t i = 0; i < 250; ++i) {
+      CHECK(static_cast<double>(gps[k][i]) == doctest::Approx(c[k] * static_cast<double>(g[i])).epsilon(1e-6));
+      CHECK(static_cast<double>(gss[k][i]) == doctest::Approx(c[k] * static_cast<double>(h[i])).epsilon(1e-6));
+    }
+  }
+  CHECK(total.total == doctest::Approx(expected).epsilon(1e-15));
+  // K = 2 with explicit weights; mismatches are rejected
+  const std::vector<double> w2{0.25, 2.0};
+  const auto two = sed_loss_multi_scale<T>(span<const span<const T>>(p.data(), 2), gt,
+                                           span<const span<const T>>(ls.data(), 2), o, w2);
+  CHECK(two.total == doctest::Approx(0.25 * total.scales[0].loss + 2.0 * total.scales[1].loss));
+  CHECK_THROWS_WITH_AS(sed_loss_multi_scale<T>(span<const span<const T>>(p.data(), 2), gt,
+                                               span<const span<const T>>(ls.data(), 2), o),
+                       doctest::Contains("'weights' has 4 elements, 'preds' has 2"),
+                       sedloss::invalid_argument);
+  CHECK_THROWS_AS(sed_loss_multi_scale<T>(p, gt, span<const span<const T>>(ls.data(), 3), o),
+                  sedloss::invalid_argument);
+}
+
+TEST_CASE("float32 over 4M pixels agrees with double to 1e-6 relative") {
+  using namespace sedloss;
+  const std::size_t n = std::size_t(1) << 22;
+  const auto s = test_data::make(n, 2024);
+  const auto pf = test_data::cast<float>(s.pred), gf = test_data::cast<float>(s.gt),
+             lf = test_data::cast<float>(s.log_sigma);
+  // double run on the float-rounded inputs: the difference measured is the float pipeline's
+  const std::vector<double> pd(pf.begin(), pf.end()), gd(gf.begin(), gf.end()),
+      ld(lf.begin(), lf.end());
+  sed_loss_options o;
+  const auto bf = sed_loss_scale<float>(pf, gf, lf, o);
+  const auto bd = sed_loss_scale<double>(pd, gd, ld, o);
+  CHECK(bf.n_valid == bd.n_valid);
+  CHECK(rel_diff(bf.loss, bd.loss) <= 1e-6);
+  CHECK(rel_diff(bf.kl, bd.kl) <= 1e-6);
+  MESSAGE("4M pixels: loss float " << bf.loss << " double " << bd.loss << " rel diff "
+                                   << rel_diff(bf.loss, bd.loss));
+}

@@ -1,0 +1,1 @@
+sedloss_add_test(sedloss_test_metrics test_metrics.cpp test_accumulator.cpp LABELS metrics)

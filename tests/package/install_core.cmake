@@ -1,0 +1,25 @@
+# ctest fixture: configure, build and install a core-only copy of sedloss into PREFIX.
+#   cmake -DSOURCE=... -DBUILD=... -DPREFIX=... -DGENERATOR=... -DCXX=... [-DLAUNCHER=...] -P install_core.cmake
+file(REMOVE_RECURSE "${PREFIX}")
+set(configure_args -S "${SOURCE}" -B "${BUILD}" -G "${GENERATOR}" -DCMAKE_CXX_COMPILER=${CXX}
+    -DCMAKE_BUILD_TYPE=Release -DSEDLOSS_BUILD_TESTS=OFF -DSEDLOSS_BUILD_BENCH=OFF
+    -DSEDLOSS_BUILD_TOOLS=OFF -DSEDLOSS_BUILD_EXAMPLES=OFF -DSEDLOSS_WITH_TORCH=OFF)
+if(LAUNCHER)
+  list(APPEND configure_args -DCMAKE_CXX_COMPILER_LAUNCHER=${LAUNCHER})
+endif()
+foreach(step IN ITEMS configure build install)
+  if(step STREQUAL "configure")
+    set(command ${CMAKE_COMMAND} ${configure_args})
+  elseif(step STREQUAL "build")
+    set(command ${CMAKE_COMMAND} --build "${BUILD}" --parallel 2)
+  else()
+    set(command ${CMAKE_COMMAND} --install "${BUILD}" --prefix "${PREFIX}")
+  endif()
+  execute_process(COMMAND ${command} RESULT_VARIABLE rc)
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "install_core: ${step} step failed (${rc})")
+  endif()
+endforeach()
+if(NOT EXISTS "${PREFIX}/include/sedloss/sedloss.hpp")
+  message(FATAL_ERROR "install_core: ${PREFIX}/include/sedloss/sedloss.hpp was not installed")
+endif()

@@ -1,0 +1,481 @@
+// Tests of the LibTorch adapter against torch autograd of the straightforward formula
+// (oracle.hpp), between its two implementations, by finite differences, and in training.
+
+#include <condition_variable>
+#include <functional>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "oracle.hpp"
+
+// LibTorch pulls in glog, whose CHECK macros would shadow doctest's: include torch first,
+// drop glog's names, then doctest.
+#undef CHECK
+#undef CHECK_EQ
+#undef CHECK_NE
+#undef CHECK_LE
+#undef CHECK_LT
+#undef CHECK_GE
+#undef CHECK_GT
+#include <doctest/doctest.h>
+
+using sedloss::torch::SEDLoss;
+using sedloss::torch::SEDLossOptions;
+using torch::Tensor;
+
+namespace {
+
+struct grads {
+  Tensor total;
+  std::vector<Tensor> pred, log_sigma;
+};
+
+/// The module's total and gradients w.r.t. every input map.
+grads module_grads(const oracle::scales& d, const SEDLossOptions& o, const Tensor& mask = {}) {
+  SEDLoss loss(o);
+  const bool smooth = o.loss_type() == "smooth_l1";
+  const std::vector<Tensor> sigmas = smooth ? std::vector<Tensor>{} : d.log_sigmas;
+  grads g;
+  g.total = loss(d.preds, sigmas, d.gt, mask).total;
+  std::vector<Tensor> inputs = d.preds;
+  if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
+  const auto all = torch::autograd::grad({g.total}, inputs);
+  const std::size_t k = d.preds.size();
+  g.pred.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(k));
+  if (!smooth) g.log_sigma.assign(all.begin() + static_cast<std::ptrdiff_t>(k), all.end());
+  return g;
+}
+
+grads oracle_grads(const oracle::scales& d, const SEDLossOptions& o, const Tensor& mask = {}) {
+  const bool smooth = o.loss_type() == "smooth_l1";
+  grads g;
+  g.total = oracle::total_loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt, mask, o);
+  std::vector<Tensor> inputs = d.preds;
+  if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
+  const auto all = torch::autograd::grad({g.total}, inputs, {}, /*retain_graph=*/false,
+                                         /*create_graph=*/false, /*allow_unused=*/true);
+  const std::size_t k = d.preds.size();
+  g.pred.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(k));
+  if (!smooth) g.log_sigma.assign(all.begin() + static_cast<std::ptrdiff_t>(k), all.end());
+  return g;
+}
+
+/// Checks totals and every gradient to `tol` relative (max-norm).
+void check_close(const grads& a, const grads& b, double tol) {
+  CHECK(oracle::relative_error(a.total, b.total) <= tol);
+  REQUIRE(a.pred.size() == b.pred.size());
+  for (std::size_t k = 0; k < a.pred.size(); ++k) {
+    CAPTURE(k);
+    CHECK(oracle::relative_error(a.pred[k], b.pred[k]) <= tol);
+  }
+  REQUIRE(a.log_sigma.size() == b.log_sigma.size());
+  for (std::size_t k = 0; k < a.log_sigma.size(); ++k) {
+    CAPTURE(k);
+    CHECK(oracle::relative_error(a.log_sigma[k], b.log_sigma[k]) <= tol);
+  }
+}
+
+std::string message_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("module equals torch autograd of the formula: every loss, inlier rule, schedule, 11/50 bins") {
+  const oracle::scales d = oracle::make_data(4, {2, 7, 9}, 1234);
+  for (const std::string type : {"UC", "KG", "smooth_l1"})
+    for (const std::string rule : {"none", "hard", "soft", "soft_one_sided"})
+      for (const std::string scale : {"log", "line"})
+        for (const int64_t bins : {11, 50})
+          for (const bool aten : {false, true}) {
+            CAPTURE(type);
+            CAPTURE(rule);
+            CAPTURE(scale);
+            CAPTURE(bins);
+            CAPTURE(aten);
+            const auto o = SEDLossOptions().loss_type(type).inliers(rule).bin_scale(scale).n_bins(bins)
+                               .force_aten(aten);
+            check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+          }
+}
+
+TEST_CASE("module equals the oracle with a mask, detached centres, gaussian likelihood, other k") {
+  const oracle::scales d = oracle::make_data(4, {2, 6, 5}, 77);
+  const Tensor mask = torch::rand({2, 6, 5}, torch::kDouble) < 0.7;
+  for (const bool aten : {false, true}) {
+    CAPTURE(aten);
+    const auto base = SEDLossOptions().force_aten(aten);
+    SUBCASE("mask replaces the gt rule") {
+      check_close(module_grads(d, base, mask), oracle_grads(d, base, mask), 1e-9);
+      check_close(module_grads(d, base, mask.to(torch::kUInt8)), oracle_grads(d, base, mask), 1e-9);
+    }
+    SUBCASE("detach_centres") {
+      const auto o = SEDLossOptions(base).detach_centres(true);
+      check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+    }
+    SUBCASE("gaussian") {
+      const auto o = SEDLossOptions(base).likelihood("gaussian");
+      check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+    }
+    SUBCASE("k, alpha_max, lambdas, max_disp, weights") {
+      const auto o = SEDLossOptions(base).k(1.5).alpha_max(3.0).lambda1(4.0).lambda2(2.0)
+                         .max_disp(40.0).weights({1.0, 0.25, 2.0, 0.5});
+      check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+    }
+  }
+}
+
+TEST_CASE("defined edge cases match the oracle on both paths") {
+  for (const bool aten : {false, true}) {
+    CAPTURE(aten);
+    SUBCASE("no valid pixel: loss 0, gradients 0") {
+      oracle::scales d = oracle::make_data(2, {1, 3, 4}, 5);
+      d.gt = torch::zeros_like(d.gt);
+      const auto o = SEDLossOptions().force_aten(aten).weights({1.0, 1.0});
+      const grads g = module_grads(d, o);
+      CHECK(g.total.item<double>() == 0.0);
+      for (const auto& t : g.pred) CHECK(t.abs().max().item<double>() == 0.0);
+      for (const auto& t : g.log_sigma) CHECK(t.abs().max().item<double>() == 0.0);
+    }
+    SUBCASE("no inlier: mean over valid pixels, no KL") {
+      const oracle::scales d = oracle::make_data(2, {1, 4, 4}, 6);
+      const auto o = SEDLossOptions().force_aten(aten).inliers("hard").k(1e-4).weights({1.0, 1.0});
+      check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+      SEDLoss loss(o);
+      const auto out = loss(d.preds, d.log_sigmas, d.gt);
+      CHECK(out.scales[0].inlier_fraction.item<double>() == 0.0);
+      CHECK(out.scales[0].kl.item<double>() == 0.0);
+    }
+    SUBCASE("one valid pixel (b = 0)") {
+      oracle::scales d = oracle::make_data(1, {1, 2, 3}, 7);
+      d.gt = torch::zeros_like(d.gt);
+      d.gt.index_put_({0, 1, 2}, 12.5);
+      for (const std::string rule : {"soft", "hard"}) {
+        CAPTURE(rule);
+        const auto o = SEDLossOptions().force_aten(aten).inliers(rule).k(100.0).weights({1.0});
+        check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+      }
+    }
+    SUBCASE("all errors equal (b = 0)") {
+      oracle::scales d = oracle::make_data(1, {1, 3, 3}, 8);
+      d.gt = torch::full({1, 3, 3}, 10.0, torch::kDouble);
+      d.preds[0] = torch::full({1, 3, 3}, 10.5, torch::kDouble).requires_grad_(true);
+      const auto o = SEDLossOptions().force_aten(aten).inliers("hard").weights({1.0});
+      check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
+    }
+    SUBCASE("zero error at a pixel: d|x|/dx = 0 there") {
+      oracle::scales d = oracle::make_data(1, {1, 3, 4}, 9);
+      {
+        torch::NoGradGuard no_grad;
+        d.preds[0].index_put_({0, 0, 0}, d.gt.index({0, 0, 0}));
+      }
+      const auto o = SEDLossOptions().force_aten(aten).weights({1.0});
+      const grads g = module_grads(d, o);
+      CHECK(g.pred[0].index({0, 0, 0}).item<double>() == 0.0);
+      check_close(g, oracle_grads(d, o), 1e-9);
+    }
+  }
+}
+
+TEST_CASE("ATen-op path (forced on CPU) equals the fused path") {
+  for (const auto dtype : {torch::kDouble, torch::kFloat}) {
+    const oracle::scales d = oracle::make_data(4, {2, 24, 20}, 42, 192.0, dtype);
+    const double tol = dtype == torch::kDouble ? 1e-12 : 2e-5;
+    CAPTURE(dtype);
+    for (const std::string type : {"UC", "KG", "smooth_l1"}) {
+      CAPTURE(type);
+      const auto o = SEDLossOptions().loss_type(type).n_bins(50);
+      const grads fused = module_grads(d, o);
+      const grads aten = module_grads(d, SEDLossOptions(o).force_aten(true));
+      CHECK((fused.total.scalar_type() == dtype));
+      CHECK((fused.pred[0].scalar_type() == dtype));
+      check_close(aten, fused, tol);
+      SEDLoss a(o), b(SEDLossOptions(o).force_aten(true));
+      const auto sa = a(d.preds, d.log_sigmas, d.gt).scales;
+      const auto sb = b(d.preds, d.log_sigmas, d.gt).scales;
+      for (std::size_t k = 0; k < sa.size(); ++k) {
+        CHECK(sa[k].nll.item<double>() == doctest::Approx(sb[k].nll.item<double>()).epsilon(tol));
+        CHECK(sa[k].kl.item<double>() == doctest::Approx(sb[k].kl.item<double>()).epsilon(100 * tol));
+        CHECK(sa[k].mean.item<double>() == doctest::Approx(sb[k].mean.item<double>()).epsilon(tol));
+        CHECK(sa[k].std.item<double>() == doctest::Approx(sb[k].std.item<double>()).epsilon(tol));
+        CHECK(sa[k].inlier_fraction.item<double>() == sb[k].inlier_fraction.item<double>());
+      }
+    }
+  }
+}
+
+TEST_CASE("float32 is close to float64; float16/bfloat16 are upcast; gradients keep the input dtype") {
+  const oracle::scales d = oracle::make_data(4, {2, 8, 8}, 3);
+  const grads ref = module_grads(d, SEDLossOptions());
+  for (const auto dtype : {torch::kFloat, torch::kHalf, torch::kBFloat16}) {
+    CAPTURE(dtype);
+    oracle::scales low;
+    for (std::size_t k = 0; k < d.preds.size(); ++k) {
+      low.preds.push_back(d.preds[k].detach().to(dtype).requires_grad_(true));
+      low.log_sigmas.push_back(d.log_sigmas[k].detach().to(dtype).requires_grad_(true));
+    }
+    low.gt = d.gt.to(dtype);
+    const grads g = module_grads(low, SEDLossOptions());
+    CHECK((g.total.scalar_type() == torch::kFloat));
+    CHECK((g.pred[0].scalar_type() == dtype));
+    CHECK((g.log_sigma[0].scalar_type() == dtype));
+    if (dtype == torch::kFloat) check_close(g, ref, 1e-4);
+    else CHECK(std::isfinite(g.total.item<double>()));
+  }
+}
+
+TEST_CASE("non-contiguous inputs give the values of their contiguous copies") {
+  const oracle::scales d = oracle::make_data(2, {2, 6, 8}, 11);
+  oracle::scales strided;  // transposed views and a sliced gt of the same values
+  for (std::size_t k = 0; k < 2; ++k) {
+    strided.preds.push_back(d.preds[k].detach().transpose(1, 2).contiguous().transpose(1, 2).requires_grad_(true));
+    strided.log_sigmas.push_back(
+        d.log_sigmas[k].detach().transpose(1, 2).contiguous().transpose(1, 2).requires_grad_(true));
+  }
+  strided.gt = torch::stack({d.gt, d.gt}, 3).select(3, 1);
+  REQUIRE_FALSE(strided.preds[0].is_contiguous());
+  REQUIRE_FALSE(strided.gt.is_contiguous());
+  for (const bool aten : {false, true}) {
+    const auto o = SEDLossOptions().force_aten(aten).weights({0.5, 1.0});
+    check_close(module_grads(strided, o), module_grads(d, o), 1e-14);
+  }
+}
+
+TEST_CASE("finite-difference gradient check of the module in double") {
+  const oracle::scales d = oracle::make_data(2, {1, 4, 5}, 2024);
+  for (const std::string type : {"UC", "KG", "smooth_l1"})
+    for (const bool aten : {false, true}) {
+      CAPTURE(type);
+      CAPTURE(aten);
+      const auto o = SEDLossOptions().loss_type(type).force_aten(aten).weights({0.7, 1.0});
+      const grads g = module_grads(d, o);
+      SEDLoss loss(o);
+      const bool smooth = type == "smooth_l1";
+      const auto value = [&] {
+        torch::NoGradGuard no_grad;
+        return loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt).total.item<double>();
+      };
+      const double h = 1e-6;
+      double worst = 0.0;
+      for (std::size_t k = 0; k < 2; ++k)
+        for (int which = 0; which < (smooth ? 1 : 2); ++which) {
+          Tensor x = which == 0 ? d.preds[k] : d.log_sigmas[k];
+          const Tensor analytic = which == 0 ? g.pred[k] : g.log_sigma[k];
+          auto flat = x.detach().view(-1);  // shares memory with the leaf
+          for (int64_t i = 0; i < flat.numel(); ++i) {
+            const double x0 = flat[i].item<double>();
+            flat[i] = x0 + h;
+            const double up = value();
+            flat[i] = x0 - h;
+            const double down = value();
+            flat[i] = x0;
+            const double numeric = (up - down) / (2 * h);
+            const double a = analytic.view(-1)[i].item<double>();
+            worst = std::max(worst, std::fabs(numeric - a) / std::max(1.0, std::fabs(a)));
+          }
+        }
+      CHECK(worst < 1e-6);
+    }
+}
+
+TEST_CASE("a few Adam steps on a toy model decrease the loss") {
+  torch::manual_seed(0);
+  // Per-pixel model from a 3-channel "image" to 4 disparity and 4 log-sigma maps.
+  torch::nn::Sequential model(torch::nn::Conv2d(torch::nn::Conv2dOptions(3, 16, 3).padding(1)),
+                              torch::nn::ReLU(),
+                              torch::nn::Conv2d(torch::nn::Conv2dOptions(16, 8, 1)));
+  model->to(torch::kDouble);
+  const Tensor image = torch::rand({2, 3, 12, 16}, torch::kDouble);
+  const Tensor gt = 20.0 * image.select(1, 0) + 5.0 * image.select(1, 1) + 1.0;
+  for (const bool aten : {false, true}) {
+    CAPTURE(aten);
+    torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(0.05));
+    SEDLoss loss(SEDLossOptions().force_aten(aten));
+    std::vector<double> history;
+    for (int step = 0; step < 25; ++step) {
+      const Tensor out = model->forward(image);
+      std::vector<Tensor> disp, sigma;
+      for (int64_t k = 0; k < 4; ++k) {
+        disp.push_back(out.select(1, k) * 10.0 + 15.0);
+        sigma.push_back(out.select(1, 4 + k));
+      }
+      adam.zero_grad();
+      const Tensor total = loss(disp, sigma, gt).total;
+      total.backward();
+      adam.step();
+      history.push_back(total.item<double>());
+    }
+    CAPTURE(history.front());
+    CAPTURE(history.back());
+    CHECK(history.back() < 0.8 * history.front());
+  }
+}
+
+TEST_CASE("the autograd Functions equal autograd of their formulas, and compose into UC") {
+  const oracle::scales d = oracle::make_data(1, {2, 5, 6}, 13);
+  const Tensor valid = oracle::valid_pixels(d.gt, {}, 192.0);
+  for (const bool aten : {false, true}) {
+    CAPTURE(aten);
+    const Tensor pred = d.preds[0], s = d.log_sigmas[0];
+    const Tensor e_full = (pred - d.gt).abs();
+    // The composition: centres from μ, b by autograd ops; each block one of our Functions.
+    const Tensor e = e_full.masked_select(valid);
+    const Tensor alpha = torch::logspace(0.0, std::log10(6.0), 11, 10.0, torch::kDouble) - 1.0;
+    const Tensor centres = e.mean() + alpha * e.std();
+    const Tensor h_error = sedloss::torch::soft_histogram(e_full, centres, 10.0, 5.0, valid, aten);
+    const Tensor h_sigma = sedloss::torch::soft_histogram(torch::exp(s), centres, 10.0, 5.0, valid, aten);
+    const Tensor kl = sedloss::torch::histogram_kl(h_error, h_sigma, aten);
+    const Tensor inl = ((e_full - e.mean()).abs() < 3.0 * e.std()).logical_and(valid).detach();
+    const Tensor nll = sedloss::torch::laplace_nll(e_full, s, inl, aten);
+    const Tensor composed = nll + kl;
+    const auto o = SEDLossOptions().force_aten(aten);
+    const Tensor reference = oracle::scale_loss(pred, s, d.gt, {}, o);
+    CHECK(oracle::relative_error(composed, reference) <= 1e-12);
+    const auto gc = torch::autograd::grad({composed}, {pred, s});
+    const auto gr = torch::autograd::grad({reference}, {pred, s});
+    CHECK(oracle::relative_error(gc[0], gr[0]) <= 1e-9);
+    CHECK(oracle::relative_error(gc[1], gr[1]) <= 1e-9);
+    // Each Function alone against its formula.
+    const Tensor x = torch::randn({3, 7}, torch::kDouble).requires_grad_(true);
+    const Tensor c = torch::linspace(-1.0, 2.0, 9, torch::kDouble).requires_grad_(true);
+    const Tensor ours = sedloss::torch::soft_histogram(x, c, 10.0, 5.0, {}, aten);
+    const Tensor plain =
+        torch::softmax(10.0 * torch::exp(-(c.unsqueeze(0) - x.reshape({-1, 1})).pow(2) / 5.0), 1).sum(0) / 21.0;
+    CHECK(oracle::relative_error(ours, plain) <= 1e-14);
+    const Tensor up = torch::randn({9}, torch::kDouble);
+    const auto g1 = torch::autograd::grad({ours}, {x, c}, {up});
+    const auto g2 = torch::autograd::grad({plain}, {x, c}, {up});
+    CHECK(oracle::relative_error(g1[0], g2[0]) <= 1e-12);
+    CHECK(oracle::relative_error(g1[1], g2[1]) <= 1e-12);
+  }
+}
+
+namespace {
+/// N threads play N processes: each call waits for all, then every one gets the sum.
+class thread_reducer : public sedloss::reducer {
+ public:
+  explicit thread_reducer(int parties) : parties_(parties) {}
+  void all_reduce_sum(double* data, std::size_t count) const override {
+    std::unique_lock<std::mutex> lock(mutex_);
+    const long generation = generation_;
+    if (arrived_ == 0) sum_.assign(data, data + count);
+    else for (std::size_t i = 0; i < count; ++i) sum_[i] += data[i];
+    if (++arrived_ == parties_) {
+      result_ = sum_;
+      arrived_ = 0;
+      ++generation_;
+      cv_.notify_all();
+    } else {
+      cv_.wait(lock, [&] { return generation_ != generation; });
+    }
+    std::copy(result_.begin(), result_.end(), data);
+  }
+
+ private:
+  int parties_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable cv_;
+  mutable std::vector<double> sum_, result_;
+  mutable int arrived_ = 0;
+  mutable long generation_ = 0;
+};
+}  // namespace
+
+TEST_CASE("with a reducer, two 'processes' holding half a batch get the whole batch's loss and their gradients") {
+  const oracle::scales d = oracle::make_data(4, {2, 9, 8}, 99);
+  for (const std::string type : {"UC", "KG", "smooth_l1"})
+    for (const bool aten : {false, true}) {
+      CAPTURE(type);
+      CAPTURE(aten);
+      const auto o = SEDLossOptions().loss_type(type).force_aten(aten);
+      const grads whole = module_grads(d, o);
+      auto reducer = std::make_shared<thread_reducer>(2);
+      std::vector<grads> parts(2);
+      std::vector<std::string> errors(2);
+      std::vector<std::thread> threads;
+      for (int64_t r = 0; r < 2; ++r)
+        threads.emplace_back([&, r] {
+          try {
+            oracle::scales half;
+            for (std::size_t k = 0; k < 4; ++k) {
+              half.preds.push_back(d.preds[k].detach().narrow(0, r, 1).clone().requires_grad_(true));
+              half.log_sigmas.push_back(d.log_sigmas[k].detach().narrow(0, r, 1).clone().requires_grad_(true));
+            }
+            half.gt = d.gt.narrow(0, r, 1).clone();
+            parts[static_cast<std::size_t>(r)] = module_grads(half, SEDLossOptions(o).reducer(reducer));
+          } catch (const std::exception& e) {
+            errors[static_cast<std::size_t>(r)] = e.what();
+          }
+        });
+      for (auto& t : threads) t.join();
+      REQUIRE(errors[0].empty());
+      REQUIRE(errors[1].empty());
+      for (int r = 0; r < 2; ++r) {
+        const auto& p = parts[static_cast<std::size_t>(r)];
+        CHECK(oracle::relative_error(p.total, whole.total) <= 1e-12);
+        for (std::size_t k = 0; k < 4; ++k) {
+          CHECK(oracle::relative_error(p.pred[k], whole.pred[k].narrow(0, r, 1)) <= 1e-11);
+          if (type != "smooth_l1")
+            CHECK(oracle::relative_error(p.log_sigma[k], whole.log_sigma[k].narrow(0, r, 1)) <= 1e-11);
+        }
+      }
+    }
+}
+
+TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
+  const oracle::scales d = oracle::make_data(2, {2, 4, 4}, 1);
+  SEDLoss loss;
+  const auto msg = [&](std::vector<Tensor> p, std::vector<Tensor> s, Tensor gt, Tensor mask = {}) {
+    return message_of([&] { loss(p, s, gt, mask); });
+  };
+  CHECK(msg({d.preds[0], d.preds[1].narrow(2, 0, 3)}, d.log_sigmas, d.gt).find("disp_scales[1] has shape [2, 4, 3]") != std::string::npos);
+  CHECK(msg(d.preds, {d.log_sigmas[0], d.log_sigmas[1].to(torch::kLong)}, d.gt).find("log_sigma_scales[1] must be a floating-point tensor") != std::string::npos);
+  CHECK(msg(d.preds, {d.log_sigmas[0]}, d.gt).find("log_sigma_scales has 1 tensors, disp_scales has 2") != std::string::npos);
+  CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4, 4}, torch::kFloat)).find("mask must be a bool or uint8") != std::string::npos);
+  CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4}, torch::kBool)).find("mask has shape [2, 4]") != std::string::npos);
+  CHECK(msg({}, {}, d.gt).find("disp_scales is empty") != std::string::npos);
+  CHECK(msg(d.preds, d.log_sigmas, d.gt.to(torch::kLong)).find("gt must be a floating-point tensor") != std::string::npos);
+  const std::vector<Tensor> five(5, d.preds[0]);
+  CHECK(msg(five, five, d.gt).find("options.weights has 4 values for 5 scales") != std::string::npos);
+  Tensor bad = d.preds[1].detach().clone();
+  bad.index_put_({1, 2, 3}, std::numeric_limits<double>::quiet_NaN());
+  for (const bool aten : {false, true}) {
+    SEDLoss l(SEDLossOptions().force_aten(aten));
+    const std::string m = message_of([&] { l->forward({d.preds[0], bad}, d.log_sigmas, d.gt); });
+    CAPTURE(m);
+    CHECK(m.find("disp_scales[1]") != std::string::npos);
+    CHECK(m.find("'pred' is not finite at index 27") != std::string::npos);
+  }
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().loss_type("uc2")); }).find("loss_type must be") != std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().inliers("soft2")); }).find("inliers must be") != std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().n_bins(1)); }).find("n_bins is 1") != std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().bin_scale("lin")); }).find("bin_scale must be") != std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().lambda2(0.0)); }).find("lambda2 is 0") != std::string::npos);
+  // smooth_l1 needs no log-sigma maps.
+  SEDLoss smooth(SEDLossOptions().loss_type("smooth_l1"));
+  CHECK(std::isfinite(smooth->forward(d.preds, {}, d.gt).total.item<double>()));
+  // The saved gradients are constants: double backward is refused, not silently wrong.
+  const Tensor t = loss(d.preds, d.log_sigmas, d.gt).total;
+  CHECK(message_of([&] { torch::autograd::grad({t}, {d.preds[0]}, {}, true, true); }).find("double backward") != std::string::npos);
+}
+
+TEST_CASE("no gradient requested: forward only, no error; module clones and prints") {
+  const oracle::scales d = oracle::make_data(4, {1, 4, 4}, 21);
+  SEDLoss loss;
+  torch::NoGradGuard no_grad;
+  const auto out = loss(d.preds, d.log_sigmas, d.gt);
+  CHECK_FALSE(out.total.requires_grad());
+  CHECK(out.scales.size() == 4);
+  const auto copy = std::dynamic_pointer_cast<sedloss::torch::SEDLossImpl>(loss->clone());
+  REQUIRE(copy);
+  CHECK(copy->forward(d.preds, d.log_sigmas, d.gt).total.item<double>() == out.total.item<double>());
+  std::ostringstream text;
+  text << *loss;
+  CHECK(text.str().find("loss_type=UC") != std::string::npos);
+}

@@ -1,0 +1,437 @@
+#include "evaluation.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+namespace sedloss::evaluation {
+
+namespace fs = std::filesystem;
+using metrics::metrics_report;
+using metrics::uncertainty_kind;
+
+namespace {
+[[noreturn]] void io_fail(const std::string& message) { throw ::sedloss::io_error(message); }
+
+const char* kind_name(uncertainty_kind k) {
+  switch (k) {
+    case uncertainty_kind::none: return "none";
+    case uncertainty_kind::sigma: return "sigma";
+    case uncertainty_kind::log_sigma: return "log_sigma";
+    case uncertainty_kind::confidence: return "confidence";
+  }
+  return "none";
+}
+}  // namespace
+
+// ------------------------------------------------------------------------------ crop
+
+crop_window parse_crop(const std::string& text) {
+  std::vector<int> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    try {
+      std::size_t used = 0;
+      v.push_back(std::stoi(item, &used));
+      SEDLOSS_CHECK(used == item.size(), "");
+    } catch (...) {
+      SEDLOSS_CHECK(false, "--crop: '" << text << "' is not X,Y,W,H or W,H (integers)");
+    }
+  }
+  crop_window c;
+  if (v.size() == 2) {
+    c.width = v[0];
+    c.height = v[1];
+    c.bottom_left = true;
+  } else if (v.size() == 4) {
+    c.x = v[0];
+    c.y = v[1];
+    c.width = v[2];
+    c.height = v[3];
+  } else {
+    SEDLOSS_CHECK(false, "--crop: '" << text << "' is not X,Y,W,H or W,H");
+  }
+  SEDLOSS_CHECK(c.x >= 0 && c.y >= 0 && c.width > 0 && c.height > 0,
+                "--crop: '" << text << "' needs X, Y >= 0 and W, H > 0");
+  return c;
+}
+
+io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop, const std::string& what) {
+  if (!crop.enabled()) return img;
+  const int x0 = crop.x, y0 = crop.bottom_left ? img.height - crop.height : crop.y;
+  if (x0 < 0 || y0 < 0 || x0 + crop.width > img.width || y0 + crop.height > img.height)
+    io_fail(what + ": the crop " + std::to_string(crop.width) + "x" + std::to_string(crop.height) + " at (" +
+            std::to_string(x0) + ", " + std::to_string(y0) + ") does not fit the " + std::to_string(img.width) +
+            "x" + std::to_string(img.height) + " map");
+  io::image<float> out{crop.width, crop.height, img.channels, {}};
+  out.data.reserve(out.pixel_count() * static_cast<std::size_t>(img.channels));
+  for (int y = 0; y < crop.height; ++y)
+    for (int x = 0; x < crop.width; ++x)
+      for (int c = 0; c < img.channels; ++c) out.data.push_back(img.at(x0 + x, y0 + y, c));
+  return out;
+}
+
+// ------------------------------------------------------------------------------ log histogram
+
+int log_histogram::bin_of(double v) {
+  if (!(v >= lo)) return 0;
+  if (v >= hi) return bins + 1;
+  const int b = 1 + static_cast<int>(std::floor(std::log10(v / lo) / std::log10(hi / lo) * bins));
+  return std::clamp(b, 1, bins);
+}
+double log_histogram::edge(int i) { return lo * std::pow(hi / lo, static_cast<double>(i - 1) / bins); }
+
+// ------------------------------------------------------------------------------ evaluator
+
+evaluator::evaluator(evaluation_options options) : options_(std::move(options)), pooled_(options_.accumulator) {}
+
+const metrics_report& evaluator::add(const std::string& name, io::image<float> disparity,
+                                     io::image<float> ground_truth, io::image<float> uncertainty,
+                                     const std::string& source_prediction, const std::string& source_ground_truth,
+                                     const std::string& source_uncertainty) {
+  const uncertainty_kind kind = options_.accumulator.kind;
+  const std::string pname = source_prediction.empty() ? name : source_prediction;
+  const std::string gname = source_ground_truth.empty() ? name : source_ground_truth;
+  const std::string uname = source_uncertainty.empty() ? name : source_uncertainty;
+  if (options_.crop.enabled()) {
+    const int w = disparity.width, h = disparity.height;
+    disparity = apply_crop(disparity, options_.crop, pname);
+    if (ground_truth.width == w && ground_truth.height == h) ground_truth = apply_crop(ground_truth, options_.crop, gname);
+    if (uncertainty.width == w && uncertainty.height == h) uncertainty = apply_crop(uncertainty, options_.crop, uname);
+  }
+  if (disparity.channels != 1 || ground_truth.channels != 1 || (uncertainty.width > 0 && uncertainty.channels != 1))
+    io_fail(name + ": disparity, ground truth and uncertainty maps must have one channel");
+  if (disparity.width != ground_truth.width || disparity.height != ground_truth.height)
+    io_fail(name + ": prediction " + pname + " is " + std::to_string(disparity.width) + "x" +
+            std::to_string(disparity.height) + " but ground truth " + gname + " is " +
+            std::to_string(ground_truth.width) + "x" + std::to_string(ground_truth.height));
+  const bool has_uncertainty = uncertainty.width > 0;
+  if (has_uncertainty != (kind != uncertainty_kind::none))
+    io_fail(name + (has_uncertainty ? ": an uncertainty map was given but no uncertainty kind"
+                                    : ": no uncertainty map for this image (" + pname + ")"));
+  if (has_uncertainty && (uncertainty.width != disparity.width || uncertainty.height != disparity.height))
+    io_fail(name + ": uncertainty " + uname + " is " + std::to_string(uncertainty.width) + "x" +
+            std::to_string(uncertainty.height) + " but prediction " + pname + " is " +
+            std::to_string(disparity.width) + "x" + std::to_string(disparity.height));
+  const span<const float> u = has_uncertainty ? span<const float>(uncertainty.data) : span<const float>();
+  image_result result;
+  result.name = name;
+  result.prediction = source_prediction;
+  result.ground_truth = source_ground_truth;
+  result.uncertainty = source_uncertainty;
+  try {
+    metrics::sample_set s = metrics::gather<float>(disparity.data, ground_truth.data, u, kind,
+                                                   options_.accumulator.metrics);
+    pooled_.add<float>(disparity.data, ground_truth.data, u);
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      distribution_.error[static_cast<std::size_t>(log_histogram::bin_of(s.error[i]))] += 1.0;
+      if (s.has_sigma) distribution_.sigma[static_cast<std::size_t>(log_histogram::bin_of(s.sigma[i]))] += 1.0;
+    }
+    result.report = metrics::evaluate(s, options_.accumulator.metrics);
+  } catch (const sedloss::invalid_argument& e) {
+    throw sedloss::invalid_argument(name + ": " + e.what());
+  }
+  if (!options_.plots_dir.empty())
+    write_image_maps(options_.plots_dir, name, disparity, ground_truth, uncertainty, kind,
+                     options_.accumulator.metrics.max_disp);
+  images_.push_back(std::move(result));
+  return images_.back().report;
+}
+
+const metrics_report& evaluator::add_files(const std::string& name, const std::string& prediction,
+                                           const std::string& ground_truth, const std::string& uncertainty,
+                                           io::disparity_format gt_format) {
+  io::image<float> d = io::read_disparity(prediction);
+  io::image<float> g = io::read_disparity(ground_truth, gt_format);
+  io::image<float> u;
+  if (!uncertainty.empty()) u = io::read_disparity(uncertainty);
+  return add(name, std::move(d), std::move(g), std::move(u), prediction, ground_truth, uncertainty);
+}
+
+evaluation_report evaluator::report() const {
+  evaluation_report r;
+  r.kind = options_.accumulator.kind;
+  r.mode = options_.accumulator.mode;
+  r.max_disp = options_.accumulator.metrics.max_disp;
+  r.pooled = pooled_.report();
+  std::vector<metrics_report> reports;
+  for (const auto& im : images_) reports.push_back(im.report);
+  r.per_image_mean = metrics::average_over_images(reports, options_.accumulator.metrics.min_valid_fraction);
+  r.images = images_;
+  r.distribution = distribution_;
+  return r;
+}
+
+// ------------------------------------------------------------------------------ outputs
+
+namespace {
+
+using json = nlohmann::ordered_json;
+
+double bad_at(const metrics_report& m, double k) {
+  for (std::size_t i = 0; i < m.bad_thresholds.size(); ++i)
+    if (m.bad_thresholds[i] == k && i < m.bad.size()) return m.bad[i];
+  return std::nan("");
+}
+
+/// NaN → null (nlohmann writes non-finite numbers as null).
+json metrics_json(const metrics_report& m) {
+  json j;
+  j["n_pixels"] = m.n_pixels;
+  j["n_gt"] = m.n_gt;
+  j["epe"] = m.epe;
+  j["d1"] = m.d1;
+  for (std::size_t i = 0; i < m.bad_thresholds.size() && i < m.bad.size(); ++i) {
+    const double k = m.bad_thresholds[i];
+    std::ostringstream key;
+    key << "thres" << k;
+    j[key.str()] = m.bad[i];
+  }
+  j["ape_mean"] = m.ape_mean;
+  j["ape_median"] = m.ape_median;
+  j["auc_opt"] = m.auc_opt;
+  j["auc_est"] = m.auc_est;
+  j["auc_d1_opt"] = m.auc_d1_opt;
+  j["auc_d1_est"] = m.auc_d1_est;
+  j["ause"] = m.sparsification_epe.ause;
+  j["aurg"] = m.sparsification_epe.aurg;
+  j["pearson"] = m.pearson;
+  j["kl"] = m.kl.value;
+  j["curve_opt"] = m.curve_opt;
+  j["curve_est"] = m.has_uncertainty ? json(m.curve_est) : json(nullptr);
+  j["auc_d1_opt_curve"] = m.auc_d1_opt_curve;
+  j["curve_d1_opt"] = m.curve_d1_opt;
+  j["curve_d1_est"] = m.has_uncertainty ? json(m.curve_d1_est) : json(nullptr);
+  j["ause_d1"] = m.sparsification_d1.ause;
+  j["aurg_d1"] = m.sparsification_d1.aurg;
+  if (m.has_uncertainty) {
+    j["sparsification_epe"] = {{"curve", m.sparsification_epe.curve}, {"oracle", m.sparsification_epe.oracle}};
+    j["sparsification_d1"] = {{"curve", m.sparsification_d1.curve}, {"oracle", m.sparsification_d1.oracle}};
+  }
+  if (m.has_sigma)
+    j["kl_histograms"] = {{"centres", m.kl.centres}, {"error", m.kl.hist_error}, {"sigma", m.kl.hist_sigma},
+                          {"inlier_mean", m.kl.mean}, {"inlier_std", m.kl.std}};
+  j["auc_error_bounds"] = {{"auc_opt", m.auc_opt_error_bound},
+                           {"auc_est", m.auc_est_error_bound},
+                           {"auc_d1_est", m.auc_d1_est_error_bound}};
+  return j;
+}
+
+std::string fmt(double v, int digits = 4) {
+  if (std::isnan(v)) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+  return buf;
+}
+
+}  // namespace
+
+std::string to_json(const evaluation_report& r, bool per_image) {
+  json j = metrics_json(r.pooled);
+  json meta;
+  meta["n_images"] = r.images.size();
+  meta["uncertainty"] = kind_name(r.kind);
+  meta["accumulator"] = r.mode == metrics::accumulator_mode::exact ? "exact" : "histogram";
+  meta["max_disp"] = r.max_disp;
+  meta["units"] = "epe, ape in px; d1, thres* as fractions; auc_* x100 (density in [0,1], as the reference)";
+  j["meta"] = meta;
+  json avg = metrics_json(r.per_image_mean.mean);
+  avg["n_images"] = r.per_image_mean.n_images;
+  avg["n_skipped"] = r.per_image_mean.n_skipped;
+  j["per_image_mean"] = avg;
+  if (per_image) {
+    json images = json::array();
+    for (const auto& im : r.images) {
+      json e;
+      e["name"] = im.name;
+      if (!im.prediction.empty()) e["prediction"] = im.prediction;
+      if (!im.ground_truth.empty()) e["ground_truth"] = im.ground_truth;
+      if (!im.uncertainty.empty()) e["uncertainty"] = im.uncertainty;
+      for (auto& [k, v] : metrics_json(im.report).items()) e[k] = v;
+      images.push_back(e);
+    }
+    j["images"] = images;
+  }
+  return j.dump(2);
+}
+
+void write_json(const std::string& path, const evaluation_report& r, bool per_image) {
+  std::ofstream f(path);
+  if (!f) io_fail(path + ": cannot open for writing");
+  f << to_json(r, per_image) << "\n";
+  if (!f) io_fail(path + ": write error");
+}
+
+void write_csv(const std::string& path, const evaluation_report& r) {
+  std::ofstream f(path);
+  if (!f) io_fail(path + ": cannot open for writing");
+  f << "name,n_pixels,epe,d1,thres1,thres2,thres3,ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,auc_d1_est,"
+       "ause,aurg,pearson,kl\n";
+  const auto row = [&](const std::string& name, const metrics_report& m) {
+    std::string quoted = name;
+    if (quoted.find_first_of(",\"") != std::string::npos) {
+      std::string q = "\"";
+      for (char c : quoted) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+      quoted = q + "\"";
+    }
+    f << quoted << "," << m.n_pixels;
+    for (double v : {m.epe, m.d1, bad_at(m, 1), bad_at(m, 2), bad_at(m, 3), m.ape_mean, m.ape_median, m.auc_opt,
+                     m.auc_est, m.auc_d1_opt, m.auc_d1_est, m.sparsification_epe.ause, m.sparsification_epe.aurg,
+                     m.pearson, m.kl.value}) {
+      f << ",";
+      if (!std::isnan(v)) f << fmt(v, 8);
+    }
+    f << "\n";
+  };
+  for (const auto& im : r.images) row(im.name, im.report);
+  row("ALL", r.pooled);
+  if (!f) io_fail(path + ": write error");
+}
+
+std::string format_table(const evaluation_report& r) {
+  const metrics_report& p = r.pooled;
+  const metrics_report& a = r.per_image_mean.mean;
+  std::ostringstream o;
+  const bool averaged = r.images.size() > 1;
+  char line[256];
+  std::snprintf(line, sizeof line, "sedloss-eval: %zu image%s, %zu valid pixels (0 < gt < %g), uncertainty: %s%s\n",
+                r.images.size(), r.images.size() == 1 ? "" : "s", p.n_pixels, r.max_disp, kind_name(r.kind),
+                r.mode == metrics::accumulator_mode::histogram ? " (histogram accumulator)" : "");
+  o << line;
+  const auto row = [&](const char* name, double pooled, double mean, int digits, const char* unit) {
+    std::snprintf(line, sizeof line, "  %-22s %12s", name, (fmt(pooled, digits) + unit).c_str());
+    o << line;
+    if (averaged) {
+      std::snprintf(line, sizeof line, " %14s", (fmt(mean, digits) + unit).c_str());
+      o << line;
+    }
+    o << "\n";
+  };
+  std::snprintf(line, sizeof line, "  %-22s %12s", "metric", "pooled");
+  o << line << (averaged ? "     image mean" : "") << "\n";
+  row("EPE", p.epe, a.epe, 4, " px");
+  row("D1", 100 * p.d1, 100 * a.d1, 3, " %");
+  row(">1px", 100 * bad_at(p, 1), 100 * bad_at(a, 1), 3, " %");
+  row(">2px", 100 * bad_at(p, 2), 100 * bad_at(a, 2), 3, " %");
+  row(">3px", 100 * bad_at(p, 3), 100 * bad_at(a, 3), 3, " %");
+  if (p.has_sigma) {
+    row("APE mean", p.ape_mean, a.ape_mean, 4, " px");
+    row("APE median (95%)", p.ape_median, a.ape_median, 4, " px");
+    row("Pearson(eps, sigma)", p.pearson, a.pearson, 4, "");
+    row("KL(H_eps || H_sigma)", p.kl.value, a.kl.value, 4, "");
+  }
+  row("AUC EPE opt.", p.auc_opt, a.auc_opt, 4, "");
+  if (p.has_uncertainty) row("AUC EPE est.", p.auc_est, a.auc_est, 4, "");
+  row("AUC D1 opt.", p.auc_d1_opt, a.auc_d1_opt, 4, "");
+  if (p.has_uncertainty) {
+    row("AUC D1 est.", p.auc_d1_est, a.auc_d1_est, 4, "");
+    row("AUSE (EPE)", p.sparsification_epe.ause, a.sparsification_epe.ause, 4, "");
+    row("AURG (EPE)", p.sparsification_epe.aurg, a.sparsification_epe.aurg, 4, "");
+    row("AUSE (D1)", p.sparsification_d1.ause, a.sparsification_d1.ause, 4, "");
+    row("AURG (D1)", p.sparsification_d1.aurg, a.sparsification_d1.aurg, 4, "");
+  }
+  if (r.mode == metrics::accumulator_mode::histogram)
+    o << "  (histogram bounds: |AUC opt. err| <= " << fmt(p.auc_opt_error_bound, 5)
+      << ", |AUC est. err| <= " << fmt(p.auc_est_error_bound, 5) << ")\n";
+  if (averaged && r.per_image_mean.n_skipped)
+    o << "  (image mean skips " << r.per_image_mean.n_skipped << " image(s) with < 10 % valid pixels)\n";
+  return o.str();
+}
+
+// ------------------------------------------------------------------------------ inputs
+
+namespace {
+std::vector<fs::path> regular_files(const fs::path& dir) {
+  std::vector<fs::path> files;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (e.is_regular_file()) files.push_back(e.path());
+  if (ec) io_fail(dir.string() + ": cannot list the directory (" + ec.message() + ")");
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+/// The file in `dir` named like `p`, or else the one file with the same stem.
+fs::path counterpart(const fs::path& dir, const std::vector<fs::path>& files, const fs::path& p) {
+  if (fs::exists(dir / p.filename())) return dir / p.filename();
+  fs::path found;
+  for (const auto& f : files)
+    if (f.stem() == p.stem()) {
+      if (!found.empty()) io_fail(dir.string() + ": two files match " + p.filename().string());
+      found = f;
+    }
+  if (found.empty()) io_fail(dir.string() + ": no file matches " + p.filename().string());
+  return found;
+}
+}  // namespace
+
+std::vector<input_files> match_inputs(const std::string& prediction, const std::string& ground_truth,
+                                      const std::string& uncertainty) {
+  std::vector<input_files> out;
+  if (!fs::exists(prediction)) io_fail(prediction + ": no such file or directory");
+  if (!fs::exists(ground_truth)) io_fail(ground_truth + ": no such file or directory");
+  if (!uncertainty.empty() && !fs::exists(uncertainty)) io_fail(uncertainty + ": no such file or directory");
+  if (!fs::is_directory(prediction)) {
+    if (fs::is_directory(ground_truth)) io_fail(ground_truth + ": is a directory but the prediction is a file");
+    out.push_back({fs::path(prediction).stem().string(), prediction, ground_truth, uncertainty});
+    return out;
+  }
+  if (!fs::is_directory(ground_truth)) io_fail(ground_truth + ": must be a directory like " + prediction);
+  if (!uncertainty.empty() && !fs::is_directory(uncertainty))
+    io_fail(uncertainty + ": must be a directory like " + prediction);
+  const auto gt_files = regular_files(ground_truth);
+  const auto un_files = uncertainty.empty() ? std::vector<fs::path>{} : regular_files(uncertainty);
+  for (const fs::path& p : regular_files(prediction)) {
+    input_files in;
+    in.name = p.stem().string();
+    in.prediction = p.string();
+    in.ground_truth = counterpart(ground_truth, gt_files, p).string();
+    if (!uncertainty.empty()) in.uncertainty = counterpart(uncertainty, un_files, p).string();
+    out.push_back(in);
+  }
+  if (out.empty()) io_fail(prediction + ": the directory holds no files");
+  return out;
+}
+
+std::vector<input_files> read_list_file(const std::string& path, const std::string& root) {
+  std::ifstream f(path);
+  if (!f) io_fail(path + ": cannot open the list file");
+  std::vector<input_files> out;
+  std::string line;
+  std::size_t number = 0;
+  const auto resolve = [&](const std::string& p) {
+    return root.empty() || fs::path(p).is_absolute() ? p : (fs::path(root) / p).string();
+  };
+  while (std::getline(f, line)) {
+    ++number;
+    const std::size_t hash = line.find('#');
+    if (hash != std::string::npos) line.erase(hash);
+    std::istringstream ss(line);
+    std::vector<std::string> fields;
+    for (std::string w; ss >> w;) fields.push_back(w);
+    if (fields.empty()) continue;
+    if (fields.size() < 2 || fields.size() > 3)
+      io_fail(path + ":" + std::to_string(number) + ": expected 'prediction ground_truth [uncertainty]', found " +
+              std::to_string(fields.size()) + " fields");
+    input_files in;
+    in.prediction = resolve(fields[0]);
+    in.ground_truth = resolve(fields[1]);
+    if (fields.size() == 3) in.uncertainty = resolve(fields[2]);
+    in.name = fs::path(in.prediction).stem().string();
+    out.push_back(in);
+  }
+  if (out.empty()) io_fail(path + ": the list file names no images");
+  // unique names for the per-image outputs
+  std::map<std::string, int> seen;
+  for (auto& in : out)
+    if (seen[in.name]++ > 0) in.name += "_" + std::to_string(seen[in.name] - 1);
+  return out;
+}
+
+}  // namespace sedloss::evaluation
