@@ -325,7 +325,7 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
   torch::set_num_threads(2);
   const std::string script = (std::filesystem::path(__FILE__).parent_path() / "reference_forward.py").string();
   struct variant {
-    const char* name;
+    std::string name;
     int64_t divisor, maxdisp, height, width;
     bool training;
   };

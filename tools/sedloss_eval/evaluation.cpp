@@ -253,7 +253,8 @@ std::string to_json(const evaluation_report& r, bool per_image) {
       if (!im.prediction.empty()) e["prediction"] = im.prediction;
       if (!im.ground_truth.empty()) e["ground_truth"] = im.ground_truth;
       if (!im.uncertainty.empty()) e["uncertainty"] = im.uncertainty;
-      for (auto& [k, v] : metrics_json(im.report).items()) e[k] = v;
+      const json metrics = metrics_json(im.report);  // (a named object: items() must not dangle)
+      for (const auto& [k, v] : metrics.items()) e[k] = v;
       images.push_back(e);
     }
     j["images"] = images;

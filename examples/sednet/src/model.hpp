@@ -143,7 +143,7 @@ class GwcNetImpl : public torch::nn::Module {
   /// and regressed: d = Σ_k k·softmax(c)_k.
   ModelOutput forward(torch::Tensor left, torch::Tensor right);
 
-  bool has_uncertainty() const { return uncertdec_.get() != nullptr; }
+  bool has_uncertainty() const { return !uncertdec_.is_empty(); }
   const ModelConfig& config() const { return config_; }
 
  private:

@@ -1,0 +1,39 @@
+# Google Benchmark suite (not part of the test run; CI only builds it). See bench/README.md.
+find_package(benchmark CONFIG QUIET)
+if(NOT benchmark_FOUND)
+  message(STATUS "sedloss: Google Benchmark not found, bench/ skipped")
+  return()
+endif()
+
+# Build configuration printed in the benchmark context.
+string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type_upper)
+set(SEDLOSS_BENCH_BUILD_TYPE "${CMAKE_BUILD_TYPE}")
+set(SEDLOSS_BENCH_FLAGS "${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${build_type_upper}}")
+string(STRIP "${SEDLOSS_BENCH_FLAGS}" SEDLOSS_BENCH_FLAGS)
+configure_file(bench_config.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/bench_config.hpp @ONLY)
+
+# The LibTorch baseline, in one translation unit shared by both executables.
+if(SEDLOSS_HAS_TORCH)
+  add_library(sedloss_bench_torch_reference STATIC torch_reference.cpp)
+  target_link_libraries(sedloss_bench_torch_reference PUBLIC ${TORCH_LIBRARIES})
+  target_compile_features(sedloss_bench_torch_reference PUBLIC cxx_std_17)
+  target_compile_definitions(sedloss_bench_torch_reference PUBLIC SEDLOSS_BENCH_HAS_TORCH)
+endif()
+
+set(bench_sources bench_main.cpp bench_loss.cpp)
+if(EXISTS ${PROJECT_SOURCE_DIR}/include/sedloss/metrics/accumulator.hpp)
+  list(APPEND bench_sources bench_metrics.cpp)
+endif()
+add_executable(sedloss_bench ${bench_sources})
+target_include_directories(sedloss_bench PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(sedloss_bench PRIVATE sedloss::sedloss benchmark::benchmark)
+
+add_executable(sedloss_bench_memory memory.cpp)
+target_link_libraries(sedloss_bench_memory PRIVATE sedloss::sedloss)
+
+foreach(target sedloss_bench sedloss_bench_memory)
+  sedloss_warnings(${target})
+  if(TARGET sedloss_bench_torch_reference)
+    target_link_libraries(${target} PRIVATE sedloss_bench_torch_reference)
+  endif()
+endforeach()

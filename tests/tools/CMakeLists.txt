@@ -1,0 +1,8 @@
+find_package(nlohmann_json 3 CONFIG QUIET)
+if(TARGET sedloss-eval AND TARGET nlohmann_json::nlohmann_json)
+  sedloss_add_test(sedloss_test_sedloss_eval test_sedloss_eval.cpp
+                   LIBS sedloss::io nlohmann_json::nlohmann_json LABELS tools)
+  target_compile_definitions(sedloss_test_sedloss_eval PRIVATE
+                             SEDLOSS_EVAL_EXE="$<TARGET_FILE:sedloss-eval>")
+  add_dependencies(sedloss_test_sedloss_eval sedloss-eval)
+endif()
