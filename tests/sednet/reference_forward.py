@@ -6,7 +6,7 @@ tensors, cost volumes filled slice by slice) of the architecture described in SP
 network" and the reference trainer's eval/train outputs. Channel widths come from the tensors,
 so the reduced-width variant runs too.
 
-usage: reference_forward.py CHECKPOINT CASE OUT
+usage: reference_forward.py CHECKPOINT CASE OUT [CHECKPOINT CASE OUT ...]
   CHECKPOINT  our save_model_checkpoint file ({'epoch', 'model'})
   CASE        torch.save/pickle_save dict: left, right [B,3,H,W], maxdisp, training (bool)
   OUT         written with torch.save: {'disp0': .., ['log_sigma0': ..]} (4 of each in training mode)
@@ -136,16 +136,18 @@ class Net:
 
 
 def main():
-    checkpoint_path, case_path, out_path = sys.argv[1:4]
+    args = sys.argv[1:]
+    assert args and len(args) % 3 == 0, __doc__
     torch.set_num_threads(2)
-    checkpoint = torch.load(checkpoint_path, map_location="cpu")
-    case = torch.load(case_path, map_location="cpu")
-    net = Net(checkpoint["model"], int(case["maxdisp"]), bool(case["training"]))
-    with torch.no_grad():
-        disps, sigmas = net.forward(case["left"], case["right"])
-    flat = {f"disp{i}": d.contiguous() for i, d in enumerate(disps)}
-    flat.update({f"log_sigma{i}": s.contiguous() for i, s in enumerate(sigmas)})
-    torch.save(flat, out_path)
+    for checkpoint_path, case_path, out_path in zip(args[0::3], args[1::3], args[2::3]):
+        checkpoint = torch.load(checkpoint_path, map_location="cpu")
+        case = torch.load(case_path, map_location="cpu")
+        net = Net(checkpoint["model"], int(case["maxdisp"]), bool(case["training"]))
+        with torch.no_grad():
+            disps, sigmas = net.forward(case["left"], case["right"])
+        flat = {f"disp{i}": d.contiguous() for i, d in enumerate(disps)}
+        flat.update({f"log_sigma{i}": s.contiguous() for i, s in enumerate(sigmas)})
+        torch.save(flat, out_path)
 
 
 if __name__ == "__main__":

@@ -322,6 +322,11 @@ TEST_CASE("Python interop: torch.load reads ours, we read the reference trainer'
   const std::string tsv = std::string(SEDNET_REFERENCE_DIR) + "/gwcnet_gcs_state_dict.tsv";
   REQUIRE(run_python("check " + ours_path + " " + tsv + " 11 names") == 0);
 
+  // the full-width SEDNet: names and shapes exactly those of the reference list
+  const std::string full_path = tmp.file("full.ckpt");
+  sednet::save_model_checkpoint(full_path, *sednet::GwcNet(sednet::ModelConfig{}), 0);
+  REQUIRE(run_python("check " + full_path + " " + tsv + " 0 shapes") == 0);
+
   const std::string reference_path = tmp.file("reference.ckpt");
   REQUIRE(run_python("reference " + ours_path + " " + reference_path) == 0);
   const auto original = sednet::state_dict(*ours);

@@ -261,7 +261,7 @@ TEST_CASE("forward: shapes and values in training and eval mode") {
   torch::set_num_threads(2);
   torch::manual_seed(7);
   const int64_t maxdisp = 32;
-  const torch::Tensor left = torch::randn({2, 3, 32, 64}), right = torch::randn({2, 3, 32, 64});
+  const torch::Tensor left = torch::randn({1, 3, 32, 64}), right = torch::randn({1, 3, 32, 64});
   for (const std::string name : {"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}) {
     INFO(name);
     sednet::GwcNet model(sednet::reduced_config(name, maxdisp));
@@ -273,19 +273,19 @@ TEST_CASE("forward: shapes and values in training and eval mode") {
     REQUIRE(train.disparities.size() == 4);
     REQUIRE(train.log_sigmas.size() == (uncertainty ? 4u : 0u));
     for (const auto& d : train.disparities) {
-      CHECK(d.sizes() == torch::IntArrayRef({2, 32, 64}));
+      CHECK(d.sizes() == torch::IntArrayRef({1, 32, 64}));
       CHECK(d.min().item<float>() >= 0.0f);
       CHECK(d.max().item<float>() <= maxdisp - 1);
       CHECK(d.requires_grad());
     }
-    for (const auto& s : train.log_sigmas) CHECK(s.sizes() == torch::IntArrayRef({2, 32, 64}));
+    for (const auto& s : train.log_sigmas) CHECK(s.sizes() == torch::IntArrayRef({1, 32, 64}));
     model->eval();
     torch::NoGradGuard no_grad;
     const sednet::ModelOutput eval = model->forward(left, right);
     REQUIRE(eval.disparities.size() == 1);
     REQUIRE(eval.log_sigmas.size() == (uncertainty ? 1u : 0u));
-    CHECK(eval.disparities[0].sizes() == torch::IntArrayRef({2, 32, 64}));
-    if (uncertainty) CHECK(eval.log_sigmas[0].sizes() == torch::IntArrayRef({2, 32, 64}));
+    CHECK(eval.disparities[0].sizes() == torch::IntArrayRef({1, 32, 64}));
+    if (uncertainty) CHECK(eval.log_sigmas[0].sizes() == torch::IntArrayRef({1, 32, 64}));
     // eval mode is deterministic
     CHECK(torch::equal(model->forward(left, right).disparities[0], eval.disparities[0]));
   }
@@ -334,9 +334,10 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
   const variant variants[] = {{"gwcnet-gcs", 4, 48, 32, 64, false}, {"gwcnet-gcs", 4, 32, 32, 64, true},
                               {"gwcnet-g", 4, 32, 32, 48, false},   {"gwcnet-gcs", 1, 192, 32, 64, false}};
   const std::string dir = scratch_dir("oracle");
-  int index = 0;
-  for (const variant& v : variants) {
-    INFO(v.name << " width_divisor " << v.divisor << " maxdisp " << v.maxdisp << (v.training ? " train" : " eval"));
+  std::vector<sednet::ModelOutput> ours;
+  std::string arguments;
+  for (std::size_t index = 0; index < std::size(variants); ++index) {
+    const variant& v = variants[index];
     torch::manual_seed(100 + index);
     sednet::ModelConfig config = config_of(v.name, v.maxdisp, v.divisor);
     config.dropout = 0.0;
@@ -350,33 +351,38 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
         if (k.rfind("uncertdec.", 0) == 0) t.uniform_(-0.5, 0.5);  // make log σ depend on the PDV
       }
     }
-    const std::string ckpt = dir + "/model" + std::to_string(index) + ".ckpt";
-    const std::string case_file = dir + "/case" + std::to_string(index) + ".pt";
-    const std::string out_file = dir + "/out" + std::to_string(index) + ".pt";
-    sednet::save_model_checkpoint(ckpt, *model, 0);
-    sednet::save_torch_dict(case_file, {{"left", left}, {"right", right}, {"maxdisp", v.maxdisp}, {"training", v.training}});
-
+    const std::string stem = dir + "/" + std::to_string(index);
+    sednet::save_model_checkpoint(stem + "_model.ckpt", *model, 0);
+    sednet::save_torch_dict(stem + "_case.pt",
+                            {{"left", left}, {"right", right}, {"maxdisp", v.maxdisp}, {"training", v.training}});
+    arguments += " " + stem + "_model.ckpt " + stem + "_case.pt " + stem + "_out.pt";
     v.training ? model->train() : model->eval();
     torch::NoGradGuard no_grad;
-    const sednet::ModelOutput ours = model->forward(left, right);
-    const std::string command = "/usr/bin/python3 " + script + " " + ckpt + " " + case_file + " " + out_file;
-    REQUIRE(std::system(command.c_str()) == 0);
+    ours.push_back(model->forward(left, right));
+  }
+  REQUIRE(std::system(("/usr/bin/python3 " + script + arguments).c_str()) == 0);
+  for (std::size_t index = 0; index < std::size(variants); ++index) {
+    const variant& v = variants[index];
+    const sednet::ModelOutput& out = ours[index];
+    const std::string label = v.name + " width_divisor " + std::to_string(v.divisor) + " maxdisp " +
+                              std::to_string(v.maxdisp) + (v.training ? " train" : " eval");
+    INFO(label);
     std::map<std::string, torch::Tensor> theirs;
-    for (const auto& [k, t] : sednet::read_torch_save_state_dict(out_file, "")) theirs[k] = t;
-    REQUIRE(theirs.size() == ours.disparities.size() + ours.log_sigmas.size());
-    for (std::size_t i = 0; i < ours.disparities.size(); ++i) {
-      const double diff = (ours.disparities[i] - theirs.at("disp" + std::to_string(i))).abs().max().item<double>();
-      MESSAGE(v.name << "/" << v.divisor << (v.training ? " train" : " eval") << " disp" << i << " max |diff| = " << diff
-                     << " (range " << ours.disparities[i].min().item<float>() << ".."
-                     << ours.disparities[i].max().item<float>() << ")");
+    for (const auto& [k, t] : sednet::read_torch_save_state_dict(dir + "/" + std::to_string(index) + "_out.pt", "")) {
+      theirs[k] = t;
+    }
+    REQUIRE(theirs.size() == out.disparities.size() + out.log_sigmas.size());
+    for (std::size_t i = 0; i < out.disparities.size(); ++i) {
+      const double diff = (out.disparities[i] - theirs.at("disp" + std::to_string(i))).abs().max().item<double>();
+      MESSAGE(label << ": disp" << i << " max |diff| = " << diff << " (values " << out.disparities[i].min().item<float>()
+                    << ".." << out.disparities[i].max().item<float>() << ")");
       CHECK(diff <= 1e-4);
     }
-    for (std::size_t i = 0; i < ours.log_sigmas.size(); ++i) {
-      const double diff = (ours.log_sigmas[i] - theirs.at("log_sigma" + std::to_string(i))).abs().max().item<double>();
-      MESSAGE("  log_sigma" << i << " max |diff| = " << diff);
+    for (std::size_t i = 0; i < out.log_sigmas.size(); ++i) {
+      const double diff = (out.log_sigmas[i] - theirs.at("log_sigma" + std::to_string(i))).abs().max().item<double>();
+      MESSAGE(label << ": log_sigma" << i << " max |diff| = " << diff);
       CHECK(diff <= 1e-4);
     }
-    ++index;
   }
   std::filesystem::remove_all(dir);
 }

@@ -130,7 +130,7 @@ TEST_CASE("CPU path: no n×m allocation in forward + backward (ATen path as the 
       out.total.backward();
     });
     const long long per_pixel = n * static_cast<long long>(sizeof(double));
-    MESSAGE((aten ? "ATen path" : "fused CPU path") << ": peak extra bytes " << peak << " = "
+    MESSAGE(std::string(aten ? "ATen path" : "fused CPU path") << ": peak extra bytes " << peak << " = "
                                                     << static_cast<double>(peak) / per_pixel
                                                     << " doubles per pixel; one n×m buffer = "
                                                     << nm_bytes);

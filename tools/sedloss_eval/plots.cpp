@@ -54,7 +54,7 @@ const char* terminal = "set terminal pngcairo size 1100,650 enhanced font 'Sans,
 const char* style =
     "set grid back lc rgb '#dddddd' lw 1\n"
     "set border 3 lc rgb '#444444'\nset tics nomirror\n"
-    "set key box lc rgb '#bbbbbb' opaque samplen 2.5 spacing 1.3\n"
+    "set key box lc rgb '#bbbbbb' opaque samplen 2.5 spacing 1.3 Left reverse\n"
     "set style line 1 lc rgb '#1f77b4' lw 2.5 pt 7 ps 1.1\n"   // opt / oracle: blue
     "set style line 2 lc rgb '#ff7f0e' lw 2.5 pt 5 ps 1.1\n"   // est / estimated: orange
     "set style line 3 lc rgb '#7f7f7f' lw 2 dt 2\n"             // random / closed form: gray dashed
@@ -160,7 +160,8 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
     g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n" << style
       << "set output 'sparsification.png'\nset multiplot layout 1,2 title 'Sparsification curves (Poggi et "
          "al. 2020): most uncertain pixels removed first'\n"
-      << "set xlabel 'fraction of pixels removed'\nset xrange [0:1]\nset yrange [0:*]\nset key right top\n"
+      << "set xlabel 'fraction of pixels removed'\nset xrange [0:1]\nset yrange [0:*]\n"
+      << "set key outside bottom center horizontal noopaque nobox\n"
       << "set title sprintf('EPE   AUSE %.4f   AURG %.4f', " << num(m.sparsification_epe.ause) << ", "
       << num(m.sparsification_epe.aurg) << ")\nset ylabel 'EPE of the remaining pixels [px]'\n"
       << "plot " << num(m.sparsification_epe.metric_all) << " w l ls 3 t 'random', "

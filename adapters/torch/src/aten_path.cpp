@@ -4,8 +4,8 @@
 /// (sedloss/losses/sed_loss.hpp); unlike the core it materialises the n×m soft assignments.
 /// Explicit formulas throughout: no autograd is recorded here.
 
+#include <algorithm>
 #include <cmath>
-#include <sstream>
 
 #include "detail.hpp"
 

@@ -219,10 +219,10 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                                           tv.inv_sigma[t]);
   };
   struct pass_workspace {
-    detail::tile_workspace tile;
+    detail::tile_workspace<Scalar> tile;
     tile_values values;
   };
-  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace(m), {}}; };
+  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace<Scalar>(m), {}}; };
 
   // Pass 3: histogram sums, likelihood sums, inlier count.
   const std::size_t width = 2 * m + 3;

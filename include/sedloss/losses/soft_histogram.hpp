@@ -85,8 +85,8 @@ void soft_histogram(span<const Scalar> x, span<const double> centres,
   const std::size_t width = m + 1;  // bins, then the sample count
   std::vector<double> partials(width * blocks.count);
   detail::for_each_block(
-      blocks, threads, [m] { return detail::tile_workspace(m); },
-      [&](std::size_t b, detail::tile_workspace& ws) {
+      blocks, threads, [m] { return detail::tile_workspace<Scalar>(m); },
+      [&](std::size_t b, detail::tile_workspace<Scalar>& ws) {
         double* out = partials.data() + b * width;
         detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
                               [&](const double* values, const std::size_t*, std::size_t cnt) {
@@ -135,8 +135,8 @@ void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
   const detail::block_partition blocks = detail::partition_blocks(x.size());
   std::vector<double> partials(m * blocks.count);
   detail::for_each_block(
-      blocks, threads, [m] { return detail::tile_workspace(m); },
-      [&](std::size_t b, detail::tile_workspace& ws) {
+      blocks, threads, [m] { return detail::tile_workspace<Scalar>(m); },
+      [&](std::size_t b, detail::tile_workspace<Scalar>& ws) {
         double* out = partials.data() + b * m;
         double grad_tile[detail::tile_size];
         detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),

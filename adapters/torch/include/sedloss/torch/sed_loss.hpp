@@ -113,15 +113,13 @@ class SEDLossImpl : public ::torch::nn::Cloneable<SEDLossImpl> {
                         const std::vector<::torch::Tensor>& log_sigma_scales,
                         const ::torch::Tensor& gt, const ::torch::Tensor& mask = {});
 
-  /// Validates the options and recomputes the bin coefficients.
+  /// Validates the options (TORCH_CHECK naming the option). The module holds no parameters or
+  /// buffers; the options are parsed again by every call, so edits of `options` always apply.
   void reset() override;
 
   void pretty_print(std::ostream& stream) const override;
 
   SEDLossOptions options;
-
- private:
-  std::vector<double> alpha_;  // bin coefficients α_0..α_{m−1}
 };
 
 /// The module holder (what TORCH_MODULE(SEDLoss) would declare; spelled out because inside
