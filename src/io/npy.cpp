@@ -213,10 +213,11 @@ void write_npy(const std::string& path, const image<float>& img) {
   const std::size_t unpadded = 10 + dict.size() + 1;
   dict.append((64 - unpadded % 64) % 64, ' ');
   dict.push_back('\n');
-  std::vector<std::uint8_t> out = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
-                                   static_cast<std::uint8_t>(dict.size() & 0xff),
-                                   static_cast<std::uint8_t>(dict.size() >> 8)};
-  out.insert(out.end(), dict.begin(), dict.end());
+  std::string header("\x93NUMPY\x01\x00", 8);
+  header.push_back(static_cast<char>(dict.size() & 0xff));
+  header.push_back(static_cast<char>(dict.size() >> 8));
+  header += dict;
+  std::vector<std::uint8_t> out(header.begin(), header.end());
   const bool swap = !detail::host_is_little_endian();
   out.reserve(out.size() + values * 4);
   for (float v : img.data) {

@@ -18,13 +18,17 @@ using namespace sedloss::io;
 
 namespace {
 
+struct scratch_dir {
+  fs::path path = fs::temp_directory_path() / ("sedloss_test_io_" + std::to_string(std::random_device{}()));
+  scratch_dir() { fs::create_directories(path); }
+  ~scratch_dir() {
+    std::error_code ec;
+    fs::remove_all(path, ec);
+  }
+};
 fs::path temp_dir() {
-  static const fs::path dir = [] {
-    fs::path d = fs::temp_directory_path() / ("sedloss_test_io_" + std::to_string(std::random_device{}()));
-    fs::create_directories(d);
-    return d;
-  }();
-  return dir;
+  static const scratch_dir dir;
+  return dir.path;
 }
 std::string temp(const std::string& name) { return (temp_dir() / name).string(); }
 

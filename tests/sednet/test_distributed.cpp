@@ -71,7 +71,7 @@ TEST_CASE("2 Gloo processes over a TCP store on loopback; per-rank statistics di
   const pid_t r0 = spawn(split(args + " --rank 0"), dir / "r0.log");
   const pid_t r1 = spawn(split(args + " --rank 1"), dir / "r1.log");
   const int s0 = wait_for(r0), s1 = wait_for(r1);
-  INFO(read_text(dir / "r0.log") + read_text(dir / "r1.log"));
+  INFO(read_text(dir / "r0.log") << read_text(dir / "r1.log"));
   REQUIRE(s0 == 0);
   REQUIRE(s1 == 0);
   REQUIRE(run_command(cli + common + " --batch_size 2 --dump_step " + (dir / "one.bin") + " --logdir " +

@@ -29,7 +29,7 @@ double warp_error(const synthetic_pair& p, double offset, int* count) {
       if (std::fabs(p.disparity[i - 1] - p.disparity[i]) > 0.5 ||
           std::fabs(p.disparity[i + 1] - p.disparity[i]) > 0.5)
         continue;
-      const double xr = x - p.disparity[i] - offset;
+      const double xr = x - static_cast<double>(p.disparity[i]) - offset;
       const int x0 = static_cast<int>(std::floor(xr));
       const double t = xr - x0;
       if (x0 < 0 || x0 + 1 >= p.width) continue;

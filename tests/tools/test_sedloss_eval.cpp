@@ -21,13 +21,18 @@ using json = nlohmann::json;
 
 namespace {
 
+/// A fresh directory, removed at exit unless SEDLOSS_KEEP_TEST_FILES is set (to look at the plots).
+struct scratch_dir {
+  fs::path path = fs::temp_directory_path() / ("sedloss_test_eval_" + std::to_string(std::random_device{}()));
+  scratch_dir() { fs::create_directories(path); }
+  ~scratch_dir() {
+    std::error_code ec;
+    if (!std::getenv("SEDLOSS_KEEP_TEST_FILES")) fs::remove_all(path, ec);
+  }
+};
 fs::path work_dir() {
-  static const fs::path d = [] {
-    fs::path p = fs::temp_directory_path() / ("sedloss_test_eval_" + std::to_string(std::random_device{}()));
-    fs::create_directories(p);
-    return p;
-  }();
-  return d;
+  static const scratch_dir d;
+  return d.path;
 }
 std::string at(const std::string& name) { return (work_dir() / name).string(); }
 
@@ -301,4 +306,24 @@ TEST_CASE("sedloss-eval: unreadable or mismatched input -> non-zero exit naming 
   fails_naming("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --gt-format kitti", "g.npy");
   CHECK(run("--disp " + at("p.npy"), "err.log") != 0);
   CHECK(run("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --uncert a --conf b", "err.log") != 0);
+}
+
+TEST_CASE("sedloss-eval agrees with a numpy/torch re-statement of the reference evaluation") {
+  if (std::system("/usr/bin/python3 -c 'import numpy, torch' > /dev/null 2>&1") != 0) {
+    MESSAGE("/usr/bin/python3 with numpy and torch not available: skipped");
+    return;
+  }
+  scene s = make_scene(200, 120, 42);
+  std::vector<float> log_sigma;
+  for (float v : s.sigma.data) log_sigma.push_back(std::log(v));
+  sedloss::io::write_npy(at("ref_pred.npy"), s.pred);
+  sedloss::io::write_npy(at("ref_gt.npy"), s.gt);
+  sedloss::io::write_npy(at("ref_log_sigma.npy"), image<float>{200, 120, 1, log_sigma});
+  REQUIRE(run("--disp " + at("ref_pred.npy") + " --gt " + at("ref_gt.npy") + " --log-uncert " +
+              at("ref_log_sigma.npy") + " --json " + at("ref.json")) == 0);
+  const std::string cmd = std::string("/usr/bin/python3 ") + SEDLOSS_REFERENCE_EVAL + " " + at("ref_pred.npy") +
+                          " " + at("ref_gt.npy") + " " + at("ref_log_sigma.npy") + " " + at("ref.json") +
+                          " 1e-5 > " + at("ref.log") + " 2>&1";
+  const int status = std::system(cmd.c_str());
+  CHECK_MESSAGE(status == 0, text_of(at("ref.log")));
 }

@@ -4,11 +4,11 @@
 /// plain LibTorch ops, differentiated by torch autograd (n×m tensors, no sedloss code), plus
 /// the test data generator.
 
+#include <torch/torch.h>
+
 #include <cmath>
 #include <string>
 #include <vector>
-
-#include <torch/torch.h>
 
 #include "sedloss/torch/sed_loss.hpp"
 
@@ -55,10 +55,14 @@ inline Tensor scale_loss(const Tensor& pred, const Tensor& log_sigma, const Tens
   {
     torch::NoGradGuard no_grad;
     const double m = mu.item<double>(), sd = b.item<double>(), k = o.k();
-    if (o.inliers() == "none") inliers = torch::ones_like(e, torch::kBool);
-    else if (o.inliers() == "hard") inliers = e < k;
-    else if (o.inliers() == "soft") inliers = (e - m).abs() < k * sd;
-    else inliers = e < m + k * sd;
+    if (o.inliers() == "none")
+      inliers = torch::ones_like(e, torch::kBool);
+    else if (o.inliers() == "hard")
+      inliers = e < k;
+    else if (o.inliers() == "soft")
+      inliers = (e - m).abs() < k * sd;
+    else
+      inliers = e < m + k * sd;
   }
   if (inliers.sum().item<int64_t>() == 0) return ell.mean() + zero;
   Tensor loss = ell.masked_select(inliers).mean();
@@ -66,7 +70,8 @@ inline Tensor scale_loss(const Tensor& pred, const Tensor& log_sigma, const Tens
     const int64_t bins = o.n_bins();
     const Tensor alpha =
         o.bin_scale() == "log"
-            ? torch::logspace(0.0, std::log10(1.0 + o.alpha_max()), bins, 10.0, torch::kDouble) - 1.0
+            ? torch::logspace(0.0, std::log10(1.0 + o.alpha_max()), bins, 10.0, torch::kDouble) -
+                  1.0
             : torch::linspace(0.0, o.alpha_max(), bins, torch::kDouble);
     Tensor centres = mu + alpha.to(e.scalar_type()) * b;
     if (o.detach_centres()) centres = centres.detach();

@@ -9,12 +9,12 @@
 // double buffer. The same meter run on the ATen-op path (which does materialise n×m soft
 // assignments) must exceed that size, which shows the measurement can fail.
 
+#include <c10/core/CPUAllocator.h>
+#include <torch/torch.h>
+
 #include <atomic>
 #include <cstdlib>
 #include <new>
-
-#include <c10/core/CPUAllocator.h>
-#include <torch/torch.h>
 
 #include "sedloss/torch/sed_loss.hpp"
 
@@ -130,10 +130,9 @@ TEST_CASE("CPU path: no n×m allocation in forward + backward (ATen path as the 
       out.total.backward();
     });
     const long long per_pixel = n * static_cast<long long>(sizeof(double));
-    MESSAGE(std::string(aten ? "ATen path" : "fused CPU path") << ": peak extra bytes " << peak << " = "
-                                                    << static_cast<double>(peak) / per_pixel
-                                                    << " doubles per pixel; one n×m buffer = "
-                                                    << nm_bytes);
+    MESSAGE(std::string(aten ? "ATen path" : "fused CPU path")
+            << ": peak extra bytes " << peak << " = " << static_cast<double>(peak) / per_pixel
+            << " doubles per pixel; one n×m buffer = " << nm_bytes);
     if (aten) {
       CHECK(peak > nm_bytes);  // the meter sees n×m buffers when there are some
     } else {

@@ -50,7 +50,8 @@ grads module_grads(const oracle::scales& d, const SEDLossOptions& o, const Tenso
 grads oracle_grads(const oracle::scales& d, const SEDLossOptions& o, const Tensor& mask = {}) {
   const bool smooth = o.loss_type() == "smooth_l1";
   grads g;
-  g.total = oracle::total_loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt, mask, o);
+  g.total =
+      oracle::total_loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt, mask, o);
   std::vector<Tensor> inputs = d.preds;
   if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
   const auto all = torch::autograd::grad({g.total}, inputs, {}, /*retain_graph=*/false,
@@ -87,7 +88,8 @@ std::string message_of(const std::function<void()>& f) {
 
 }  // namespace
 
-TEST_CASE("module equals torch autograd of the formula: every loss, inlier rule, schedule, 11/50 bins") {
+TEST_CASE(
+    "module equals torch autograd of the formula: every loss, inlier rule, schedule, 11/50 bins") {
   const oracle::scales d = oracle::make_data(4, {2, 7, 9}, 1234);
   for (const std::string type : {"UC", "KG", "smooth_l1"})
     for (const std::string rule : {"none", "hard", "soft", "soft_one_sided"})
@@ -99,7 +101,11 @@ TEST_CASE("module equals torch autograd of the formula: every loss, inlier rule,
             CAPTURE(scale);
             CAPTURE(bins);
             CAPTURE(aten);
-            const auto o = SEDLossOptions().loss_type(type).inliers(rule).bin_scale(scale).n_bins(bins)
+            const auto o = SEDLossOptions()
+                               .loss_type(type)
+                               .inliers(rule)
+                               .bin_scale(scale)
+                               .n_bins(bins)
                                .force_aten(aten);
             check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
           }
@@ -124,8 +130,13 @@ TEST_CASE("module equals the oracle with a mask, detached centres, gaussian like
       check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
     }
     SUBCASE("k, alpha_max, lambdas, max_disp, weights") {
-      const auto o = SEDLossOptions(base).k(1.5).alpha_max(3.0).lambda1(4.0).lambda2(2.0)
-                         .max_disp(40.0).weights({1.0, 0.25, 2.0, 0.5});
+      const auto o = SEDLossOptions(base)
+                         .k(1.5)
+                         .alpha_max(3.0)
+                         .lambda1(4.0)
+                         .lambda2(2.0)
+                         .max_disp(40.0)
+                         .weights({1.0, 0.25, 2.0, 0.5});
       check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
     }
   }
@@ -201,7 +212,8 @@ TEST_CASE("ATen-op path (forced on CPU) equals the fused path") {
       const auto sb = b(d.preds, d.log_sigmas, d.gt).scales;
       for (std::size_t k = 0; k < sa.size(); ++k) {
         CHECK(sa[k].nll.item<double>() == doctest::Approx(sb[k].nll.item<double>()).epsilon(tol));
-        CHECK(sa[k].kl.item<double>() == doctest::Approx(sb[k].kl.item<double>()).epsilon(100 * tol));
+        CHECK(sa[k].kl.item<double>() ==
+              doctest::Approx(sb[k].kl.item<double>()).epsilon(100 * tol));
         CHECK(sa[k].mean.item<double>() == doctest::Approx(sb[k].mean.item<double>()).epsilon(tol));
         CHECK(sa[k].std.item<double>() == doctest::Approx(sb[k].std.item<double>()).epsilon(tol));
         CHECK(sa[k].inlier_fraction.item<double>() == sb[k].inlier_fraction.item<double>());
@@ -210,7 +222,8 @@ TEST_CASE("ATen-op path (forced on CPU) equals the fused path") {
   }
 }
 
-TEST_CASE("float32 is close to float64; float16/bfloat16 are upcast; gradients keep the input dtype") {
+TEST_CASE(
+    "float32 is close to float64; float16/bfloat16 are upcast; gradients keep the input dtype") {
   const oracle::scales d = oracle::make_data(4, {2, 8, 8}, 3);
   const grads ref = module_grads(d, SEDLossOptions());
   for (const auto dtype : {torch::kFloat, torch::kHalf, torch::kBFloat16}) {
@@ -225,8 +238,10 @@ TEST_CASE("float32 is close to float64; float16/bfloat16 are upcast; gradients k
     CHECK((g.total.scalar_type() == torch::kFloat));
     CHECK((g.pred[0].scalar_type() == dtype));
     CHECK((g.log_sigma[0].scalar_type() == dtype));
-    if (dtype == torch::kFloat) check_close(g, ref, 1e-4);
-    else CHECK(std::isfinite(g.total.item<double>()));
+    if (dtype == torch::kFloat)
+      check_close(g, ref, 1e-4);
+    else
+      CHECK(std::isfinite(g.total.item<double>()));
   }
 }
 
@@ -234,7 +249,8 @@ TEST_CASE("non-contiguous inputs give the values of their contiguous copies") {
   const oracle::scales d = oracle::make_data(2, {2, 6, 8}, 11);
   oracle::scales strided;  // transposed views and a sliced gt of the same values
   for (std::size_t k = 0; k < 2; ++k) {
-    strided.preds.push_back(d.preds[k].detach().transpose(1, 2).contiguous().transpose(1, 2).requires_grad_(true));
+    strided.preds.push_back(
+        d.preds[k].detach().transpose(1, 2).contiguous().transpose(1, 2).requires_grad_(true));
     strided.log_sigmas.push_back(
         d.log_sigmas[k].detach().transpose(1, 2).contiguous().transpose(1, 2).requires_grad_(true));
   }
@@ -259,7 +275,8 @@ TEST_CASE("finite-difference gradient check of the module in double") {
       const bool smooth = type == "smooth_l1";
       const auto value = [&] {
         torch::NoGradGuard no_grad;
-        return loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt).total.item<double>();
+        return loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt)
+            .total.item<double>();
       };
       const double h = 1e-6;
       double worst = 0.0;
@@ -329,7 +346,8 @@ TEST_CASE("the autograd Functions equal autograd of their formulas, and compose 
     const Tensor alpha = torch::logspace(0.0, std::log10(6.0), 11, 10.0, torch::kDouble) - 1.0;
     const Tensor centres = e.mean() + alpha * e.std();
     const Tensor h_error = sedloss::torch::soft_histogram(e_full, centres, 10.0, 5.0, valid, aten);
-    const Tensor h_sigma = sedloss::torch::soft_histogram(torch::exp(s), centres, 10.0, 5.0, valid, aten);
+    const Tensor h_sigma =
+        sedloss::torch::soft_histogram(torch::exp(s), centres, 10.0, 5.0, valid, aten);
     const Tensor kl = sedloss::torch::histogram_kl(h_error, h_sigma, aten);
     const Tensor inl = ((e_full - e.mean()).abs() < 3.0 * e.std()).logical_and(valid).detach();
     const Tensor nll = sedloss::torch::laplace_nll(e_full, s, inl, aten);
@@ -346,7 +364,9 @@ TEST_CASE("the autograd Functions equal autograd of their formulas, and compose 
     const Tensor c = torch::linspace(-1.0, 2.0, 9, torch::kDouble).requires_grad_(true);
     const Tensor ours = sedloss::torch::soft_histogram(x, c, 10.0, 5.0, {}, aten);
     const Tensor plain =
-        torch::softmax(10.0 * torch::exp(-(c.unsqueeze(0) - x.reshape({-1, 1})).pow(2) / 5.0), 1).sum(0) / 21.0;
+        torch::softmax(10.0 * torch::exp(-(c.unsqueeze(0) - x.reshape({-1, 1})).pow(2) / 5.0), 1)
+            .sum(0) /
+        21.0;
     CHECK(oracle::relative_error(ours, plain) <= 1e-14);
     const Tensor up = torch::randn({9}, torch::kDouble);
     const auto g1 = torch::autograd::grad({ours}, {x, c}, {up});
@@ -364,8 +384,10 @@ class thread_reducer : public sedloss::reducer {
   void all_reduce_sum(double* data, std::size_t count) const override {
     std::unique_lock<std::mutex> lock(mutex_);
     const long generation = generation_;
-    if (arrived_ == 0) sum_.assign(data, data + count);
-    else for (std::size_t i = 0; i < count; ++i) sum_[i] += data[i];
+    if (arrived_ == 0)
+      sum_.assign(data, data + count);
+    else
+      for (std::size_t i = 0; i < count; ++i) sum_[i] += data[i];
     if (++arrived_ == parties_) {
       result_ = sum_;
       arrived_ = 0;
@@ -387,13 +409,16 @@ class thread_reducer : public sedloss::reducer {
 };
 }  // namespace
 
-TEST_CASE("with a reducer, two 'processes' holding half a batch get the whole batch's loss and their gradients") {
+TEST_CASE(
+    "with a reducer, two 'processes' holding half a batch get the whole batch's loss and their "
+    "gradients") {
   const oracle::scales d = oracle::make_data(4, {2, 9, 8}, 99);
+  // mode 0: both fused, 1: both ATen, 2: one of each (the two paths make the same reducer calls)
   for (const std::string type : {"UC", "KG", "smooth_l1"})
-    for (const bool aten : {false, true}) {
+    for (const int mode : {0, 1, 2}) {
       CAPTURE(type);
-      CAPTURE(aten);
-      const auto o = SEDLossOptions().loss_type(type).force_aten(aten);
+      CAPTURE(mode);
+      const auto o = SEDLossOptions().loss_type(type);
       const grads whole = module_grads(d, o);
       auto reducer = std::make_shared<thread_reducer>(2);
       std::vector<grads> parts(2);
@@ -404,11 +429,15 @@ TEST_CASE("with a reducer, two 'processes' holding half a batch get the whole ba
           try {
             oracle::scales half;
             for (std::size_t k = 0; k < 4; ++k) {
-              half.preds.push_back(d.preds[k].detach().narrow(0, r, 1).clone().requires_grad_(true));
-              half.log_sigmas.push_back(d.log_sigmas[k].detach().narrow(0, r, 1).clone().requires_grad_(true));
+              half.preds.push_back(
+                  d.preds[k].detach().narrow(0, r, 1).clone().requires_grad_(true));
+              half.log_sigmas.push_back(
+                  d.log_sigmas[k].detach().narrow(0, r, 1).clone().requires_grad_(true));
             }
             half.gt = d.gt.narrow(0, r, 1).clone();
-            parts[static_cast<std::size_t>(r)] = module_grads(half, SEDLossOptions(o).reducer(reducer));
+            const bool aten = mode == 1 || (mode == 2 && r == 1);
+            parts[static_cast<std::size_t>(r)] =
+                module_grads(half, SEDLossOptions(o).reducer(reducer).force_aten(aten));
           } catch (const std::exception& e) {
             errors[static_cast<std::size_t>(r)] = e.what();
           }
@@ -422,7 +451,8 @@ TEST_CASE("with a reducer, two 'processes' holding half a batch get the whole ba
         for (std::size_t k = 0; k < 4; ++k) {
           CHECK(oracle::relative_error(p.pred[k], whole.pred[k].narrow(0, r, 1)) <= 1e-11);
           if (type != "smooth_l1")
-            CHECK(oracle::relative_error(p.log_sigma[k], whole.log_sigma[k].narrow(0, r, 1)) <= 1e-11);
+            CHECK(oracle::relative_error(p.log_sigma[k], whole.log_sigma[k].narrow(0, r, 1)) <=
+                  1e-11);
         }
       }
     }
@@ -434,15 +464,22 @@ TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
   const auto msg = [&](std::vector<Tensor> p, std::vector<Tensor> s, Tensor gt, Tensor mask = {}) {
     return message_of([&] { loss(p, s, gt, mask); });
   };
-  CHECK(msg({d.preds[0], d.preds[1].narrow(2, 0, 3)}, d.log_sigmas, d.gt).find("disp_scales[1] has shape [2, 4, 3]") != std::string::npos);
-  CHECK(msg(d.preds, {d.log_sigmas[0], d.log_sigmas[1].to(torch::kLong)}, d.gt).find("log_sigma_scales[1] must be a floating-point tensor") != std::string::npos);
-  CHECK(msg(d.preds, {d.log_sigmas[0]}, d.gt).find("log_sigma_scales has 1 tensors, disp_scales has 2") != std::string::npos);
-  CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4, 4}, torch::kFloat)).find("mask must be a bool or uint8") != std::string::npos);
-  CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4}, torch::kBool)).find("mask has shape [2, 4]") != std::string::npos);
+  CHECK(msg({d.preds[0], d.preds[1].narrow(2, 0, 3)}, d.log_sigmas, d.gt)
+            .find("disp_scales[1] has shape [2, 4, 3]") != std::string::npos);
+  CHECK(msg(d.preds, {d.log_sigmas[0], d.log_sigmas[1].to(torch::kLong)}, d.gt)
+            .find("log_sigma_scales[1] must be a floating-point tensor") != std::string::npos);
+  CHECK(msg(d.preds, {d.log_sigmas[0]}, d.gt)
+            .find("log_sigma_scales has 1 tensors, disp_scales has 2") != std::string::npos);
+  CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4, 4}, torch::kFloat))
+            .find("mask must be a bool or uint8") != std::string::npos);
+  CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4}, torch::kBool))
+            .find("mask has shape [2, 4]") != std::string::npos);
   CHECK(msg({}, {}, d.gt).find("disp_scales is empty") != std::string::npos);
-  CHECK(msg(d.preds, d.log_sigmas, d.gt.to(torch::kLong)).find("gt must be a floating-point tensor") != std::string::npos);
+  CHECK(msg(d.preds, d.log_sigmas, d.gt.to(torch::kLong))
+            .find("gt must be a floating-point tensor") != std::string::npos);
   const std::vector<Tensor> five(5, d.preds[0]);
-  CHECK(msg(five, five, d.gt).find("options.weights has 4 values for 5 scales") != std::string::npos);
+  CHECK(msg(five, five, d.gt).find("options.weights has 4 values for 5 scales") !=
+        std::string::npos);
   Tensor bad = d.preds[1].detach().clone();
   bad.index_put_({1, 2, 3}, std::numeric_limits<double>::quiet_NaN());
   for (const bool aten : {false, true}) {
@@ -452,17 +489,24 @@ TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
     CHECK(m.find("disp_scales[1]") != std::string::npos);
     CHECK(m.find("'pred' is not finite at index 27") != std::string::npos);
   }
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().loss_type("uc2")); }).find("loss_type must be") != std::string::npos);
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().inliers("soft2")); }).find("inliers must be") != std::string::npos);
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().n_bins(1)); }).find("n_bins is 1") != std::string::npos);
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().bin_scale("lin")); }).find("bin_scale must be") != std::string::npos);
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().lambda2(0.0)); }).find("lambda2 is 0") != std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().loss_type("uc2")); }).find("loss_type must be") !=
+        std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().inliers("soft2")); }).find("inliers must be") !=
+        std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().n_bins(1)); }).find("n_bins is 1") !=
+        std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().bin_scale("lin")); }).find("bin_scale must be") !=
+        std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().lambda2(0.0)); }).find("lambda2 is 0") !=
+        std::string::npos);
   // smooth_l1 needs no log-sigma maps.
   SEDLoss smooth(SEDLossOptions().loss_type("smooth_l1"));
   CHECK(std::isfinite(smooth->forward(d.preds, {}, d.gt).total.item<double>()));
   // The saved gradients are constants: double backward is refused, not silently wrong.
   const Tensor t = loss(d.preds, d.log_sigmas, d.gt).total;
-  CHECK(message_of([&] { torch::autograd::grad({t}, {d.preds[0]}, {}, true, true); }).find("double backward") != std::string::npos);
+  CHECK(message_of([&] {
+          torch::autograd::grad({t}, {d.preds[0]}, {}, true, true);
+        }).find("double backward") != std::string::npos);
 }
 
 TEST_CASE("no gradient requested: forward only, no error; module clones and prints") {
@@ -474,7 +518,8 @@ TEST_CASE("no gradient requested: forward only, no error; module clones and prin
   CHECK(out.scales.size() == 4);
   const auto copy = std::dynamic_pointer_cast<sedloss::torch::SEDLossImpl>(loss->clone());
   REQUIRE(copy);
-  CHECK(copy->forward(d.preds, d.log_sigmas, d.gt).total.item<double>() == out.total.item<double>());
+  CHECK(copy->forward(d.preds, d.log_sigmas, d.gt).total.item<double>() ==
+        out.total.item<double>());
   std::ostringstream text;
   text << *loss;
   CHECK(text.str().find("loss_type=UC") != std::string::npos);

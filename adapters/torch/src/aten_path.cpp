@@ -14,13 +14,14 @@ namespace torch {
 namespace detail {
 
 std::vector<double> to_host(const at::Tensor& t) {
-  const at::Tensor host = t.detach().to(at::kCPU, at::kDouble).contiguous();
+  // Move first, convert on the host: some devices (MPS) have no float64.
+  const at::Tensor host = t.detach().to(at::kCPU).to(at::kDouble).contiguous();
   const double* data = host.data_ptr<double>();
   return std::vector<double>(data, data + host.numel());
 }
 
 at::Tensor from_host(const std::vector<double>& values, const at::TensorOptions& like) {
-  return at::tensor(values, at::dtype(at::kDouble)).to(like.device(), like.dtype());
+  return at::tensor(values, at::dtype(at::kDouble)).to(like.dtype()).to(like.device());
 }
 
 namespace {
@@ -59,7 +60,8 @@ void all_reduce(const sedloss::reducer* r, std::vector<double>& values) {
 /// The core's finiteness contract (every element, valid or not), with the first bad index.
 void check_finite(const Tensor& x, const char* name) {
   if (!x.defined() || at::isfinite(x).all().item<bool>()) return;
-  const int64_t index = at::logical_not(at::isfinite(x)).reshape(-1).nonzero()[0][0].item<int64_t>();
+  const int64_t index =
+      at::logical_not(at::isfinite(x)).reshape(-1).nonzero()[0][0].item<int64_t>();
   TORCH_CHECK(false, "sed_loss_scale: argument '", name, "' is not finite at index ", index);
 }
 
@@ -70,10 +72,14 @@ Tensor valid_mask(const Tensor& gt, const Tensor& mask, double max_disp) {
 
 Tensor inlier_mask(const Tensor& e, const sedloss::inlier_options& o, double mean, double std) {
   switch (o.rule) {
-    case sedloss::inlier_rule::none: return at::ones_like(e, e.options().dtype(at::kBool));
-    case sedloss::inlier_rule::fixed: return e.lt(o.k);
-    case sedloss::inlier_rule::adaptive: return (e - mean).abs().lt(o.k * std);
-    case sedloss::inlier_rule::adaptive_one_sided: return e.lt(mean + o.k * std);
+    case sedloss::inlier_rule::none:
+      return at::ones_like(e, e.options().dtype(at::kBool));
+    case sedloss::inlier_rule::fixed:
+      return e.lt(o.k);
+    case sedloss::inlier_rule::adaptive:
+      return (e - mean).abs().lt(o.k * std);
+    case sedloss::inlier_rule::adaptive_one_sided:
+      return e.lt(mean + o.k * std);
   }
   return at::ones_like(e, e.options().dtype(at::kBool));
 }
@@ -127,8 +133,7 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
   } else {
     ell = at::where(e.lt(1.0), 0.5 * e.square(), e - 0.5);
   }
-  const Tensor centres =
-      from_host(config.alpha, e.options()) * std_dev + mean;  // C_j = μ + α_j·b
+  const Tensor centres = from_host(config.alpha, e.options()) * std_dev + mean;  // C_j = μ + α_j·b
   soft_assignment for_error, for_sigma;
   std::vector<double> stage3(2 * m + 3, 0.0);
   if (is_uc) {

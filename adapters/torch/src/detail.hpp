@@ -3,11 +3,11 @@
 /// Private to the adapter: the parsed options and the two implementations of each operation
 /// (fused core kernels for CPU tensors, ATen tensor ops for any device).
 
+#include <ATen/ATen.h>
+
 #include <memory>
 #include <utility>
 #include <vector>
-
-#include <ATen/ATen.h>
 
 #include "sedloss/losses/sed_loss.hpp"
 #include "sedloss/torch/sed_loss.hpp"
@@ -18,9 +18,9 @@ namespace detail {
 
 /// Everything one scale needs, parsed and validated once (SEDLossImpl::reset()).
 struct scale_config {
-  sedloss::sed_loss_options core;                // core.reduce points into `reducer`
+  sedloss::sed_loss_options core;                   // core.reduce points into `reducer`
   std::shared_ptr<const sedloss::reducer> reducer;  // keeps the reducer alive
-  std::vector<double> alpha;                     // bin coefficients α_0..α_{m−1}
+  std::vector<double> alpha;                        // bin coefficients α_0..α_{m−1}
   bool force_aten = false;
 };
 
@@ -48,9 +48,11 @@ scale_result aten_sed_loss_scale(const at::Tensor& pred, const at::Tensor& log_s
 /// ATen soft histogram of x where mask (undefined = all), and its VJP {grad_x, grad_centres}.
 at::Tensor aten_soft_histogram(const at::Tensor& x, const at::Tensor& centres,
                                const at::Tensor& mask, double lambda1, double lambda2);
-std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(
-    const at::Tensor& x, const at::Tensor& centres, const at::Tensor& mask, double lambda1,
-    double lambda2, const at::Tensor& grad_hist);
+std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(const at::Tensor& x,
+                                                               const at::Tensor& centres,
+                                                               const at::Tensor& mask,
+                                                               double lambda1, double lambda2,
+                                                               const at::Tensor& grad_hist);
 
 /// The small statistic vectors travel to the host for the reducer and back.
 std::vector<double> to_host(const at::Tensor& t);

@@ -4,11 +4,11 @@
 
 #include "sedloss/torch/sed_loss.hpp"
 
+#include <ATen/Parallel.h>
+
 #include <cmath>
 #include <limits>
 #include <ostream>
-
-#include <ATen/Parallel.h>
 
 #include "detail.hpp"
 
@@ -94,8 +94,10 @@ scale_config make_scale_config(const SEDLossOptions& options) {
   } else if (rule == "soft_one_sided") {
     o.inliers.rule = sedloss::inlier_rule::adaptive_one_sided;
   } else {
-    TORCH_CHECK(false, "SEDLossOptions: inliers must be \"none\", \"hard\", \"soft\" or "
-                       "\"soft_one_sided\", got \"", rule, "\"");
+    TORCH_CHECK(false,
+                "SEDLossOptions: inliers must be \"none\", \"hard\", \"soft\" or "
+                "\"soft_one_sided\", got \"",
+                rule, "\"");
   }
   TORCH_CHECK(rule == "none" || (std::isfinite(options.k()) && options.k() > 0.0),
               "SEDLossOptions: k is ", options.k(), ", need a finite value > 0");
@@ -153,8 +155,7 @@ scale_result fused_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, c
   if (pred.scalar_type() == at::kDouble)
     return fused_scale<double>(pred, log_sigma, gt, mask, config, need_grad_pred,
                                need_grad_log_sigma);
-  return fused_scale<float>(pred, log_sigma, gt, mask, config, need_grad_pred,
-                            need_grad_log_sigma);
+  return fused_scale<float>(pred, log_sigma, gt, mask, config, need_grad_pred, need_grad_log_sigma);
 }
 
 }  // namespace detail
@@ -178,8 +179,8 @@ void check_floating(const char* where, const std::string& name, const Tensor& t)
 
 void check_like(const char* where, const std::string& name, const Tensor& t,
                 const std::string& ref_name, const Tensor& ref) {
-  TORCH_CHECK(t.sizes() == ref.sizes(), where, ": ", name, " has shape ", t.sizes(),
-              ", expected ", ref.sizes(), " (the shape of ", ref_name, ")");
+  TORCH_CHECK(t.sizes() == ref.sizes(), where, ": ", name, " has shape ", t.sizes(), ", expected ",
+              ref.sizes(), " (the shape of ", ref_name, ")");
   TORCH_CHECK(t.device() == ref.device(), where, ": ", name, " is on ", t.device(), " but ",
               ref_name, " is on ", ref.device());
 }
@@ -213,15 +214,14 @@ ScaleOutput run_scale(const Tensor& pred, const Tensor& log_sigma, const Tensor&
   const Tensor p = pred.to(dtype).contiguous();
   const Tensor s = uses_sigma ? log_sigma.to(dtype).contiguous() : Tensor();
   const Tensor g = gt.detach().to(dtype).contiguous();
-  const variable_list outputs = SEDLossScaleFunction::apply(
-      p, optional(s), g, optional(mask), config, needs_grad(p), needs_grad(s));
+  const variable_list outputs = SEDLossScaleFunction::apply(p, optional(s), g, optional(mask),
+                                                            config, needs_grad(p), needs_grad(s));
   const Tensor stats = outputs[1];
   const double* v = stats.data_ptr<double>();
   ScaleOutput out;
   out.loss = outputs[0];
   const auto scalar = [](double x) { return at::scalar_tensor(x, at::dtype(at::kDouble)); };
-  out.stats = {scalar(v[0]), scalar(v[1]), scalar(v[2]), scalar(v[3]), scalar(v[4]),
-               scalar(v[5])};
+  out.stats = {scalar(v[0]), scalar(v[1]), scalar(v[2]), scalar(v[3]), scalar(v[4]), scalar(v[5])};
   return out;
 }
 
@@ -233,8 +233,8 @@ variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& 
                                             const c10::optional<Tensor>& log_sigma_or_none,
                                             const Tensor& gt,
                                             const c10::optional<Tensor>& mask_or_none,
-                                            const detail::scale_config& config,
-                                            bool need_grad_pred, bool need_grad_log_sigma) {
+                                            const detail::scale_config& config, bool need_grad_pred,
+                                            bool need_grad_log_sigma) {
   const Tensor log_sigma = log_sigma_or_none.value_or(Tensor());
   const Tensor mask = mask_or_none.value_or(Tensor());
   const bool fused = pred.device().is_cpu() && !config.force_aten;
@@ -246,9 +246,9 @@ variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& 
   // Gradients for an upstream gradient of 1, computed in the same pass as the value.
   ctx->saved_data["grad_pred"] = r.grad_pred;
   ctx->saved_data["grad_log_sigma"] = r.grad_log_sigma;
-  Tensor stats = at::tensor(
-      std::vector<double>{r.loss, r.nll, r.kl, r.inlier_fraction, r.mean, r.std},
-      at::dtype(at::kDouble));
+  Tensor stats =
+      at::tensor(std::vector<double>{r.loss, r.nll, r.kl, r.inlier_fraction, r.mean, r.std},
+                 at::dtype(at::kDouble));
   ctx->mark_non_differentiable({stats});
   return {at::scalar_tensor(r.loss, pred.options()), stats};
 }
@@ -269,12 +269,16 @@ Tensor scaled(const at::IValue& saved, const Tensor& grad) {
 variable_list SEDLossScaleFunction::backward(AutogradContext* ctx, variable_list grad_outputs) {
   check_no_double_backward("SEDLossScaleFunction");
   const Tensor& g = grad_outputs[0];
-  return {scaled(ctx->saved_data["grad_pred"], g), scaled(ctx->saved_data["grad_log_sigma"], g),
-          Tensor(), Tensor(), Tensor(), Tensor(), Tensor()};
+  return {scaled(ctx->saved_data["grad_pred"], g),
+          scaled(ctx->saved_data["grad_log_sigma"], g),
+          Tensor(),
+          Tensor(),
+          Tensor(),
+          Tensor(),
+          Tensor()};
 }
 
-Tensor SoftHistogramFunction::forward(AutogradContext* ctx, const Tensor& x,
-                                      const Tensor& centres,
+Tensor SoftHistogramFunction::forward(AutogradContext* ctx, const Tensor& x, const Tensor& centres,
                                       const c10::optional<Tensor>& mask_or_none, double lambda1,
                                       double lambda2, bool force_aten) {
   const Tensor mask = mask_or_none.value_or(Tensor());
@@ -326,9 +330,8 @@ variable_list SoftHistogramFunction::backward(AutogradContext* ctx, variable_lis
                                                  view<double>(grad_x), gc, mask_bytes(mask),
                                                  at::get_num_threads());
       else
-        sedloss::soft_histogram_backward<float>(const_view<float>(x), c, o, g,
-                                                view<float>(grad_x), gc, mask_bytes(mask),
-                                                at::get_num_threads());
+        sedloss::soft_histogram_backward<float>(const_view<float>(x), c, o, g, view<float>(grad_x),
+                                                gc, mask_bytes(mask), at::get_num_threads());
       return 0;
     });
     grad_centres = detail::from_host(gc, centres.options());
@@ -393,17 +396,15 @@ Tensor LaplaceNLLFunction::forward(AutogradContext* ctx, const Tensor& error,
           ge[i] = gs[i] = Scalar(0);
           continue;
         }
-        const sedloss::nll_value v = sedloss::nll(sedloss::likelihood::laplace,
-                                                  static_cast<double>(e[i]),
-                                                  static_cast<double>(s[i]));
+        const sedloss::nll_value v = sedloss::nll(
+            sedloss::likelihood::laplace, static_cast<double>(e[i]), static_cast<double>(s[i]));
         sum += v.value;
         ge[i] = static_cast<Scalar>(v.d_error / n);
         gs[i] = static_cast<Scalar>(v.d_log_sigma / n);
       }
       return n > 0 ? sum / n : 0.0;
     };
-    const double mean =
-        error.scalar_type() == at::kDouble ? run(double(0)) : run(float(0));
+    const double mean = error.scalar_type() == at::kDouble ? run(double(0)) : run(float(0));
     value = at::scalar_tensor(mean, error.options());
   }
   ctx->saved_data["grad_error"] = grad_error;
@@ -448,8 +449,8 @@ Tensor soft_histogram(const Tensor& x, const Tensor& centres, double lambda1, do
               ": need finite values and lambda2 > 0");
   const at::ScalarType dtype = compute_dtype(x);
   return SoftHistogramFunction::apply(x.to(dtype).contiguous(), centres.to(dtype).contiguous(),
-                                      optional(prepare_mask("soft_histogram", mask, "x", x)), lambda1,
-                                      lambda2, force_aten);
+                                      optional(prepare_mask("soft_histogram", mask, "x", x)),
+                                      lambda1, lambda2, force_aten);
 }
 
 Tensor histogram_kl(const Tensor& p, const Tensor& q, bool force_aten) {
@@ -458,8 +459,7 @@ Tensor histogram_kl(const Tensor& p, const Tensor& q, bool force_aten) {
   TORCH_CHECK(p.dim() == 1, "histogram_kl: p must be 1-D, got shape ", p.sizes());
   check_like("histogram_kl", "q", q, "p", p);
   const at::ScalarType dtype = compute_dtype(p, q);
-  return HistogramKLFunction::apply(p.to(dtype).contiguous(), q.to(dtype).contiguous(),
-                                    force_aten);
+  return HistogramKLFunction::apply(p.to(dtype).contiguous(), q.to(dtype).contiguous(), force_aten);
 }
 
 Tensor laplace_nll(const Tensor& error, const Tensor& log_sigma, const Tensor& mask,
@@ -494,8 +494,9 @@ SEDLossOutput SEDLossImpl::forward(const std::vector<Tensor>& disp_scales,
   const std::size_t count = disp_scales.size();
   TORCH_CHECK(count >= 1, "SEDLoss: disp_scales is empty, need at least one scale");
   TORCH_CHECK(log_sigma_scales.size() == count || (!uses_sigma && log_sigma_scales.empty()),
-              "SEDLoss: log_sigma_scales has ", log_sigma_scales.size(), " tensors, disp_scales has ",
-              count, uses_sigma ? "" : " (it may be empty for smooth_l1)");
+              "SEDLoss: log_sigma_scales has ", log_sigma_scales.size(),
+              " tensors, disp_scales has ", count,
+              uses_sigma ? "" : " (it may be empty for smooth_l1)");
   TORCH_CHECK(options.weights().size() >= count, "SEDLoss: options.weights has ",
               options.weights().size(), " values for ", count, " scales");
   check_floating("SEDLoss", "gt", gt);
@@ -515,10 +516,10 @@ SEDLossOutput SEDLossImpl::forward(const std::vector<Tensor>& disp_scales,
   for (std::size_t k = 0; k < count; ++k) {
     ScaleOutput r;
     try {
-      r = run_scale(disp_scales[k], uses_sigma ? log_sigma_scales[k] : Tensor(), gt, valid,
-                    config);
+      r = run_scale(disp_scales[k], uses_sigma ? log_sigma_scales[k] : Tensor(), gt, valid, config);
     } catch (const c10::Error& e) {
-      TORCH_CHECK(false, "SEDLoss: scale ", k, " (disp_scales[", k, "]): ", e.what_without_backtrace());
+      TORCH_CHECK(false, "SEDLoss: scale ", k, " (disp_scales[", k,
+                  "]): ", e.what_without_backtrace());
     }
     const Tensor weighted = r.loss * options.weights()[k];
     out.total = k == 0 ? weighted : out.total + weighted;

@@ -15,6 +15,7 @@
 /// samples and vectorises.
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <vector>
 
@@ -23,54 +24,57 @@
 
 namespace sedloss::detail {
 
-/// Scratch of one thread: three m × tile_size arrays of T plus per-sample values.
+/// Every tile kernel works on a full tile of N = tile_size samples (a compile-time trip count:
+/// no remainder loops, every loop vectorises). A shorter last tile is padded with copies of its
+/// first sample whose weight 1/Σ_k e_kt is set to 0, so they add exact zeros to every sum.
+inline constexpr std::size_t tile_samples = tile_size;
+
+/// Scratch of one thread: three m × N arrays of T plus per-sample values.
 template <class T = double>
 struct tile_workspace {
   explicit tile_workspace(std::size_t bins)
-      : m(bins),
-        diff(bins * tile_size),
-        weight(bins * tile_size),
-        prob(bins * tile_size),
-        grad_bins(bins) {}
+      : m(bins), diff(bins * tile_samples), weight(bins * tile_samples),
+        prob(bins * tile_samples) {}
   std::size_t m;
-  std::vector<T> diff;       ///< C_j − x_t
-  std::vector<T> weight;     ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2) (exponent arguments before)
-  std::vector<T> prob;       ///< e_jt = exp(w_jt − shift), normalised to p_jt in backward; terms
-  std::vector<T> grad_bins;  ///< ∂L/∂(Σ_t p_jt) rounded to T
-  T per_sample[tile_size];   ///< per-sample scratch (maxima, 1/Σ_k e_kt in T)
-  double inv_sum[tile_size]; ///< 1/Σ_k e_kt, e_kt = exp(w_kt − shift)
-  T grad_sample[tile_size];  ///< Σ_j ∂L/∂x_t terms
-  double inner[tile_size];   ///< Σ_k p_kt g_k
+  std::vector<T> diff;    ///< C_j − x_t
+  std::vector<T> weight;  ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2) (exponent arguments before)
+  std::vector<T> prob;    ///< e_jt = exp(w_jt − shift) (arguments before); backward terms after
+  double x[tile_samples];        ///< the (padded) samples
+  double inv_sum[tile_samples];  ///< 1/Σ_k e_kt (0 for padding), so p_jt = e_jt · inv_sum_t
+  double inner[tile_samples];    ///< Σ_k p_kt g_k
+  T row[tile_samples];           ///< one row of per-sample factors in T
+  T grad[tile_samples];          ///< Σ_j ∂L/∂x_t terms
 };
 
-/// Σ v[0, n) in double; the tile is summed in 16 interleaved T lanes (≤ tile_size/16 terms
-/// each) so that it vectorises, then the lanes in double. Deterministic order.
+/// Σ_t v[t] (t < N) in double: N/16 terms per T lane, then the 16 lanes in double.
+/// Deterministic order; vectorises.
 template <class T>
-inline double sum_as_double(const T* v, std::size_t n) noexcept {
+inline double sum_as_double(const T* v) noexcept {
   constexpr std::size_t lanes = 16;
+  static_assert(tile_samples % lanes == 0, "tile size must be a multiple of 16");
   T acc[lanes] = {};
-  const std::size_t full = n / lanes * lanes;
-  for (std::size_t t = 0; t < full; t += lanes)
+  for (std::size_t t = 0; t < tile_samples; t += lanes)
     for (std::size_t l = 0; l < lanes; ++l) acc[l] += v[t + l];
   double sum = 0.0;
-  for (std::size_t t = full; t < n; ++t) sum += static_cast<double>(v[t]);
   for (std::size_t l = 0; l < lanes; ++l) sum += static_cast<double>(acc[l]);
   return sum;
 }
 
-/// Σ_t v[t]·u[t] in double, in 8 interleaved lanes (vectorises; deterministic order).
+/// Σ_t v[t]·u[t] (t < N) in double, in 8 interleaved lanes (deterministic; vectorises).
 template <class T>
-inline double dot_as_double(const T* v, const double* u, std::size_t n) noexcept {
+inline double dot_as_double(const T* v, const double* u) noexcept {
   constexpr std::size_t lanes = 8;
   double acc[lanes] = {};
-  const std::size_t full = n / lanes * lanes;
-  for (std::size_t t = 0; t < full; t += lanes)
+  for (std::size_t t = 0; t < tile_samples; t += lanes)
     for (std::size_t l = 0; l < lanes; ++l) acc[l] += static_cast<double>(v[t + l]) * u[t + l];
   double sum = 0.0;
-  for (std::size_t t = full; t < n; ++t) sum += static_cast<double>(v[t]) * u[t];
   for (std::size_t l = 0; l < lanes; ++l) sum += acc[l];
   return sum;
 }
+
+/// Lower bound of the kernel-weight exponent −(C − x)²/λ2 (see soft_assign_tile).
+template <class T>
+inline constexpr T kernel_floor = sizeof(T) == sizeof(float) ? T(-87) : T(-708);
 
 /// The softmax can be shifted by the constant λ1 instead of each sample's maximum when
 /// w − λ1 ∈ [−λ1, 0] neither overflows nor underflows to 0 in T (w ∈ [0, λ1]).
@@ -80,49 +84,62 @@ inline bool constant_softmax_shift(double lambda1) noexcept {
   return lambda1 >= 0.0 && lambda1 <= limit;
 }
 
-/// Fills ws.diff, ws.weight and ws.prob for samples x[0, cnt), cnt ≤ tile_size.
+/// Fills ws.x, ws.diff, ws.weight, ws.prob (= e) and ws.inv_sum for samples x[0, cnt),
+/// 0 < cnt ≤ tile_size.
 template <class T>
 inline void soft_assign_tile(const double* x, std::size_t cnt, const double* centres,
                              double lambda1, double lambda2, tile_workspace<T>& ws) {
-  const std::size_t m = ws.m, size = m * cnt;
+  constexpr std::size_t N = tile_samples;
+  const std::size_t m = ws.m, size = m * N;
+  double* xs = ws.x;
+  for (std::size_t t = 0; t < cnt; ++t) xs[t] = x[t];
+  for (std::size_t t = cnt; t < N; ++t) xs[t] = x[0];
   T* d = ws.diff.data();
   T* w = ws.weight.data();
-  T* p = ws.prob.data();
-  const double inv_lambda2 = 1.0 / lambda2;
+  T* e = ws.prob.data();
+  // C_j − x_t and the exponent in double, each rounded once to T (the exponent's rounding error
+  // is amplified by λ1 in the softmax, so it must not carry the distance's). Numeric guard: the
+  // argument is floored at kernel_floor<T> (exp ≈ 1.6e-38 in float, 3e-308 in double, just
+  // above the smallest normal number): a smaller kernel weight changes no output (it is added
+  // to e^0-sized terms), but would cost subnormal arithmetic, which is slow on most CPUs.
+  const double neg_inv_lambda2 = -1.0 / lambda2;
+  const double floor = static_cast<double>(kernel_floor<T>);
   for (std::size_t j = 0; j < m; ++j) {
     const double c = centres[j];
-    T* dj = d + j * cnt;
-    T* aj = w + j * cnt;
-    for (std::size_t t = 0; t < cnt; ++t) {
-      const double dist = c - x[t];
+    T* dj = d + j * N;
+    T* aj = w + j * N;
+    for (std::size_t t = 0; t < N; ++t) {
+      const double dist = c - xs[t];
       dj[t] = static_cast<T>(dist);
-      aj[t] = static_cast<T>(-(dist * dist) * inv_lambda2);
+      aj[t] = static_cast<T>(std::max(dist * dist * neg_inv_lambda2, floor));
     }
   }
   vexp(w, w, size);
   const T l1 = static_cast<T>(lambda1);
-  T* s = ws.per_sample;
   if (constant_softmax_shift<T>(lambda1)) {
     for (std::size_t i = 0; i < size; ++i) {
       w[i] *= l1;
-      p[i] = w[i] - l1;
+      e[i] = w[i] - l1;
     }
   } else {  // shift by each sample's maximum
+    T* mx = ws.row;
     for (std::size_t i = 0; i < size; ++i) w[i] *= l1;
-    for (std::size_t t = 0; t < cnt; ++t) s[t] = w[t];
+    for (std::size_t t = 0; t < N; ++t) mx[t] = w[t];
     for (std::size_t j = 1; j < m; ++j)
-      for (std::size_t t = 0; t < cnt; ++t) s[t] = std::max(s[t], w[j * cnt + t]);
+      for (std::size_t t = 0; t < N; ++t) mx[t] = std::max(mx[t], w[j * N + t]);
     for (std::size_t j = 0; j < m; ++j)
-      for (std::size_t t = 0; t < cnt; ++t) p[j * cnt + t] = w[j * cnt + t] - s[t];
+      for (std::size_t t = 0; t < N; ++t) e[j * N + t] = w[j * N + t] - mx[t];
   }
-  vexp(p, p, size);
-  // 1/Σ_k e_kt in double: the histogram sums below are formed as e_jt · (1/Σ_k e_kt) in double,
-  // so that they carry no float rounding of p (e.g. b = 0 gives exactly uniform histograms).
+  vexp(e, e, size);
+  // 1/Σ_k e_kt in double: every histogram sum is formed as e_jt · (1/Σ_k e_kt) in double, so
+  // it carries no float rounding of p (b = 0 gives exactly uniform histograms), and the
+  // backward's g_j − Σ_k p_kt g_k, which cancels, is formed in double too.
   double* inv = ws.inv_sum;
-  for (std::size_t t = 0; t < cnt; ++t) inv[t] = static_cast<double>(p[t]);
+  for (std::size_t t = 0; t < N; ++t) inv[t] = static_cast<double>(e[t]);
   for (std::size_t j = 1; j < m; ++j)
-    for (std::size_t t = 0; t < cnt; ++t) inv[t] += static_cast<double>(p[j * cnt + t]);
-  for (std::size_t t = 0; t < cnt; ++t) inv[t] = 1.0 / inv[t];
+    for (std::size_t t = 0; t < N; ++t) inv[t] += static_cast<double>(e[j * N + t]);
+  for (std::size_t t = 0; t < N; ++t) inv[t] = 1.0 / inv[t];
+  for (std::size_t t = cnt; t < N; ++t) inv[t] = 0.0;  // padding
 }
 
 /// Forward: hist[j] += Σ_t p_jt (unnormalised; the caller divides by n).
@@ -132,50 +149,54 @@ inline void soft_histogram_tile(const double* x, std::size_t cnt, const double* 
                                 double* hist) {
   soft_assign_tile(x, cnt, centres, lambda1, lambda2, ws);
   const T* e = ws.prob.data();
-  const double* inv = ws.inv_sum;
-  for (std::size_t j = 0; j < ws.m; ++j) hist[j] += dot_as_double(e + j * cnt, inv, cnt);
+  for (std::size_t j = 0; j < ws.m; ++j) hist[j] += dot_as_double(e + j * tile_samples, ws.inv_sum);
 }
 
 /// Backward, from g_j = ∂L/∂(Σ_t p_jt) (i.e. ∂L/∂H_j divided by n):
 ///   ∂L/∂w_jt = p_jt (g_j − Σ_k p_kt g_k),  ∂w_jt/∂x_t = w_jt · 2(C_j − x_t)/λ2 = −∂w_jt/∂C_j.
 /// Writes grad_x[t] (cnt values) and adds into grad_centres[j] (m values).
-/// Guard: where w_jt == 0 (sample infinitely far from the bin, e.g. σ = e^{s} overflowed) the
-/// term is 0, avoiding 0·∞.
+/// Guard: where the kernel exponent was floored (|w_jt| ≤ |λ1|·e^{kernel_floor}: the sample is
+/// ≥ 20 λ2-widths from the bin, or infinitely far, e.g. σ = e^{s} overflowed) the term is 0:
+/// its true value is below 1e-36 and 0·∞ is avoided.
 template <class T>
 inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const double* centres,
                                          double lambda1, double lambda2, const double* grad_hist,
                                          tile_workspace<T>& ws, double* grad_x,
                                          double* grad_centres) {
+  constexpr std::size_t N = tile_samples;
   soft_assign_tile(x, cnt, centres, lambda1, lambda2, ws);
   const std::size_t m = ws.m;
   const T* d = ws.diff.data();
   const T* w = ws.weight.data();
   T* e = ws.prob.data();  // e_jt, overwritten by the terms
   const double* inv = ws.inv_sum;
-  // With p_jt = e_jt·inv_t: ∂L/∂w_jt = e_jt · inv_t (g_j − Σ_k e_kt inv_t g_k). The factor
-  // inv_t (g_j − ...) is formed in double: the difference cancels when the g_j are close, and
-  // in float that cancellation would cost the gradient its last digits.
+  // With p_jt = e_jt·inv_t: ∂L/∂w_jt = e_jt · inv_t (g_j − Σ_k e_kt inv_t g_k), the factor
+  // inv_t (g_j − ...) in double (padding: inv_t = 0, so its terms are 0).
   double* inner = ws.inner;
-  for (std::size_t t = 0; t < cnt; ++t) inner[t] = static_cast<double>(e[t]) * grad_hist[0];
+  for (std::size_t t = 0; t < N; ++t) inner[t] = static_cast<double>(e[t]) * grad_hist[0];
   for (std::size_t j = 1; j < m; ++j)
-    for (std::size_t t = 0; t < cnt; ++t)
-      inner[t] += static_cast<double>(e[j * cnt + t]) * grad_hist[j];
-  for (std::size_t t = 0; t < cnt; ++t) inner[t] *= inv[t];
-  T* gx = ws.grad_sample;
+    for (std::size_t t = 0; t < N; ++t)
+      inner[t] += static_cast<double>(e[j * N + t]) * grad_hist[j];
+  for (std::size_t t = 0; t < N; ++t) inner[t] *= inv[t];
+  T* centred = ws.row;
+  T* gx = ws.grad;
   const T two_over_lambda2 = static_cast<T>(2.0 / lambda2);
-  for (std::size_t t = 0; t < cnt; ++t) gx[t] = T(0);
+  T floor_weight = kernel_floor<T>;
+  vexp(&floor_weight, &floor_weight, 1);
+  floor_weight = std::abs(floor_weight * static_cast<T>(lambda1));
+  for (std::size_t t = 0; t < N; ++t) gx[t] = T(0);
   for (std::size_t j = 0; j < m; ++j) {
     const double gj = grad_hist[j];
-    T* term = e + j * cnt;
-    const T* wj = w + j * cnt;
-    const T* dj = d + j * cnt;
-    for (std::size_t t = 0; t < cnt; ++t) {
-      const T centred = static_cast<T>(inv[t] * (gj - inner[t]));
-      const T value = term[t] * centred * wj[t] * (dj[t] * two_over_lambda2);
-      term[t] = wj[t] == T(0) ? T(0) : value;
+    for (std::size_t t = 0; t < N; ++t) centred[t] = static_cast<T>(inv[t] * (gj - inner[t]));
+    T* term = e + j * N;
+    const T* wj = w + j * N;
+    const T* dj = d + j * N;
+    for (std::size_t t = 0; t < N; ++t) {
+      const T value = term[t] * centred[t] * wj[t] * (dj[t] * two_over_lambda2);
+      term[t] = std::abs(wj[t]) <= floor_weight ? T(0) : value;
       gx[t] += term[t];
     }
-    grad_centres[j] -= sum_as_double(term, cnt);
+    grad_centres[j] -= sum_as_double(term);
   }
   for (std::size_t t = 0; t < cnt; ++t) grad_x[t] = static_cast<double>(gx[t]);
 }

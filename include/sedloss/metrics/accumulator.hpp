@@ -22,7 +22,7 @@
 ///   auc_*_error_bound = 100 · Σ_{interior points i} bound_i / (c_i (P − 1))
 /// on |AUC − exact AUC| (reported in metrics_report). Sparsification points use the same rule
 /// (their AUSE/AURG deviate by at most the analogous amount). The APE median is located within
-/// one 1/16-octave bucket of |ε − σ| (≤ 4.4 % relative) plus the effect of the ε row at the 95 %
+/// one 1/16-octave bucket of |ε − σ| (≤ 6.25 % relative) plus the effect of the ε row at the 95 %
 /// cut; the KL score uses bucket means as sample values (kernel width √λ2 ≈ 2.2 ≫ bucket width).
 ///
 /// merge() is associative and commutative up to floating-point summation order; serialize()
@@ -303,6 +303,11 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
                                                      << (kind == uncertainty_kind::none ? 0 : n));
   const double max_disp = options_.metrics.max_disp;
   const std::vector<double>& thresholds = options_.metrics.bad_thresholds;
+  // the usual 1, 2, 3 px thresholds in registers
+  const std::size_t n_fixed = std::min<std::size_t>(thresholds.size(), 4);
+  double t_fixed[4] = {INFINITY, INFINITY, INFINITY, INFINITY};
+  std::uint64_t above[4] = {0, 0, 0, 0};
+  for (std::size_t k = 0; k < n_fixed; ++k) t_fixed[k] = thresholds[k];
   const int shift = 32 - options_.key_bits;
   const bool with_key = kind != uncertainty_kind::none, with_sigma = has_sigma();
   co_moments image;
@@ -320,10 +325,11 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
     ++valid;
     sum_error_ += e;
     outliers_ += outlier ? 1 : 0;
-    for (std::size_t k = 0; k < thresholds.size(); ++k) bad_counts_[k] += e > thresholds[k] ? 1 : 0;
+    for (std::size_t k = 0; k < 4; ++k) above[k] += e > t_fixed[k] ? 1 : 0;
+    for (std::size_t k = 4; k < thresholds.size(); ++k) bad_counts_[k] += e > thresholds[k] ? 1 : 0;
     by_error_[detail::ordered_bits(static_cast<float>(e)) >> shift].add(e, outlier, e);
     if (!with_key) continue;
-    const double u = detail::checked_uncertainty(static_cast<double>(uncertainty[i]), kind, i);
+    const double u = detail::checked_uncertainty(uncertainty[i], kind, i);
     const double key = kind == uncertainty_kind::confidence ? -u : u;
     by_key_[detail::ordered_bits(static_cast<float>(key)) >> shift].add(e, outlier, key);
     if (!with_sigma) continue;
@@ -343,6 +349,7 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
     ses += de * ds;
   }
   count_ += valid;
+  for (std::size_t k = 0; k < n_fixed; ++k) bad_counts_[k] += above[k];
   if (with_sigma && valid > 0) {
     const double m = static_cast<double>(valid);
     image.n = m;

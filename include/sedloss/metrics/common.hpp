@@ -55,8 +55,11 @@ struct sample_set {
 
   std::size_t size() const noexcept { return error.size(); }
 
-  /// Appends the samples of `other` (pooling over images).
+  /// Appends the samples of `other` (pooling over images); both must carry the same inputs.
   void append(const sample_set& other) {
+    SEDLOSS_CHECK(error.empty() || other.error.empty() ||
+                      (has_key == other.has_key && has_sigma == other.has_sigma),
+                  "sample_set::append: one set has an uncertainty (or a sigma), the other has not");
     error.insert(error.end(), other.error.begin(), other.error.end());
     gt.insert(gt.end(), other.gt.begin(), other.gt.end());
     sigma.insert(sigma.end(), other.sigma.begin(), other.sigma.end());
@@ -68,12 +71,15 @@ struct sample_set {
 };
 
 namespace detail {
-/// σ from the user's uncertainty input, or the sort key. Throws on NaN and on negative σ.
-inline double checked_uncertainty(double u, uncertainty_kind kind, std::size_t index) {
-  SEDLOSS_CHECK(!std::isnan(u), "metrics: uncertainty at pixel " << index << " is NaN");
-  if (kind == uncertainty_kind::sigma)
-    SEDLOSS_CHECK(u >= 0.0, "metrics: sigma at pixel " << index << " is negative (" << u << ")");
-  return kind == uncertainty_kind::log_sigma ? std::exp(u) : u;
+/// σ (or the key) from the user's uncertainty input; exp in the input precision, as the
+/// reference does (float32 torch.exp). Throws on NaN and on a negative σ.
+template <class Scalar>
+inline double checked_uncertainty(Scalar u, uncertainty_kind kind, std::size_t index) {
+  if (std::isnan(u) || (kind == uncertainty_kind::sigma && u < Scalar(0))) {
+    SEDLOSS_CHECK(!std::isnan(u), "metrics: uncertainty at pixel " << index << " is NaN");
+    SEDLOSS_CHECK(false, "metrics: sigma at pixel " << index << " is negative (" << u << ")");
+  }
+  return static_cast<double>(kind == uncertainty_kind::log_sigma ? std::exp(u) : u);
 }
 }  // namespace detail
 
@@ -114,7 +120,7 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
     s.error.push_back(static_cast<double>(std::fabs(pred[i] - gt[i])));
     s.gt.push_back(g);
     if (has_key) {
-      const double u = detail::checked_uncertainty(static_cast<double>(uncertainty[i]), kind, i);
+      const double u = detail::checked_uncertainty(uncertainty[i], kind, i);
       if (has_sigma) s.sigma.push_back(u);
       s.key.push_back(kind == uncertainty_kind::confidence ? -u : u);
     }

@@ -21,15 +21,15 @@
 /// zero gradient; no inlier → mean over all valid pixels without the KL; n = 1 or b = 0 →
 /// b = 0 and no gradient through b.
 
-#include <cstdint>
-#include <memory>
-#include <string>
-#include <vector>
-
 #include <torch/arg.h>
 #include <torch/csrc/autograd/custom_function.h>
 #include <torch/nn/cloneable.h>
 #include <torch/nn/pimpl.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
 
 #include "sedloss/losses/reducer.hpp"
 
@@ -165,20 +165,18 @@ struct scale_config;  // parsed options + bin coefficients (src/detail.hpp)
 /// Soft histogram; inputs contiguous, same dtype/device; mask uint8/bool or absent.
 /// (Optional tensors are c10::optional: autograd Functions take no undefined Tensor.)
 struct SoftHistogramFunction : public ::torch::autograd::Function<SoftHistogramFunction> {
-  static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx,
-                                 const ::torch::Tensor& x, const ::torch::Tensor& centres,
+  static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx, const ::torch::Tensor& x,
+                                 const ::torch::Tensor& centres,
                                  const c10::optional<::torch::Tensor>& mask, double lambda1,
-                                 double lambda2,
-                                 bool force_aten);
+                                 double lambda2, bool force_aten);
   static ::torch::autograd::variable_list backward(::torch::autograd::AutogradContext* ctx,
                                                    ::torch::autograd::variable_list grad_outputs);
 };
 
 /// Histogram KL divergence KL(p ‖ q); inputs [m], same dtype/device.
 struct HistogramKLFunction : public ::torch::autograd::Function<HistogramKLFunction> {
-  static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx,
-                                 const ::torch::Tensor& p, const ::torch::Tensor& q,
-                                 bool force_aten);
+  static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx, const ::torch::Tensor& p,
+                                 const ::torch::Tensor& q, bool force_aten);
   static ::torch::autograd::variable_list backward(::torch::autograd::AutogradContext* ctx,
                                                    ::torch::autograd::variable_list grad_outputs);
 };
