@@ -474,6 +474,8 @@ TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
             .find("mask must be a bool or uint8") != std::string::npos);
   CHECK(msg(d.preds, d.log_sigmas, d.gt, torch::ones({2, 4}, torch::kBool))
             .find("mask has shape [2, 4]") != std::string::npos);
+  CHECK(msg({d.preds[0].detach().to(torch::Device(torch::kMeta)), d.preds[1]}, d.log_sigmas, d.gt)
+            .find("disp_scales[0] is on meta but gt is on cpu") != std::string::npos);
   CHECK(msg({}, {}, d.gt).find("disp_scales is empty") != std::string::npos);
   CHECK(msg(d.preds, d.log_sigmas, d.gt.to(torch::kLong))
             .find("gt must be a floating-point tensor") != std::string::npos);

@@ -94,8 +94,11 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       << "set title \"Density-D1 curves (D1 = " << num(std::round(1e4 * m.d1) / 100) << " %)\"\n"
       << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'D1 of the kept pixels [%]'\n"
       << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key left top\n"
-      << "plot 'density.dat' u 1:6 w l ls 3 t sprintf('optimum (closed form)  AUC %.3f', " << num(m.auc_d1_opt)
-      << "), '' u 1:4 w lp ls 1 t sprintf('sorted by error  AUC %.3f', " << num(m.auc_d1_opt_curve) << ")";
+      << "b = " << num(m.d1) << "\nset samples 1000\n"
+      << "optimum(x) = x / 100.0 > 1 - b ? 100 * (1 - (1 - b) / (x / 100.0)) : 0\n"
+      << "plot optimum(x) w l ls 3 t sprintf('optimum (closed form)  AUC %.3f', " << num(m.auc_d1_opt)
+      << "), 'density.dat' u 1:4 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
+      << num(m.auc_d1_opt_curve) << ")";
     if (est) h << ", '' u 1:5 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_d1_est) << ")";
     h << "\n";
   }
@@ -161,7 +164,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       << "set output 'sparsification.png'\nset multiplot layout 1,2 title 'Sparsification curves (Poggi et "
          "al. 2020): most uncertain pixels removed first'\n"
       << "set xlabel 'fraction of pixels removed'\nset xrange [0:1]\nset yrange [0:*]\n"
-      << "set key outside bottom center horizontal noopaque nobox\n"
+      << "set key outside bottom center horizontal maxrows 1 noopaque nobox\nset bmargin 6\n"
       << "set title sprintf('EPE   AUSE %.4f   AURG %.4f', " << num(m.sparsification_epe.ause) << ", "
       << num(m.sparsification_epe.aurg) << ")\nset ylabel 'EPE of the remaining pixels [px]'\n"
       << "plot " << num(m.sparsification_epe.metric_all) << " w l ls 3 t 'random', "
@@ -169,7 +172,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       << "set title sprintf('D1   AUSE %.4f   AURG %.4f', " << num(m.sparsification_d1.ause) << ", "
       << num(m.sparsification_d1.aurg) << ")\nset ylabel 'D1 of the remaining pixels [%]'\n"
       << "plot " << num(100 * m.sparsification_d1.metric_all) << " w l ls 3 t 'random', "
-      << "'sparsification.dat' u 1:5 w l ls 1 t 'oracle', '' u 1:4 w l ls 2 t 'by uncertainty'\n"
+      << "'sparsification.dat' u 1:5 w l ls 1 t 'oracle (by error)', '' u 1:4 w l ls 2 t 'by uncertainty'\n"
       << "unset multiplot\n";
   }
   bool ok = true;

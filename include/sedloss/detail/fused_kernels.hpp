@@ -34,11 +34,12 @@ template <class T = double>
 struct tile_workspace {
   explicit tile_workspace(std::size_t bins)
       : m(bins), diff(bins * tile_samples), weight(bins * tile_samples),
-        prob(bins * tile_samples) {}
+        prob(bins * tile_samples), kernel(bins * tile_samples) {}
   std::size_t m;
   std::vector<T> diff;    ///< C_j − x_t
-  std::vector<T> weight;  ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2) (exponent arguments before)
+  std::vector<T> weight;  ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2)
   std::vector<T> prob;    ///< e_jt = exp(w_jt − shift) (arguments before); backward terms after
+  std::vector<double> kernel;  ///< exp(−(C_j − x_t)²/λ2) in double (exponent before)
   double x[tile_samples];        ///< the (padded) samples
   double inv_sum[tile_samples];  ///< 1/Σ_k e_kt (0 for padding), so p_jt = e_jt · inv_sum_t
   double inner[tile_samples];    ///< Σ_k p_kt g_k
@@ -49,7 +50,7 @@ struct tile_workspace {
 /// Σ_t v[t] (t < N) in double: N/16 terms per T lane, then the 16 lanes in double.
 /// Deterministic order; vectorises.
 template <class T>
-inline double sum_as_double(const T* v) noexcept {
+SEDLOSS_ALWAYS_INLINE double sum_as_double(const T* v) noexcept {
   constexpr std::size_t lanes = 16;
   static_assert(tile_samples % lanes == 0, "tile size must be a multiple of 16");
   T acc[lanes] = {};
@@ -62,7 +63,7 @@ inline double sum_as_double(const T* v) noexcept {
 
 /// Σ_t v[t]·u[t] (t < N) in double, in 8 interleaved lanes (deterministic; vectorises).
 template <class T>
-inline double dot_as_double(const T* v, const double* u) noexcept {
+SEDLOSS_ALWAYS_INLINE double dot_as_double(const T* v, const double* u) noexcept {
   constexpr std::size_t lanes = 8;
   double acc[lanes] = {};
   for (std::size_t t = 0; t < tile_samples; t += lanes)
@@ -74,7 +75,7 @@ inline double dot_as_double(const T* v, const double* u) noexcept {
 
 /// Lower bound of the kernel-weight exponent −(C − x)²/λ2 (see soft_assign_tile).
 template <class T>
-inline constexpr T kernel_floor = sizeof(T) == sizeof(float) ? T(-87) : T(-708);
+inline constexpr T kernel_floor = sizeof(T) == sizeof(float) ? T(-87) : T(-708);  // ≥ −708
 
 /// The softmax can be shifted by the constant λ1 instead of each sample's maximum when
 /// w − λ1 ∈ [−λ1, 0] neither overflows nor underflows to 0 in T (w ∈ [0, λ1]).
@@ -86,9 +87,10 @@ inline bool constant_softmax_shift(double lambda1) noexcept {
 
 /// Fills ws.x, ws.diff, ws.weight, ws.prob (= e) and ws.inv_sum for samples x[0, cnt),
 /// 0 < cnt ≤ tile_size.
-template <class T>
-inline void soft_assign_tile(const double* x, std::size_t cnt, const double* centres,
-                             double lambda1, double lambda2, tile_workspace<T>& ws) {
+template <std::size_t Bytes, class T>
+SEDLOSS_ALWAYS_INLINE void soft_assign_tile(const double* x, std::size_t cnt,
+                                            const double* centres, double lambda1,
+                                            double lambda2, tile_workspace<T>& ws) {
   constexpr std::size_t N = tile_samples;
   const std::size_t m = ws.m, size = m * N;
   double* xs = ws.x;
@@ -97,40 +99,44 @@ inline void soft_assign_tile(const double* x, std::size_t cnt, const double* cen
   T* d = ws.diff.data();
   T* w = ws.weight.data();
   T* e = ws.prob.data();
-  // C_j − x_t and the exponent in double, each rounded once to T (the exponent's rounding error
-  // is amplified by λ1 in the softmax, so it must not carry the distance's). Numeric guard: the
-  // argument is floored at kernel_floor<T> (exp ≈ 1.6e-38 in float, 3e-308 in double, just
-  // above the smallest normal number): a smaller kernel weight changes no output (it is added
-  // to e^0-sized terms), but would cost subnormal arithmetic, which is slow on most CPUs.
+  double* g = ws.kernel.data();
+  // The kernel weights exp(−(C_j − x_t)²/λ2) are computed in double: the softmax multiplies
+  // their relative error by λ1 (= 10), and a float exponential would leave ≈ 1e-6 of it in
+  // p and in the per-pixel gradients. Everything after is in T.
+  // Numeric guard: the exponent is floored at kernel_floor<T> (exp ≈ 1.6e-38 for float,
+  // 3e-308 for double, just above the smallest normal number): a smaller weight changes no
+  // output (it is added to e^0-sized terms), but would cost subnormal arithmetic.
   const double neg_inv_lambda2 = -1.0 / lambda2;
   const double floor = static_cast<double>(kernel_floor<T>);
   for (std::size_t j = 0; j < m; ++j) {
     const double c = centres[j];
     T* dj = d + j * N;
-    T* aj = w + j * N;
+    double* gj = g + j * N;
     for (std::size_t t = 0; t < N; ++t) {
       const double dist = c - xs[t];
       dj[t] = static_cast<T>(dist);
-      aj[t] = static_cast<T>(std::max(dist * dist * neg_inv_lambda2, floor));
+      const double arg = dist * dist * neg_inv_lambda2;
+      gj[t] = arg < floor ? floor : arg;
     }
   }
-  vexp(w, w, size);
-  const T l1 = static_cast<T>(lambda1);
+  vexp_nonpositive_for<Bytes>(g, g, size);
+  const double l1 = lambda1;
   if (constant_softmax_shift<T>(lambda1)) {
+    // λ1·g − λ1 in double, rounded once (the dominant bins, w ≈ λ1, get an exponent ≈ 0).
     for (std::size_t i = 0; i < size; ++i) {
-      w[i] *= l1;
-      e[i] = w[i] - l1;
+      w[i] = static_cast<T>(g[i] * l1);
+      e[i] = static_cast<T>(g[i] * l1 - l1);
     }
   } else {  // shift by each sample's maximum
     T* mx = ws.row;
-    for (std::size_t i = 0; i < size; ++i) w[i] *= l1;
+    for (std::size_t i = 0; i < size; ++i) w[i] = static_cast<T>(g[i] * l1);
     for (std::size_t t = 0; t < N; ++t) mx[t] = w[t];
     for (std::size_t j = 1; j < m; ++j)
       for (std::size_t t = 0; t < N; ++t) mx[t] = std::max(mx[t], w[j * N + t]);
     for (std::size_t j = 0; j < m; ++j)
       for (std::size_t t = 0; t < N; ++t) e[j * N + t] = w[j * N + t] - mx[t];
   }
-  vexp(e, e, size);
+  vexp_for<Bytes>(e, e, size);
   // 1/Σ_k e_kt in double: every histogram sum is formed as e_jt · (1/Σ_k e_kt) in double, so
   // it carries no float rounding of p (b = 0 gives exactly uniform histograms), and the
   // backward's g_j − Σ_k p_kt g_k, which cancels, is formed in double too.
@@ -142,12 +148,13 @@ inline void soft_assign_tile(const double* x, std::size_t cnt, const double* cen
   for (std::size_t t = cnt; t < N; ++t) inv[t] = 0.0;  // padding
 }
 
-/// Forward: hist[j] += Σ_t p_jt (unnormalised; the caller divides by n).
-template <class T>
-inline void soft_histogram_tile(const double* x, std::size_t cnt, const double* centres,
-                                double lambda1, double lambda2, tile_workspace<T>& ws,
-                                double* hist) {
-  soft_assign_tile(x, cnt, centres, lambda1, lambda2, ws);
+/// Forward body: hist[j] += Σ_t p_jt.
+template <std::size_t Bytes, class T>
+SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_impl(const double* x, std::size_t cnt,
+                                                    const double* centres, double lambda1,
+                                                    double lambda2, tile_workspace<T>& ws,
+                                                    double* hist) {
+  soft_assign_tile<Bytes>(x, cnt, centres, lambda1, lambda2, ws);
   const T* e = ws.prob.data();
   for (std::size_t j = 0; j < ws.m; ++j) hist[j] += dot_as_double(e + j * tile_samples, ws.inv_sum);
 }
@@ -158,13 +165,12 @@ inline void soft_histogram_tile(const double* x, std::size_t cnt, const double* 
 /// Guard: where the kernel exponent was floored (|w_jt| ≤ |λ1|·e^{kernel_floor}: the sample is
 /// ≥ 20 λ2-widths from the bin, or infinitely far, e.g. σ = e^{s} overflowed) the term is 0:
 /// its true value is below 1e-36 and 0·∞ is avoided.
-template <class T>
-inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const double* centres,
-                                         double lambda1, double lambda2, const double* grad_hist,
-                                         tile_workspace<T>& ws, double* grad_x,
-                                         double* grad_centres) {
+template <std::size_t Bytes, class T>
+SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(
+    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
+    const double* grad_hist, tile_workspace<T>& ws, double* grad_x, double* grad_centres) {
   constexpr std::size_t N = tile_samples;
-  soft_assign_tile(x, cnt, centres, lambda1, lambda2, ws);
+  soft_assign_tile<Bytes>(x, cnt, centres, lambda1, lambda2, ws);
   const std::size_t m = ws.m;
   const T* d = ws.diff.data();
   const T* w = ws.weight.data();
@@ -181,9 +187,9 @@ inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const
   T* centred = ws.row;
   T* gx = ws.grad;
   const T two_over_lambda2 = static_cast<T>(2.0 / lambda2);
-  T floor_weight = kernel_floor<T>;
-  vexp(&floor_weight, &floor_weight, 1);
-  floor_weight = std::abs(floor_weight * static_cast<T>(lambda1));
+  double floor_kernel = static_cast<double>(kernel_floor<T>);
+  vexp_nonpositive_for<Bytes>(&floor_kernel, &floor_kernel, 1);
+  const T floor_weight = std::abs(static_cast<T>(floor_kernel * lambda1));
   for (std::size_t t = 0; t < N; ++t) gx[t] = T(0);
   for (std::size_t j = 0; j < m; ++j) {
     const double gj = grad_hist[j];
@@ -199,6 +205,79 @@ inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const
     grad_centres[j] -= sum_as_double(term);
   }
   for (std::size_t t = 0; t < cnt; ++t) grad_x[t] = static_cast<double>(gx[t]);
+}
+
+// The public tile kernels. On x86-64 builds without AVX-512 flags they are compiled three
+// times, like vexp (AVX-512, AVX2+FMA, baseline), and the widest one the CPU runs is called:
+// the arithmetic around the exponentials then vectorises as wide as the exponentials do.
+#if defined(SEDLOSS_VEXP_DISPATCH)
+template <class T>
+__attribute__((target("avx512f,fma"))) void soft_histogram_tile_avx512(
+    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
+    tile_workspace<T>& ws, double* hist) {
+  soft_histogram_tile_impl<64>(x, cnt, centres, lambda1, lambda2, ws, hist);
+}
+template <class T>
+__attribute__((target("avx2,fma"))) void soft_histogram_tile_avx2(
+    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
+    tile_workspace<T>& ws, double* hist) {
+  soft_histogram_tile_impl<32>(x, cnt, centres, lambda1, lambda2, ws, hist);
+}
+template <class T>
+__attribute__((target("avx512f,fma"))) void soft_histogram_tile_backward_avx512(
+    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
+    const double* grad_hist, tile_workspace<T>& ws, double* grad_x, double* grad_centres) {
+  soft_histogram_tile_backward_impl<64>(x, cnt, centres, lambda1, lambda2, grad_hist, ws, grad_x,
+                                        grad_centres);
+}
+template <class T>
+__attribute__((target("avx2,fma"))) void soft_histogram_tile_backward_avx2(
+    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
+    const double* grad_hist, tile_workspace<T>& ws, double* grad_x, double* grad_centres) {
+  soft_histogram_tile_backward_impl<32>(x, cnt, centres, lambda1, lambda2, grad_hist, ws, grad_x,
+                                        grad_centres);
+}
+#endif
+
+/// Forward: hist[j] += Σ_t p_jt over samples x[0, cnt), 0 < cnt ≤ tile_size (unnormalised;
+/// the caller divides by n).
+template <class T>
+inline void soft_histogram_tile(const double* x, std::size_t cnt, const double* centres,
+                                double lambda1, double lambda2, tile_workspace<T>& ws,
+                                double* hist) {
+#if defined(SEDLOSS_VEXP_DISPATCH)
+  switch (vexp_kernel::level()) {
+    case 2:
+      return soft_histogram_tile_avx512(x, cnt, centres, lambda1, lambda2, ws, hist);
+    case 1:
+      return soft_histogram_tile_avx2(x, cnt, centres, lambda1, lambda2, ws, hist);
+    default:
+      break;
+  }
+#endif
+  soft_histogram_tile_impl<native_vector_bytes>(x, cnt, centres, lambda1, lambda2, ws, hist);
+}
+
+/// Backward of soft_histogram_tile (see soft_histogram_tile_backward_impl).
+template <class T>
+inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const double* centres,
+                                         double lambda1, double lambda2, const double* grad_hist,
+                                         tile_workspace<T>& ws, double* grad_x,
+                                         double* grad_centres) {
+#if defined(SEDLOSS_VEXP_DISPATCH)
+  switch (vexp_kernel::level()) {
+    case 2:
+      return soft_histogram_tile_backward_avx512(x, cnt, centres, lambda1, lambda2, grad_hist,
+                                                 ws, grad_x, grad_centres);
+    case 1:
+      return soft_histogram_tile_backward_avx2(x, cnt, centres, lambda1, lambda2, grad_hist, ws,
+                                               grad_x, grad_centres);
+    default:
+      break;
+  }
+#endif
+  soft_histogram_tile_backward_impl<native_vector_bytes>(x, cnt, centres, lambda1, lambda2,
+                                                         grad_hist, ws, grad_x, grad_centres);
 }
 
 /// σ_t = exp(s_t) through vexp and 1/σ_t by a division, in double: s = ±100 gives finite

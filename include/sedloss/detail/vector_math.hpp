@@ -45,6 +45,12 @@
 #endif
 #endif
 
+#if defined(__GNUC__) || defined(__clang__)
+#define SEDLOSS_ALWAYS_INLINE __attribute__((always_inline)) inline
+#else
+#define SEDLOSS_ALWAYS_INLINE inline
+#endif
+
 namespace sedloss::detail {
 
 /// Constants of exp for one floating-point type.
@@ -174,6 +180,54 @@ __attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size
   }
 }
 
+/// exp for double arguments in [−708, 0] only (the kernel weights of the soft histogram): no
+/// special values, no subnormal results, a single 2^k factor, Taylor degree 11 (≤ 1e-14
+/// relative). About as cheap per element as the float kernel, so the fused kernels can afford
+/// double precision where float's would be amplified.
+template <std::size_t Bytes>
+__attribute__((always_inline)) inline void exp_nonpositive_vector(
+    typename vector_types<double, Bytes>::real& v) {
+  using C = exp_constants<double>;
+  using types = vector_types<double, Bytes>;
+  using real = typename types::real;
+  using bits = typename types::bits;
+  using index = typename types::index;
+  const real x = v;
+  // k = round(x·log2e) = −floor(½ − x·log2e); the truncated number is ≥ ½.
+  const index neg_k = __builtin_convertvector(0.5 - x * C::log2e, index);
+  const real nk = __builtin_convertvector(neg_k, real);
+  const real r = (x + nk * C::ln2_hi) + nk * C::ln2_lo;
+  constexpr auto& coef = taylor_exp_coefficients<double, 11>::value;
+  real p = real{} + coef[11];
+#pragma GCC unroll 16
+  for (int power = 10; power >= 0; --power) p = p * r + coef[static_cast<std::size_t>(power)];
+  bits b = __builtin_convertvector(C::exponent_bias - neg_k, bits) << C::mantissa_bits;
+  real scale;
+  std::memcpy(&scale, &b, sizeof scale);
+  v = p * scale;
+}
+
+template <std::size_t Bytes>
+__attribute__((always_inline)) inline void vexp_nonpositive_body(const double* x, double* y,
+                                                                 std::size_t n) {
+  using real = typename vector_types<double, Bytes>::real;
+  constexpr std::size_t w = vector_types<double, Bytes>::lanes;
+  std::size_t i = 0;
+  for (; i + w <= n; i += w) {
+    real v;
+    std::memcpy(&v, x + i, sizeof v);
+    exp_nonpositive_vector<Bytes>(v);
+    std::memcpy(y + i, &v, sizeof v);
+  }
+  if (i < n) {
+    real v{};
+    const std::size_t rest = n - i;
+    std::memcpy(&v, x + i, rest * sizeof(double));
+    exp_nonpositive_vector<Bytes>(v);
+    std::memcpy(y + i, &v, rest * sizeof(double));
+  }
+}
+
 #if defined(__AVX512F__)
 inline constexpr std::size_t native_bytes = 64;
 #elif defined(__AVX2__)
@@ -264,6 +318,43 @@ inline packet<T> exp_packet(const packet<T>& x) {
 
 }  // namespace eigen_simd
 #endif
+
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+/// Widest vector the compiler flags of this translation unit enable.
+inline constexpr std::size_t native_vector_bytes = vexp_kernel::native_bytes;
+#else
+inline constexpr std::size_t native_vector_bytes = 0;
+#endif
+
+template <class T>
+inline void vexp(const T* x, T* y, std::size_t n);
+
+/// vexp on `Bytes`-byte vectors, for kernels that are themselves compiled once per instruction
+/// set (fused_kernels.hpp): inlined into them, so no second dispatch. Bytes = 0: vexp.
+template <std::size_t Bytes, class T>
+SEDLOSS_ALWAYS_INLINE void vexp_for(const T* x, T* y, std::size_t n) {
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+  if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
+    vexp_kernel::vexp_body<T, Bytes>(x, y, n);
+    return;
+  }
+#endif
+  vexp(x, y, n);
+}
+
+/// y[i] = exp(x[i]) for x[i] in [−708, 0] only (the caller guarantees it; see
+/// exp_nonpositive_vector), double, on `Bytes`-byte vectors like vexp_for. Relative error
+/// ≤ 1e-14 (tested); x == y allowed.
+template <std::size_t Bytes>
+SEDLOSS_ALWAYS_INLINE void vexp_nonpositive_for(const double* x, double* y, std::size_t n) {
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+  if constexpr (Bytes > 0) {
+    vexp_kernel::vexp_nonpositive_body<Bytes>(x, y, n);
+    return;
+  }
+#endif
+  vexp(x, y, n);
+}
 
 /// Name of the vexp implementation this translation unit uses (printed by the benchmarks).
 inline const char* vexp_implementation() noexcept {

@@ -8,6 +8,8 @@
 /// and unbiased std of the inliers (log schedule, 11 bins, α_max = 5); H_ε and H_σ are the soft
 /// histograms (λ1 = 10, λ2 = 5) of all ε and of all σ on those centres, and
 ///   KL = Σ_j H_ε(j) (log H_ε(j) − log H_σ(j)).
+/// All valid pixels take part (the reference's plotting script draws a random subset of
+/// 5,000,000 pixels for the paper's Fig. 5; with fewer pixels than that the two agree).
 /// Degenerate cases: no pixel, or a non-finite σ → value NaN (histograms empty); fewer than two
 /// inliers → the centres use μ and b of all pixels.
 

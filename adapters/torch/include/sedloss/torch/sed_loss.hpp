@@ -19,7 +19,7 @@
 ///   total = Σ_k weights[k]·loss_k (scales coarsest first).
 /// Defined edge cases (the reference returns NaN or differs): no valid pixel → loss 0 with
 /// zero gradient; no inlier → mean over all valid pixels without the KL; n = 1 or b = 0 →
-/// b = 0 and no gradient through b.
+/// b = 0, KL = 0 (both histograms uniform) and no gradient through b; ∂|x|/∂x = 0 at x = 0.
 
 #include <torch/arg.h>
 #include <torch/csrc/autograd/custom_function.h>
