@@ -41,11 +41,6 @@ if(SEDLOSS_WITH_OPENMP)
   endif()
 endif()
 
-# Compiled I/O part (PNG/PFM/NPY readers), used by the tools, examples and tests.
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/io/CMakeLists.txt)
-  add_subdirectory(src/io)
-endif()
-
 # ---------------------------------------------------------------- optional dependencies
 find_package(Eigen3 3.3 CONFIG QUIET)
 set(SEDLOSS_HAS_EIGEN_SIMD OFF)
@@ -82,6 +77,11 @@ function(sedloss_warnings target)
   endif()
 endfunction()
 
+# Compiled I/O part (PNG/PFM/NPY readers), used by the tools, examples and tests.
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/io/CMakeLists.txt)
+  add_subdirectory(src/io)
+endif()
+
 if(SEDLOSS_HAS_TORCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/adapters/torch/CMakeLists.txt)
   add_subdirectory(adapters/torch)
 endif()
@@ -116,7 +116,7 @@ configure_package_config_file(cmake/sedlossConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/sedlossConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sedloss)
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/sedlossConfigVersion.cmake
-  COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
+  COMPATIBILITY SameMajorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/sedlossConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/sedlossConfigVersion.cmake
         DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sedloss)

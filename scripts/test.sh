@@ -42,6 +42,6 @@ case "$mode" in
       -DSEDLOSS_BUILD_FUZZERS=ON -DSEDLOSS_BUILD_TESTS=OFF -DSEDLOSS_WITH_TORCH=OFF \
       -DSEDLOSS_BUILD_EXAMPLES=OFF -DSEDLOSS_BUILD_BENCH=OFF -DSEDLOSS_BUILD_TOOLS=OFF
     cmake --build "$build" -j"$jobs"
-    "$root/fuzz/run.sh" "$build" "$fuzz_seconds"
+    "$root/fuzz/run_fuzzers.sh" "$build" "$fuzz_seconds"
     ;;
 esac

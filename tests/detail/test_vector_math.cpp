@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <algorithm>
 #include <limits>
 #include <random>
 #include <string>
@@ -307,4 +308,30 @@ TEST_CASE("vexp: the implementation name is reported") {
   const std::string name = sedloss::detail::vexp_implementation();
   MESSAGE("vexp implementation: " << name);
   CHECK(!name.empty());
+}
+
+TEST_CASE("vexp_nonpositive (double, x in [-708, 0]) is within 1e-14 relative") {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> wide(-708.0, 0.0), near(-1.0, 0.0);
+  std::vector<double> xs = {0.0, -0.0, -708.0, -1e-300, -0.5 * std::log(2.0), -std::log(2.0)};
+  for (int i = 0; i < 50000; ++i) {
+    xs.push_back(wide(rng));
+    xs.push_back(near(rng));
+  }
+  std::vector<double> ys(xs.size()), body(xs.size());
+  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(xs.data(), ys.data(),
+                                                                              xs.size());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < xs.size(); ++i) {
+    const long double ref = std::exp(static_cast<long double>(xs[i]));
+    worst = std::max(worst, static_cast<double>(std::fabs((ys[i] - ref) / ref)));
+  }
+  INFO("worst relative error " << worst);
+  CHECK(worst <= 1e-14);
+  // in place
+  body = xs;
+  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(body.data(),
+                                                                              body.data(),
+                                                                              body.size());
+  CHECK(std::memcmp(body.data(), ys.data(), ys.size() * sizeof(double)) == 0);
 }
