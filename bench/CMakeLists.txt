@@ -28,12 +28,16 @@ add_executable(sedloss_bench ${bench_sources})
 target_include_directories(sedloss_bench PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(sedloss_bench PRIVATE sedloss::sedloss benchmark::benchmark)
 
+# Heap of one loss call: the fused loss alone (no LibTorch in the process, so that its RSS
+# measured from outside is the loss's), and the LibTorch baseline in its own binary.
 add_executable(sedloss_bench_memory memory.cpp)
 target_link_libraries(sedloss_bench_memory PRIVATE sedloss::sedloss)
-
-foreach(target sedloss_bench sedloss_bench_memory)
-  sedloss_warnings(${target})
-  if(TARGET sedloss_bench_torch_reference)
-    target_link_libraries(${target} PRIVATE sedloss_bench_torch_reference)
-  endif()
-endforeach()
+sedloss_warnings(sedloss_bench_memory)
+sedloss_warnings(sedloss_bench)
+if(TARGET sedloss_bench_torch_reference)
+  target_link_libraries(sedloss_bench PRIVATE sedloss_bench_torch_reference)
+  add_executable(sedloss_bench_memory_torch memory.cpp)
+  target_link_libraries(sedloss_bench_memory_torch PRIVATE sedloss::sedloss
+                                                           sedloss_bench_torch_reference)
+  sedloss_warnings(sedloss_bench_memory_torch)
+endif()

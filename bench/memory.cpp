@@ -9,8 +9,10 @@
 // malloc_usable_size. The peak of live heap bytes during a call minus the live bytes before
 // it is the call's extra heap.
 //
-// Usage: sedloss_bench_memory [fused|torch|all] [n = 4194304] [threads = 1]
-// glibc only (Linux).
+// Usage: sedloss_bench_memory [fused] [n = 4194304] [threads = 1]
+//        sedloss_bench_memory_torch [fused|torch|all] [n] [threads]   (built with LibTorch)
+// The fused-only binary does not load LibTorch, so its RSS measured from outside (e.g.
+// /usr/bin/time -v) is inputs + gradients + the loss's own memory. glibc only (Linux).
 
 #include <malloc.h>
 #include <sys/resource.h>
@@ -160,7 +162,11 @@ void measure_torch(std::size_t n, int threads) {
 }  // namespace
 
 int main(int argc, char** argv) {
+#ifdef SEDLOSS_BENCH_HAS_TORCH
   const std::string what = argc > 1 ? argv[1] : "all";
+#else
+  const std::string what = argc > 1 ? argv[1] : "fused";
+#endif
   const std::size_t n = argc > 2 ? std::strtoull(argv[2], nullptr, 10) : (std::size_t{1} << 22);
   const int threads = argc > 3 ? std::atoi(argv[3]) : 1;
   if (what != "fused" && what != "torch" && what != "all") {
@@ -171,8 +177,8 @@ int main(int argc, char** argv) {
 #ifdef SEDLOSS_BENCH_HAS_TORCH
   if (what == "torch" || what == "all") measure_torch(n, threads);
 #else
-  if (what == "torch") {
-    std::fprintf(stderr, "built without LibTorch\n");
+  if (what != "fused") {
+    std::fprintf(stderr, "%s: built without LibTorch (see sedloss_bench_memory_torch)\n", argv[0]);
     return 1;
   }
 #endif

@@ -18,7 +18,42 @@ struct result {
   std::vector<double> hist_error, hist_sigma, grad_pred, grad_log_sigma;
 };
 
+// torch 1.13's float32 logspace(0, log(1+α_max)/log(10), m) − 1 and linspace(0, α_max, m) on
+// CPU, written from its kernels: the first m/2 from the start, the rest from the end; logspace
+// exponents in double; linspace scalar elements by fused multiply-add and, in runs of 16, two
+// 8-lane vectors v + fl32(k·Δ) from their first element v.
+inline std::vector<double> torch_float32_alphas(const sedloss::bin_options& b) {
+  const int m = b.count;
+  std::vector<double> a(static_cast<std::size_t>(m));
+  if (b.schedule == sedloss::bin_schedule::log) {
+    const float end = float(std::log(1.0 + b.alpha_max) / std::log(10.0));
+    const double delta = double(end) / double(m - 1);
+    for (int j = 0; j < m; ++j) {
+      volatile double from_start = delta * j, from_end_offset = delta * (m - 1 - j);
+      const double exponent = j < m / 2 ? from_start : double(end) - from_end_offset;
+      a[std::size_t(j)] = double(float(std::pow(10.0, exponent)) - 1.0f);
+    }
+    return a;
+  }
+  const float end = float(b.alpha_max), delta = end / float(m - 1);
+  std::vector<float> v(static_cast<std::size_t>(m));
+  for (int j = 0; j < m; ++j)
+    v[std::size_t(j)] = j < m / 2 ? std::fmaf(delta, float(j), 0.0f)
+                                  : std::fmaf(-delta, float(m - 1 - j), end);
+  for (int first = 0; first + 16 <= m; first += 16)
+    for (int lane0 : {first, first + 8}) {
+      const float start = v[std::size_t(lane0)];
+      for (int k = 1; k < 8; ++k) {
+        volatile float step_k = float(k) * delta;
+        v[std::size_t(lane0 + k)] = start + step_k;
+      }
+    }
+  for (int j = 0; j < m; ++j) a[std::size_t(j)] = v[std::size_t(j)];
+  return a;
+}
+
 inline std::vector<double> alphas(const sedloss::bin_options& b) {
+  if (b.float32_centres) return torch_float32_alphas(b);
   std::vector<double> a(static_cast<std::size_t>(b.count));
   for (std::size_t j = 0; j < a.size(); ++j) {
     const double u = double(j) / double(a.size() - 1);
@@ -134,6 +169,11 @@ inline result sed_loss(const std::vector<double>& pred, const std::vector<double
     const std::size_t m = a.size();
     std::vector<double> c(m);
     for (std::size_t j = 0; j < m; ++j) c[j] = mu + a[j] * b;
+    if (o.bins.float32_centres)  // torch: fl32(μ) + fl32(α_j·fl32(b)), each op rounded to float
+      for (std::size_t j = 0; j < m; ++j) {
+        volatile float product = float(a[j]) * float(b);
+        c[j] = float(float(mu) + product);
+      }
     std::vector<std::vector<double>> We, Pe, Ws, Ps;
     soft_assign(e, c, o.histogram.lambda1, o.histogram.lambda2, We, Pe);
     soft_assign(sig, c, o.histogram.lambda1, o.histogram.lambda2, Ws, Ps);

@@ -117,6 +117,28 @@ TEST_CASE_TEMPLATE("sed_loss_scale matches the n×m oracle: every type, rule, sc
                                                     << worst_oracle_grad);
 }
 
+TEST_CASE_TEMPLATE("float32_centres: sed_loss_scale matches the oracle with float32 centres", T,
+                   double, float) {
+  using namespace sedloss;
+  unsigned seed = 500;
+  for (auto schedule : {bin_schedule::log, bin_schedule::linear})
+    for (int m : {2, 11, 20, 50})
+      for (int variant = 0; variant < 4; ++variant) {
+        sed_loss_options o;
+        o.bins.schedule = schedule;
+        o.bins.count = m;
+        o.bins.float32_centres = true;
+        o.nll = variant % 2 ? likelihood::gaussian : likelihood::laplace;
+        o.detach_centres = variant == 3;
+        const bool use_mask = variant == 2;
+        const auto s = test_data::make(300, ++seed, variant == 1 ? 4.0 : 1.0);
+        CAPTURE(int(schedule));
+        CAPTURE(m);
+        CAPTURE(variant);
+        check_against_oracle<T>(s, o, use_mask);
+      }
+}
+
 TEST_CASE("sed_loss_scale gradients vs central differences (double), through μ and b") {
   using namespace sedloss;
   double worst = 0;

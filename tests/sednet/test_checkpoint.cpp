@@ -2,15 +2,8 @@
 // strict name/shape matching, corrupt and truncated files, training-state resume (model,
 // optimizer, RNG), atomic writes, and interoperability with Python's torch.save/torch.load
 // (Debian's python3-torch, when present) through checkpoint_interop.py.
-#include "checkpoint.hpp"
-#include "model.hpp"
-#include "unpickler.hpp"
-
-#include <sedloss/error.hpp>
-
 #include <caffe2/serialize/inline_container.h>
 #include <doctest/doctest.h>
-
 #include <unistd.h>
 
 #include <cstdlib>
@@ -18,7 +11,12 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sedloss/error.hpp>
 #include <string>
+
+#include "checkpoint.hpp"
+#include "model.hpp"
+#include "unpickler.hpp"
 
 namespace fs = std::filesystem;
 
@@ -27,7 +25,8 @@ namespace {
 struct scratch {
   fs::path dir;
   explicit scratch(const std::string& name)
-      : dir(fs::temp_directory_path() / ("sednet_test_ckpt_" + name + "_" + std::to_string(::getpid()))) {
+      : dir(fs::temp_directory_path() /
+            ("sednet_test_ckpt_" + name + "_" + std::to_string(::getpid()))) {
     fs::remove_all(dir);
     fs::create_directories(dir);
   }
@@ -38,18 +37,25 @@ struct scratch {
 // --- a tiny pickle assembler (opcodes from the pickle protocol 2 specification)
 std::string u32(uint32_t n) {
   std::string s(4, '\0');
-  for (int i = 0; i < 4; ++i) s[static_cast<std::size_t>(i)] = static_cast<char>((n >> (8 * i)) & 0xff);
+  for (int i = 0; i < 4; ++i)
+    s[static_cast<std::size_t>(i)] = static_cast<char>((n >> (8 * i)) & 0xff);
   return s;
 }
 std::string str(const std::string& s) { return "X" + u32(static_cast<uint32_t>(s.size())) + s; }
 std::string small_int(int n) { return std::string("K") + static_cast<char>(n); }
-std::string global(const std::string& module, const std::string& name) { return "c" + module + "\n" + name + "\n"; }
+std::string global(const std::string& module, const std::string& name) {
+  return "c" + module + "\n" + name + "\n";
+}
 
 // {'model': {'w': _rebuild_tensor_v2(storage '0' of `numel` floats, offset, (size,), (stride,))}}
-std::string state_dict_pickle(int numel, int offset, int size, int stride) {
+// (storage_module "torch.cuda" and location "cuda:0": as torch < 1.13 saved CUDA tensors)
+std::string state_dict_pickle(int numel, int offset, int size, int stride,
+                              const std::string& storage_module = "torch",
+                              const std::string& location = "cpu") {
   std::string p = "\x80\x02}(" + str("epoch") + small_int(3) + str("model") + "}(" + str("w");
   p += global("torch._utils", "_rebuild_tensor_v2") + "(";
-  p += "(" + str("storage") + global("torch", "FloatStorage") + str("0") + str("cpu") + small_int(numel) + "tQ";
+  p += "(" + str("storage") + global(storage_module, "FloatStorage") + str("0") + str(location) +
+       small_int(numel) + "tQ";
   p += small_int(offset) + small_int(size) + "\x85" + small_int(stride) + "\x85" + "\x89";
   p += global("collections", "OrderedDict") + ")R" + "tR" + "uu.";
   return p;
@@ -62,7 +68,8 @@ void write_archive(const std::string& path, const std::map<std::string, std::str
       bytes.append(static_cast<const char*>(data), n);
       return n;
     });
-    for (const auto& [name, content] : records) writer.writeRecord(name, content.data(), content.size());
+    for (const auto& [name, content] : records)
+      writer.writeRecord(name, content.data(), content.size());
     writer.writeEndOfFile();
   }
   std::ofstream(path, std::ios::binary) << bytes;
@@ -74,7 +81,9 @@ std::string floats(std::initializer_list<float> values) {
   return s;
 }
 
-bool python_torch_available() { return std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") == 0; }
+bool python_torch_available() {
+  return std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") == 0;
+}
 
 int run_python(const std::string& arguments) {
   const std::string script = (fs::path(__FILE__).parent_path() / "checkpoint_interop.py").string();
@@ -108,8 +117,10 @@ void check_equal_states(const torch::nn::Module& a, const torch::nn::Module& b) 
 TEST_CASE("unpickler: the torch.save subset") {
   using sednet::pickle::value;
   // {'a': [1, -2, 3.5, True, None, (1, 2)], 'b': 2**40, 'c': -300, 'd': <memo of the list>}
-  std::string p = std::string("\x80\x02}q\x00(", 6) + str("a") + "]q\x01(" + small_int(1) + "J" + u32(0xfffffffeu);
-  p += std::string("G\x40\x0c\x00\x00\x00\x00\x00\x00", 9) + "\x88N" + small_int(1) + small_int(2) + "\x86" + "e";
+  std::string p = std::string("\x80\x02}q\x00(", 6) + str("a") + "]q\x01(" + small_int(1) + "J" +
+                  u32(0xfffffffeu);
+  p += std::string("G\x40\x0c\x00\x00\x00\x00\x00\x00", 9) + "\x88N" + small_int(1) + small_int(2) +
+       "\x86" + "e";
   p += str("b") + std::string("\x8a\x06\x00\x00\x00\x00\x00\x01", 8);
   p += str("c") + std::string("\x8a\x02\xd4\xfe", 4);
   p += str("d") + "h\x01" + "u.";
@@ -148,45 +159,61 @@ TEST_CASE("unpickler: anything else is rejected with the opcode or global and th
   const std::string newobj = error_of("\x80\x02}\x81.");
   CHECK(newobj.find("opcode 0x81") != std::string::npos);
   CHECK(newobj.find("offset 3") != std::string::npos);
-  CHECK(error_of(std::string("\x80\x02X\x05\x00\x00\x00", 7) + "ab").find("truncated") != std::string::npos);
+  CHECK(error_of(std::string("\x80\x02X\x05\x00\x00\x00", 7) + "ab").find("truncated") !=
+        std::string::npos);
   CHECK(error_of("\x80\x02}").find("truncated") != std::string::npos);  // no STOP
   CHECK(error_of("\x80\x02.").find("STOP") != std::string::npos);
-  CHECK(error_of("\x80\x02]" + small_int(1) + small_int(2) + "s.").find("SETITEM on a list") != std::string::npos);
+  CHECK(error_of("\x80\x02]" + small_int(1) + small_int(2) + "s.").find("SETITEM on a list") !=
+        std::string::npos);
   CHECK(error_of("\x80\x02h\x07.").find("memo entry 7") != std::string::npos);
   CHECK(error_of("\x80\x09}.").find("protocol 9") != std::string::npos);
   // a tensor view reaching past its storage
-  CHECK(error_of(state_dict_pickle(4, 2, 3, 1)).find("reaches element 4 of a storage of 4") != std::string::npos);
+  CHECK(error_of(state_dict_pickle(4, 2, 3, 1)).find("reaches element 4 of a storage of 4") !=
+        std::string::npos);
 }
 
 TEST_CASE("read_torch_save_state_dict on a hand-built archive") {
   scratch tmp("archive");
   const std::string path = tmp.file("hand.ckpt");
   SUBCASE("a strided view of a shared storage") {
-    write_archive(path, {{"data.pkl", state_dict_pickle(6, 1, 3, 2)}, {"data/0", floats({0, 1, 2, 3, 4, 5})}});
+    write_archive(path, {{"data.pkl", state_dict_pickle(6, 1, 3, 2)},
+                         {"data/0", floats({0, 1, 2, 3, 4, 5})}});
     const auto sd = sednet::read_torch_save_state_dict(path);
     REQUIRE(sd.size() == 1);
     CHECK(sd[0].first == "w");
     CHECK(torch::equal(sd[0].second, torch::tensor({1.0f, 3.0f, 5.0f})));
   }
+  SUBCASE("tensors saved from a GPU load to the CPU") {
+    write_archive(path, {{"data.pkl", state_dict_pickle(2, 0, 2, 1, "torch.cuda", "cuda:0")},
+                         {"data/0", floats({7, 8})}});
+    const auto sd = sednet::read_torch_save_state_dict(path);
+    REQUIRE(sd.size() == 1);
+    CHECK(sd[0].second.device().is_cpu());
+    CHECK(torch::equal(sd[0].second, torch::tensor({7.0f, 8.0f})));
+  }
   SUBCASE("a storage record of the wrong size") {
-    write_archive(path, {{"data.pkl", state_dict_pickle(6, 0, 6, 1)}, {"data/0", floats({0, 1, 2})}});
+    write_archive(path,
+                  {{"data.pkl", state_dict_pickle(6, 0, 6, 1)}, {"data/0", floats({0, 1, 2})}});
     CHECK_THROWS_WITH_AS(sednet::read_torch_save_state_dict(path),
                          doctest::Contains("has 12 bytes, expected 24"), sedloss::io_error);
   }
   SUBCASE("a missing storage record") {
     write_archive(path, {{"data.pkl", state_dict_pickle(6, 0, 6, 1)}});
-    CHECK_THROWS_WITH_AS(sednet::read_torch_save_state_dict(path), doctest::Contains("missing record 'data/0'"),
-                         sedloss::io_error);
+    CHECK_THROWS_WITH_AS(sednet::read_torch_save_state_dict(path),
+                         doctest::Contains("missing record 'data/0'"), sedloss::io_error);
   }
   SUBCASE("a missing key names the keys that are there") {
-    write_archive(path, {{"data.pkl", state_dict_pickle(6, 0, 6, 1)}, {"data/0", floats({0, 1, 2, 3, 4, 5})}});
+    write_archive(path, {{"data.pkl", state_dict_pickle(6, 0, 6, 1)},
+                         {"data/0", floats({0, 1, 2, 3, 4, 5})}});
     CHECK_THROWS_WITH_AS(sednet::read_torch_save_state_dict(path, "state"),
-                         doctest::Contains("no key 'state' (top-level keys: 'epoch', 'model')"), sedloss::io_error);
+                         doctest::Contains("no key 'state' (top-level keys: 'epoch', 'model')"),
+                         sedloss::io_error);
   }
   SUBCASE("an evil pickle inside a valid zip") {
-    write_archive(path, {{"data.pkl", "\x80\x02" + global("builtins", "eval") + "(" + str("1") + "tR."}});
-    CHECK_THROWS_WITH_AS(sednet::read_torch_save_state_dict(path), doctest::Contains("'builtins.eval'"),
-                         sedloss::io_error);
+    write_archive(path,
+                  {{"data.pkl", "\x80\x02" + global("builtins", "eval") + "(" + str("1") + "tR."}});
+    CHECK_THROWS_WITH_AS(sednet::read_torch_save_state_dict(path),
+                         doctest::Contains("'builtins.eval'"), sedloss::io_error);
   }
 }
 
@@ -218,17 +245,21 @@ TEST_CASE("loading is strict about names and shapes") {
   sednet::save_model_checkpoint(path, *sednet_model, 0);
   sednet::GwcNet gc(sednet::reduced_config("gwcnet-gc", 16));
   CHECK_THROWS_WITH_AS(sednet::load_model_weights(*gc, path),
-                       doctest::Contains("unexpected keys 'uncertdec.fc1.bias'"), sedloss::io_error);
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*gc, path), doctest::Contains(path.c_str()), sedloss::io_error);
+                       doctest::Contains("unexpected keys 'uncertdec.fc1.bias'"),
+                       sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*gc, path), doctest::Contains(path.c_str()),
+                       sedloss::io_error);
   sednet::ModelConfig full;
   full.maxdisp = 16;
   sednet::GwcNet wide(full);
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*wide, path),
-                       doctest::Contains("key 'feature_extraction.firstconv.0.0.weight' has shape [8, 3, 3, 3], "
-                                         "the model expects [32, 3, 3, 3]"),
-                       sedloss::io_error);
+  CHECK_THROWS_WITH_AS(
+      sednet::load_model_weights(*wide, path),
+      doctest::Contains("key 'feature_extraction.firstconv.0.0.weight' has shape [8, 3, 3, 3], "
+                        "the model expects [32, 3, 3, 3]"),
+      sedloss::io_error);
   sednet::GwcNet g(sednet::reduced_config("gwcnet-g", 16));
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*g, path), doctest::Contains("lastconv"), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*g, path), doctest::Contains("lastconv"),
+                       sedloss::io_error);
 }
 
 TEST_CASE("corrupt, truncated and missing files give a clear error naming the file") {
@@ -244,16 +275,19 @@ TEST_CASE("corrupt, truncated and missing files give a clear error naming the fi
   }
   const std::string truncated = tmp.file("truncated.ckpt");
   std::ofstream(truncated, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*model, truncated), doctest::Contains(truncated.c_str()), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*model, truncated),
+                       doctest::Contains(truncated.c_str()), sedloss::io_error);
   const std::string garbage = tmp.file("garbage.ckpt");
   std::ofstream(garbage, std::ios::binary) << "this is not a checkpoint";
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*model, garbage), doctest::Contains("not a zip-format"),
-                       sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*model, garbage),
+                       doctest::Contains("not a zip-format"), sedloss::io_error);
   const std::string missing = tmp.file("missing.ckpt");
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*model, missing), doctest::Contains(missing.c_str()), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*model, missing),
+                       doctest::Contains(missing.c_str()), sedloss::io_error);
   // a training-state file is not a model checkpoint and vice versa
   torch::optim::Adam adam(model->parameters());
-  CHECK_THROWS_WITH_AS(sednet::load_training_state(good, *model, adam), doctest::Contains(good.c_str()), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_training_state(good, *model, adam),
+                       doctest::Contains(good.c_str()), sedloss::io_error);
 }
 
 TEST_CASE("training state: model, optimizer, RNG, epoch and step resume exactly") {
@@ -261,7 +295,8 @@ TEST_CASE("training state: model, optimizer, RNG, epoch and step resume exactly"
   scratch tmp("resume");
   auto make = [](uint64_t seed) {
     torch::manual_seed(seed);
-    return torch::nn::Sequential(torch::nn::Linear(4, 3), torch::nn::BatchNorm1d(3), torch::nn::Linear(3, 1));
+    return torch::nn::Sequential(torch::nn::Linear(4, 3), torch::nn::BatchNorm1d(3),
+                                 torch::nn::Linear(3, 1));
   };
   auto step = [](torch::nn::Sequential& net, torch::optim::Optimizer& opt) {
     const torch::Tensor x = torch::randn({8, 4});  // draws from the global CPU generator
@@ -291,9 +326,10 @@ TEST_CASE("training state: model, optimizer, RNG, epoch and step resume exactly"
   // a training state of another architecture is refused before anything is overwritten
   torch::nn::Sequential other(torch::nn::Linear(4, 2));
   torch::optim::Adam other_opt(other->parameters());
-  CHECK_THROWS_WITH_AS(sednet::load_training_state(path, *other, other_opt), doctest::Contains("unexpected keys"),
+  CHECK_THROWS_WITH_AS(sednet::load_training_state(path, *other, other_opt),
+                       doctest::Contains("unexpected keys"), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*net, path), doctest::Contains(path.c_str()),
                        sedloss::io_error);
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*net, path), doctest::Contains(path.c_str()), sedloss::io_error);
 }
 
 TEST_CASE("atomic_write_file") {
@@ -306,7 +342,8 @@ TEST_CASE("atomic_write_file") {
   CHECK(content == "second");
   CHECK(std::distance(fs::directory_iterator(tmp.dir), fs::directory_iterator()) == 1);
   const std::string bad = tmp.file("no/such/dir/a.txt");
-  CHECK_THROWS_WITH_AS(sednet::atomic_write_file(bad, "x"), doctest::Contains(bad.c_str()), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::atomic_write_file(bad, "x"), doctest::Contains(bad.c_str()),
+                       sedloss::io_error);
 }
 
 TEST_CASE("Python interop: torch.load reads ours, we read the reference trainer's torch.save") {
@@ -348,6 +385,6 @@ TEST_CASE("Python interop: torch.load reads ours, we read the reference trainer'
 
   const std::string legacy_path = tmp.file("legacy.ckpt");
   REQUIRE(run_python("legacy " + ours_path + " " + legacy_path) == 0);
-  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*loaded, legacy_path), doctest::Contains("legacy"),
-                       sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*loaded, legacy_path),
+                       doctest::Contains("legacy"), sedloss::io_error);
 }

@@ -2,13 +2,7 @@
 // weight init, forward shapes and modes, the cost volumes against plain loops, the uncertainty
 // decoder against a hand computation, and (when Debian's python3-torch is present) the whole
 // forward pass against an independent functional implementation (reference_forward.py).
-#include "checkpoint.hpp"
-#include "model.hpp"
-
-#include <sedloss/error.hpp>
-
 #include <doctest/doctest.h>
-
 #include <unistd.h>
 
 #include <cmath>
@@ -16,9 +10,13 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sedloss/error.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include "checkpoint.hpp"
+#include "model.hpp"
 
 namespace {
 
@@ -78,7 +76,8 @@ bool python_torch_available() {
 }
 
 std::string scratch_dir(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() / ("sednet_test_model_" + name + "_" + std::to_string(::getpid()));
+  auto dir = std::filesystem::temp_directory_path() /
+             ("sednet_test_model_" + name + "_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   return dir.string();
 }
@@ -86,7 +85,8 @@ std::string scratch_dir(const std::string& name) {
 // Random affine BN parameters and running statistics that match the activations of `left`:
 // one training pass with momentum 1 copies the batch statistics, so eval mode is well-conditioned
 // (and not the trivial identity normalisation).
-void randomise_batch_norm(sednet::GwcNet& model, const torch::Tensor& left, const torch::Tensor& right) {
+void randomise_batch_norm(sednet::GwcNet& model, const torch::Tensor& left,
+                          const torch::Tensor& right) {
   torch::NoGradGuard no_grad;
   for (const auto& m : model->modules()) {
     if (auto* bn2 = m->as<torch::nn::BatchNorm2d>()) {
@@ -119,7 +119,8 @@ TEST_CASE("parameter counts are those of the paper's Table 3") {
   CHECK(gc == 6909728);
   CHECK(gcs == 6909918);
   CHECK(gcs - gc == 190);  // the uncertainty decoder
-  const int64_t reduced = sednet::count_parameters(*sednet::GwcNet(sednet::reduced_config("gwcnet-gcs", 32)));
+  const int64_t reduced =
+      sednet::count_parameters(*sednet::GwcNet(sednet::reduced_config("gwcnet-gcs", 32)));
   MESSAGE("reduced gwcnet-gcs (width_divisor 4): " << reduced);
   CHECK(reduced > 300000);
   CHECK(reduced < 500000);
@@ -127,9 +128,13 @@ TEST_CASE("parameter counts are those of the paper's Table 3") {
 
 TEST_CASE("state dict names, order and shapes equal the reference lists") {
   torch::set_num_threads(2);
-  SUBCASE("gwcnet-gc") { check_layout(sednet::GwcNet(config_of("gwcnet-gc", 192)), read_reference_list("gwcnet_gc_state_dict.tsv")); }
+  SUBCASE("gwcnet-gc") {
+    check_layout(sednet::GwcNet(config_of("gwcnet-gc", 192)),
+                 read_reference_list("gwcnet_gc_state_dict.tsv"));
+  }
   SUBCASE("gwcnet-gcs") {
-    check_layout(sednet::GwcNet(config_of("gwcnet-gcs", 192)), read_reference_list("gwcnet_gcs_state_dict.tsv"));
+    check_layout(sednet::GwcNet(config_of("gwcnet-gcs", 192)),
+                 read_reference_list("gwcnet_gcs_state_dict.tsv"));
   }
   SUBCASE("gwcnet-g = gwcnet-gc without lastconv, dres0 sees the 40 groups only") {
     std::vector<reference_entry> expected;
@@ -142,7 +147,8 @@ TEST_CASE("state dict names, order and shapes equal the reference lists") {
   }
   SUBCASE("the reduced variant keeps the names") {
     const auto reference = read_reference_list("gwcnet_gcs_state_dict.tsv");
-    const auto actual = sednet::state_dict(*sednet::GwcNet(sednet::reduced_config("gwcnet-gcs", 32)));
+    const auto actual =
+        sednet::state_dict(*sednet::GwcNet(sednet::reduced_config("gwcnet-gcs", 32)));
     REQUIRE(actual.size() == reference.size());
     for (std::size_t i = 0; i < actual.size(); ++i) CHECK(actual[i].first == reference[i].name);
   }
@@ -168,7 +174,8 @@ TEST_CASE("weights are initialised as the reference") {
   // transposed convs keep the framework default, U(-b, b) with b = 1/sqrt(fan_in), fan_in = 64*27
   const torch::Tensor deconv = sd.at("dres3.conv5.0.weight");
   CHECK(deconv.abs().max().item<double>() <= 1.0 / std::sqrt(64.0 * 27.0) + 1e-7);
-  CHECK(deconv.std().item<double>() == doctest::Approx(1.0 / std::sqrt(3.0 * 64 * 27)).epsilon(0.05));
+  CHECK(deconv.std().item<double>() ==
+        doctest::Approx(1.0 / std::sqrt(3.0 * 64 * 27)).epsilon(0.05));
   CHECK(torch::all(sd.at("dres4.conv6.1.weight") == 1).item<bool>());
   CHECK(torch::all(sd.at("feature_extraction.firstconv.0.1.bias") == 0).item<bool>());
   CHECK(torch::all(sd.at("uncertdec.fc2.bias") == 0).item<bool>());
@@ -194,7 +201,8 @@ TEST_CASE("cost volumes equal a plain per-pixel loop") {
           for (int64_t g = 0; g < G; ++g) {
             double expected = 0.0;
             if (x >= d) {
-              for (int64_t c = g * (C / G); c < (g + 1) * (C / G); ++c) expected += A[n][c][y][x] * Bt[n][c][y][x - d];
+              for (int64_t c = g * (C / G); c < (g + 1) * (C / G); ++c)
+                expected += A[n][c][y][x] * Bt[n][c][y][x - d];
               expected /= static_cast<double>(C / G);
             }
             CHECK(V[n][g][d][y][x] == doctest::Approx(expected).epsilon(1e-5));
@@ -219,7 +227,8 @@ TEST_CASE("uncertainty decoder: PDV order, ELU MLP, dropout only in training") {
     torch::NoGradGuard no_grad;
     for (auto& [k, v] : p) v.uniform_(-1.0, 1.0);
     for (const auto& [k, v] : sednet::state_dict(*decoder)) v.copy_(p.at(k));
-    for (const auto& [k, v] : sednet::state_dict(*decoder)) p[k] = v.to(torch::kDouble);  // the rounded values
+    for (const auto& [k, v] : sednet::state_dict(*decoder))
+      p[k] = v.to(torch::kDouble);  // the rounded values
   }
   decoder->eval();
   const auto out = decoder->forward(disparities);
@@ -231,7 +240,8 @@ TEST_CASE("uncertainty decoder: PDV order, ELU MLP, dropout only in training") {
       int k = 0;
       for (int i = 0; i < 4; ++i)
         for (int j = i + 1; j < 4; ++j) {
-          const double di = disparities[i][0][y][x].item<double>(), dj = disparities[j][0][y][x].item<double>();
+          const double di = disparities[i][0][y][x].item<double>(),
+                       dj = disparities[j][0][y][x].item<double>();
           pdv[k++] = std::pow((di - dj) / maxdisp, 2);
         }
       auto layer = [&](const std::string& name, const std::vector<double>& in, bool act) {
@@ -239,7 +249,8 @@ TEST_CASE("uncertainty decoder: PDV order, ELU MLP, dropout only in training") {
         std::vector<double> o(static_cast<std::size_t>(w.size(0)));
         for (int64_t r = 0; r < w.size(0); ++r) {
           double s = b[r].item<double>();
-          for (int64_t c = 0; c < w.size(1); ++c) s += w[r][c].item<double>() * in[static_cast<std::size_t>(c)];
+          for (int64_t c = 0; c < w.size(1); ++c)
+            s += w[r][c].item<double>() * in[static_cast<std::size_t>(c)];
           o[static_cast<std::size_t>(r)] = act ? elu(s) : s;
         }
         return o;
@@ -247,7 +258,8 @@ TEST_CASE("uncertainty decoder: PDV order, ELU MLP, dropout only in training") {
       const auto h1 = layer("fc1", std::vector<double>(pdv, pdv + 6), true);
       const auto h2 = layer("fc2", h1, true);
       const auto s = layer("fc3", h2, false);
-      for (int m = 0; m < 4; ++m) CHECK(out[m][0][y][x].item<double>() == doctest::Approx(s[m]).epsilon(1e-5));
+      for (int m = 0; m < 4; ++m)
+        CHECK(out[m][0][y][x].item<double>() == doctest::Approx(s[m]).epsilon(1e-5));
     }
   decoder->train();
   torch::manual_seed(1);
@@ -305,16 +317,18 @@ TEST_CASE("forward: full-width SEDNet at 64x128, maxdisp 192") {
 }
 
 TEST_CASE("bad configurations and inputs are rejected with clear errors") {
-  CHECK_THROWS_WITH_AS(sednet::GwcNet(config_of("gwcnet", 192)), doctest::Contains("unknown model name 'gwcnet'"),
-                       sedloss::invalid_argument);
-  CHECK_THROWS_WITH_AS(sednet::GwcNet(config_of("gwcnet-g", 100)), doctest::Contains("maxdisp = 100"),
-                       sedloss::invalid_argument);
+  CHECK_THROWS_WITH_AS(sednet::GwcNet(config_of("gwcnet", 192)),
+                       doctest::Contains("unknown model name 'gwcnet'"), sedloss::invalid_argument);
+  CHECK_THROWS_WITH_AS(sednet::GwcNet(config_of("gwcnet-g", 100)),
+                       doctest::Contains("maxdisp = 100"), sedloss::invalid_argument);
   CHECK_THROWS_AS(sednet::GwcNet(config_of("gwcnet-g", 192, 3)), sedloss::invalid_argument);
   sednet::GwcNet model(sednet::reduced_config("gwcnet-gcs", 16));
   CHECK_THROWS_WITH_AS(model->forward(torch::zeros({1, 3, 24, 64}), torch::zeros({1, 3, 24, 64})),
                        doctest::Contains("24x64"), sedloss::invalid_argument);
-  CHECK_THROWS_AS(model->forward(torch::zeros({1, 3, 32, 64}), torch::zeros({1, 3, 32, 48})), sedloss::invalid_argument);
-  CHECK_THROWS_AS(model->forward(torch::zeros({1, 1, 32, 64}), torch::zeros({1, 1, 32, 64})), sedloss::invalid_argument);
+  CHECK_THROWS_AS(model->forward(torch::zeros({1, 3, 32, 64}), torch::zeros({1, 3, 32, 48})),
+                  sedloss::invalid_argument);
+  CHECK_THROWS_AS(model->forward(torch::zeros({1, 1, 32, 64}), torch::zeros({1, 1, 32, 64})),
+                  sedloss::invalid_argument);
 }
 
 TEST_CASE("forward equals an independent functional implementation (python3-torch)") {
@@ -323,7 +337,8 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
     return;
   }
   torch::set_num_threads(2);
-  const std::string script = (std::filesystem::path(__FILE__).parent_path() / "reference_forward.py").string();
+  const std::string script =
+      (std::filesystem::path(__FILE__).parent_path() / "reference_forward.py").string();
   struct variant {
     std::string name;
     int64_t divisor, maxdisp, height, width;
@@ -331,8 +346,10 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
   };
   // Eval mode is what `sednet infer` runs; training mode (dropout 0, batch statistics) checks all
   // four heads. The last case has maxdisp/4 > W/4 (all-zero volume slices).
-  const variant variants[] = {{"gwcnet-gcs", 4, 48, 32, 64, false}, {"gwcnet-gcs", 4, 32, 32, 64, true},
-                              {"gwcnet-g", 4, 32, 32, 48, false},   {"gwcnet-gcs", 1, 192, 32, 64, false}};
+  const variant variants[] = {{"gwcnet-gcs", 4, 48, 32, 64, false},
+                              {"gwcnet-gcs", 4, 32, 32, 64, true},
+                              {"gwcnet-g", 4, 32, 32, 48, false},
+                              {"gwcnet-gcs", 1, 192, 32, 64, false}};
   const std::string dir = scratch_dir("oracle");
   std::vector<sednet::ModelOutput> ours;
   std::string arguments;
@@ -343,7 +360,8 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
     config.dropout = 0.0;
     sednet::GwcNet model(config);
     const torch::Tensor left = torch::randn({1, 3, v.height, v.width});
-    const torch::Tensor right = torch::roll(left, 3, 3) + 0.1 * torch::randn({1, 3, v.height, v.width});
+    const torch::Tensor right =
+        torch::roll(left, 3, 3) + 0.1 * torch::randn({1, 3, v.height, v.width});
     randomise_batch_norm(model, left, right);
     {
       torch::NoGradGuard no_grad;
@@ -353,8 +371,9 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
     }
     const std::string stem = dir + "/" + std::to_string(index);
     sednet::save_model_checkpoint(stem + "_model.ckpt", *model, 0);
-    sednet::save_torch_dict(stem + "_case.pt",
-                            {{"left", left}, {"right", right}, {"maxdisp", v.maxdisp}, {"training", v.training}});
+    sednet::save_torch_dict(
+        stem + "_case.pt",
+        {{"left", left}, {"right", right}, {"maxdisp", v.maxdisp}, {"training", v.training}});
     arguments += " " + stem + "_model.ckpt " + stem + "_case.pt " + stem + "_out.pt";
     v.training ? model->train() : model->eval();
     torch::NoGradGuard no_grad;
@@ -368,18 +387,24 @@ TEST_CASE("forward equals an independent functional implementation (python3-torc
                               std::to_string(v.maxdisp) + (v.training ? " train" : " eval");
     INFO(label);
     std::map<std::string, torch::Tensor> theirs;
-    for (const auto& [k, t] : sednet::read_torch_save_state_dict(dir + "/" + std::to_string(index) + "_out.pt", "")) {
+    for (const auto& [k, t] :
+         sednet::read_torch_save_state_dict(dir + "/" + std::to_string(index) + "_out.pt", "")) {
       theirs[k] = t;
     }
     REQUIRE(theirs.size() == out.disparities.size() + out.log_sigmas.size());
     for (std::size_t i = 0; i < out.disparities.size(); ++i) {
-      const double diff = (out.disparities[i] - theirs.at("disp" + std::to_string(i))).abs().max().item<double>();
-      MESSAGE(label << ": disp" << i << " max |diff| = " << diff << " (values " << out.disparities[i].min().item<float>()
-                    << ".." << out.disparities[i].max().item<float>() << ")");
+      const double diff =
+          (out.disparities[i] - theirs.at("disp" + std::to_string(i))).abs().max().item<double>();
+      MESSAGE(label << ": disp" << i << " max |diff| = " << diff << " (values "
+                    << out.disparities[i].min().item<float>() << ".."
+                    << out.disparities[i].max().item<float>() << ")");
       CHECK(diff <= 1e-4);
     }
     for (std::size_t i = 0; i < out.log_sigmas.size(); ++i) {
-      const double diff = (out.log_sigmas[i] - theirs.at("log_sigma" + std::to_string(i))).abs().max().item<double>();
+      const double diff = (out.log_sigmas[i] - theirs.at("log_sigma" + std::to_string(i)))
+                              .abs()
+                              .max()
+                              .item<double>();
       MESSAGE(label << ": log_sigma" << i << " max |diff| = " << diff);
       CHECK(diff <= 1e-4);
     }

@@ -23,12 +23,16 @@ inline Tensor valid_pixels(const Tensor& gt, const Tensor& mask, double max_disp
 }
 
 /// loss_k of one scale as a differentiable function of pred and log_sigma (SPEC semantics):
-/// ε = |pred − gt|, μ = mean ε, b = std ε (unbiased), C_j = μ + α_j b,
+/// ε = |pred − gt|, μ = mean ε, b = std ε (unbiased), C_j = μ + α_j b (float32, see below),
 /// H(x)_j = (1/n) Σ_i softmax_j(λ1 exp(−(C_j − x_i)²/λ2)),
 /// UC = mean_inliers(ε/σ + s) + kl_div(log H(σ), H(ε), sum); KG without the KL; smooth_l1 with
 /// smoothL1(pred − gt). No inlier → mean over valid pixels, no KL; no valid pixel → 0.
+/// With o.float32_centres() the centres are the reference's float32 values; their gradient is
+/// taken in the input dtype, or, with `float32_centre_grad`, exactly as autograd of the
+/// reference's expression (∂L/∂C rounded to float32).
 inline Tensor scale_loss(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
-                         const Tensor& mask, const sedloss::torch::SEDLossOptions& o) {
+                         const Tensor& mask, const sedloss::torch::SEDLossOptions& o,
+                         bool float32_centre_grad = false) {
   const Tensor valid = valid_pixels(gt, mask, o.max_disp());
   const Tensor p = pred.masked_select(valid), g = gt.masked_select(valid);
   const Tensor e = (p - g).abs();
@@ -68,12 +72,30 @@ inline Tensor scale_loss(const Tensor& pred, const Tensor& log_sigma, const Tens
   Tensor loss = ell.masked_select(inliers).mean();
   if (o.loss_type() == "UC") {
     const int64_t bins = o.n_bins();
-    const Tensor alpha =
-        o.bin_scale() == "log"
-            ? torch::logspace(0.0, std::log10(1.0 + o.alpha_max()), bins, 10.0, torch::kDouble) -
-                  1.0
-            : torch::linspace(0.0, o.alpha_max(), bins, torch::kDouble);
-    Tensor centres = mu + alpha.to(e.scalar_type()) * b;
+    Tensor centres;
+    if (o.float32_centres()) {
+      // As the reference: α from float32 logspace / linspace, and `μ + α·b` promotes to float32
+      // (the 1-d float32 α wins over the 0-d μ and b). Autograd of that expression would also
+      // round ∂L/∂C to float32; the straight-through form keeps these float32 values and takes
+      // the gradient of μ + α·b with the same float α in the input dtype.
+      const Tensor alpha32 =
+          o.bin_scale() == "log"
+              ? torch::logspace(0.0, std::log(1.0 + o.alpha_max()) / std::log(10.0), bins, 10.0,
+                                torch::kFloat32) -
+                    1.0
+              : torch::linspace(0.0, o.alpha_max(), bins, torch::kFloat32);
+      const Tensor reference_centres = mu + alpha32 * b;  // float32
+      const Tensor exact = mu + alpha32.to(e.scalar_type()) * b;
+      centres = exact + (reference_centres.to(e.scalar_type()) - exact).detach();
+      if (float32_centre_grad) centres = reference_centres;  // the reference's autograd as is
+    } else {
+      const Tensor alpha =
+          o.bin_scale() == "log"
+              ? torch::logspace(0.0, std::log10(1.0 + o.alpha_max()), bins, 10.0, torch::kDouble) -
+                    1.0
+              : torch::linspace(0.0, o.alpha_max(), bins, torch::kDouble);
+      centres = mu + alpha.to(e.scalar_type()) * b;
+    }
     if (o.detach_centres()) centres = centres.detach();
     const auto histogram = [&](const Tensor& x) {
       const Tensor w =
@@ -90,11 +112,12 @@ inline Tensor scale_loss(const Tensor& pred, const Tensor& log_sigma, const Tens
 /// Σ_k weights[k]·loss_k.
 inline Tensor total_loss(const std::vector<Tensor>& preds, const std::vector<Tensor>& log_sigmas,
                          const Tensor& gt, const Tensor& mask,
-                         const sedloss::torch::SEDLossOptions& o) {
+                         const sedloss::torch::SEDLossOptions& o,
+                         bool float32_centre_grad = false) {
   Tensor total;
   for (std::size_t k = 0; k < preds.size(); ++k) {
     const Tensor s = log_sigmas.empty() ? Tensor() : log_sigmas[k];
-    const Tensor l = scale_loss(preds[k], s, gt, mask, o) * o.weights()[k];
+    const Tensor l = scale_loss(preds[k], s, gt, mask, o, float32_centre_grad) * o.weights()[k];
     total = k == 0 ? l : total + l;
   }
   return total;

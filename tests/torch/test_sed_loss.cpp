@@ -1,13 +1,20 @@
 // Tests of the LibTorch adapter against torch autograd of the straightforward formula
 // (oracle.hpp), between its two implementations, by finite differences, and in training.
 
+#include <algorithm>
 #include <condition_variable>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <functional>
 #include <mutex>
 #include <sstream>
 #include <thread>
 
+#include <unistd.h>
+
 #include "oracle.hpp"
+#include "sedloss/losses/bins.hpp"
 
 // LibTorch pulls in glog, whose CHECK macros would shadow doctest's: include torch first,
 // drop glog's names, then doctest.
@@ -109,6 +116,80 @@ TEST_CASE(
                                .force_aten(aten);
             check_close(module_grads(d, o), oracle_grads(d, o), 1e-9);
           }
+}
+
+TEST_CASE("float32_centres(false): module equals the float64-centre formula") {
+  const oracle::scales d = oracle::make_data(4, {2, 7, 9}, 4321);
+  for (const std::string scale : {"log", "line"})
+    for (const int64_t bins : {11, 50})
+      for (const bool aten : {false, true}) {
+        CAPTURE(scale);
+        CAPTURE(bins);
+        CAPTURE(aten);
+        const auto exact =
+            SEDLossOptions().bin_scale(scale).n_bins(bins).force_aten(aten).float32_centres(false);
+        check_close(module_grads(d, exact), oracle_grads(d, exact), 1e-9);
+        // The two centre precisions differ measurably, so each comparison can fail.
+        const auto f32 = SEDLossOptions(exact).float32_centres(true);
+        CHECK(oracle::relative_error(module_grads(d, f32).total, module_grads(d, exact).total) >
+              1e-13);
+      }
+}
+
+TEST_CASE("default float32 centres vs autograd of the reference's literal float32 expression") {
+  // The oracle with float32_centre_grad differentiates `mu + alpha32 * b` as the reference does:
+  // autograd rounds ∂L/∂C to float32 on its way back, which the module does not do.
+  const oracle::scales d = oracle::make_data(4, {2, 7, 9}, 99);
+  double worst_total = 0, worst_grad = 0;
+  for (const std::string scale : {"log", "line"})
+    for (const bool aten : {false, true}) {
+      CAPTURE(scale);
+      CAPTURE(aten);
+      const auto o = SEDLossOptions().bin_scale(scale).force_aten(aten);
+      const grads ours = module_grads(d, o);
+      grads reference;
+      reference.total = oracle::total_loss(d.preds, d.log_sigmas, d.gt, {}, o, true);
+      std::vector<Tensor> inputs = d.preds;
+      inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
+      const auto all = torch::autograd::grad({reference.total}, inputs);
+      const double total_error = oracle::relative_error(ours.total, reference.total);
+      CHECK(total_error <= 1e-12);
+      worst_total = std::max(worst_total, total_error);
+      for (std::size_t k = 0; k < inputs.size(); ++k) {
+        const Tensor& mine = k < 4 ? ours.pred[k] : ours.log_sigma[k - 4];
+        const double e = oracle::relative_error(mine, all[k]);
+        CHECK(e <= 1e-6);
+        worst_grad = std::max(worst_grad, e);
+      }
+    }
+  MESSAGE("vs the reference's float32 autograd: total rel " << worst_total
+                                                            << ", gradients max-norm rel "
+                                                            << worst_grad);
+}
+
+TEST_CASE("core float32 bin coefficients equal torch's float32 logspace / linspace, m = 2..64") {
+  // torch::logspace / linspace run the same ATen CPU kernels as the reference's Python calls
+  // `torch.logspace(0, math.log(6)/math.log(10), n) - 1` and `torch.linspace(0, 5, n)`.
+  for (const double alpha_max : {5.0, 1.0, 3.7, 9.0})
+    for (const auto schedule : {sedloss::bin_schedule::log, sedloss::bin_schedule::linear})
+      for (int m = 2; m <= 64; ++m) {
+        CAPTURE(alpha_max);
+        CAPTURE(int(schedule));
+        CAPTURE(m);
+        sedloss::bin_options b;
+        b.schedule = schedule;
+        b.count = m;
+        b.alpha_max = alpha_max;
+        b.float32_centres = true;
+        const Tensor ours = torch::tensor(sedloss::bin_coefficients(b), torch::kDouble);
+        const Tensor theirs =
+            schedule == sedloss::bin_schedule::log
+                ? torch::logspace(0.0, std::log(1.0 + alpha_max) / std::log(10.0), m, 10.0,
+                                  torch::kFloat32) -
+                      1.0
+                : torch::linspace(0.0, alpha_max, m, torch::kFloat32);
+        CHECK(torch::equal(ours, theirs.to(torch::kDouble)));
+      }
 }
 
 TEST_CASE("module equals the oracle with a mask, detached centres, gaussian likelihood, other k") {
@@ -261,6 +342,109 @@ TEST_CASE("non-contiguous inputs give the values of their contiguous copies") {
     const auto o = SEDLossOptions().force_aten(aten).weights({0.5, 1.0});
     check_close(module_grads(strided, o), module_grads(d, o), 1e-14);
   }
+}
+
+namespace {
+
+// The reference's UC loss of one scale, written in Python from models/loss.py's formulas (not
+// its code), run by Debian's torch on inputs this test writes as raw float64 files.
+const char* const reference_script = R"PY(
+import math, sys
+import numpy as np
+import torch
+import torch.nn.functional as F
+folder, shape, n_bins, scale = sys.argv[1], [int(v) for v in sys.argv[2].split(",")], int(sys.argv[3]), sys.argv[4]
+def load(name):
+    return torch.from_numpy(np.fromfile(folder + "/" + name + ".f64", dtype=np.float64)).reshape(shape)
+pred, log_sigma, gt = load("pred").requires_grad_(), load("log_sigma").requires_grad_(), load("gt")
+mask = (gt > 0) & (gt < 192)
+bins = torch.logspace(0, math.log(6) / math.log(10), n_bins) - 1 if scale == "log" else torch.linspace(0, 5, n_bins)
+error, s = (pred[mask] - gt[mask]).abs(), log_sigma[mask]
+mu, b = error.mean(), error.std()
+centres = mu + bins * b
+assert centres.dtype == torch.float32
+def histogram(x):
+    w = 10 * torch.exp(-(centres[None, :] - x[:, None]) ** 2 / 5)
+    return F.softmax(w, dim=1).sum(0) / len(error)
+kl = F.kl_div(histogram(torch.exp(s)).log(), histogram(error), reduction="sum")
+inliers = (error - mu).abs() < 3 * b
+loss = (error / torch.exp(s) + s + kl)[inliers].mean()
+loss.backward()
+np.array([loss.item()]).tofile(folder + "/loss.f64")
+pred.grad.numpy().tofile(folder + "/grad_pred.f64")
+log_sigma.grad.numpy().tofile(folder + "/grad_log_sigma.f64")
+)PY";
+
+void write_raw(const std::string& path, const Tensor& t) {
+  const Tensor c = t.detach().to(torch::kDouble).contiguous();
+  std::ofstream out(path, std::ios::binary);
+  out.write(static_cast<const char*>(c.data_ptr()), static_cast<std::streamsize>(c.nbytes()));
+}
+
+Tensor read_raw(const std::string& path, at::IntArrayRef shape) {
+  Tensor t = torch::empty(shape, torch::kDouble);
+  std::ifstream in(path, std::ios::binary);
+  in.read(static_cast<char*>(t.data_ptr()), static_cast<std::streamsize>(t.nbytes()));
+  REQUIRE(in.gcount() == static_cast<std::streamsize>(t.nbytes()));
+  return t;
+}
+
+}  // namespace
+
+TEST_CASE("Python torch (if present): the reference formula agrees best with float32 centres") {
+  if (std::system("/usr/bin/python3 -c 'import numpy, torch' > /dev/null 2>&1") != 0) {
+    MESSAGE("skipped: /usr/bin/python3 with torch and numpy not found");
+    return;
+  }
+  const std::string folder = (std::filesystem::temp_directory_path() /
+                              ("sedloss_reference_" + std::to_string(::getpid())))
+                                 .string();
+  std::filesystem::create_directories(folder);
+  {
+    std::ofstream script(folder + "/reference.py");
+    script << reference_script;
+  }
+  const oracle::scales d = oracle::make_data(1, {2, 16, 20}, 555);
+  write_raw(folder + "/pred.f64", d.preds[0]);
+  write_raw(folder + "/log_sigma.f64", d.log_sigmas[0]);
+  write_raw(folder + "/gt.f64", d.gt);
+  for (const std::string scale : {"log", "line"})
+    for (const int64_t bins : {11, 50}) {
+      CAPTURE(scale);
+      CAPTURE(bins);
+      const std::string command = "/usr/bin/python3 " + folder + "/reference.py " + folder +
+                                  " 2,16,20 " + std::to_string(bins) + " " + scale;
+      REQUIRE(std::system(command.c_str()) == 0);
+      const double reference_loss = read_raw(folder + "/loss.f64", {1}).item<double>();
+      const Tensor reference_pred = read_raw(folder + "/grad_pred.f64", {2, 16, 20});
+      const Tensor reference_sigma = read_raw(folder + "/grad_log_sigma.f64", {2, 16, 20});
+      double element_error[2] = {0, 0};
+      for (const bool f32 : {true, false}) {
+        CAPTURE(f32);
+        const auto o =
+            SEDLossOptions().bin_scale(scale).n_bins(bins).weights({1.0}).float32_centres(f32);
+        const grads g = module_grads(d, o);
+        const double loss_error =
+            std::fabs(g.total.item<double>() - reference_loss) / std::fabs(reference_loss);
+        const double grad_error = std::max(oracle::relative_error(g.pred[0], reference_pred),
+                                           oracle::relative_error(g.log_sigma[0], reference_sigma));
+        // worst single element, relative to itself (elements below 1e-3 of the largest skipped)
+        const Tensor big = reference_pred.abs() > 1e-3 * reference_pred.abs().max();
+        element_error[f32 ? 0 : 1] = ((g.pred[0] - reference_pred).abs() / reference_pred.abs())
+                                         .masked_select(big)
+                                         .max()
+                                         .item<double>();
+        if (f32) {
+          CHECK(loss_error <= 1e-12);
+          CHECK(grad_error <= 1e-6);
+        }
+        MESSAGE(scale << " m=" << bins << " float32_centres=" << f32 << ": loss rel "
+                      << loss_error << ", gradients max-norm rel " << grad_error
+                      << ", worst grad_pred element rel " << element_error[f32 ? 0 : 1]);
+      }
+      CHECK(element_error[0] < element_error[1]);
+    }
+  std::filesystem::remove_all(folder);
 }
 
 TEST_CASE("finite-difference gradient check of the module in double") {

@@ -1,13 +1,8 @@
 #include "checkpoint.hpp"
 
-#include "unpickler.hpp"
-
-#include <sedloss/error.hpp>
-
-#include <ATen/core/Generator.h>
 #include <ATen/CPUGeneratorImpl.h>
+#include <ATen/core/Generator.h>
 #include <caffe2/serialize/inline_container.h>
-
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -18,7 +13,10 @@
 #include <fstream>
 #include <map>
 #include <mutex>
+#include <sedloss/error.hpp>
 #include <sstream>
+
+#include "unpickler.hpp"
 
 namespace sednet {
 
@@ -45,14 +43,16 @@ void collect_state(const torch::nn::Module& module, const std::string& prefix, n
   for (const auto& b : module.named_buffers(/*recurse=*/false)) {
     if (b.value().defined()) out.emplace_back(prefix + b.key(), b.value());
   }
-  for (const auto& child : module.named_children()) collect_state(*child.value(), prefix + child.key() + ".", out);
+  for (const auto& child : module.named_children())
+    collect_state(*child.value(), prefix + child.key() + ".", out);
 }
 
 torch::ScalarType storage_dtype(const std::string& name) {
   static const std::map<std::string, torch::ScalarType> types = {
-      {"Float", torch::kFloat},    {"Double", torch::kDouble}, {"Half", torch::kHalf}, {"BFloat16", torch::kBFloat16},
-      {"Long", torch::kLong},      {"Int", torch::kInt},       {"Short", torch::kShort}, {"Char", torch::kChar},
-      {"Byte", torch::kByte},      {"Bool", torch::kBool}};
+      {"Float", torch::kFloat},       {"Double", torch::kDouble}, {"Half", torch::kHalf},
+      {"BFloat16", torch::kBFloat16}, {"Long", torch::kLong},     {"Int", torch::kInt},
+      {"Short", torch::kShort},       {"Char", torch::kChar},     {"Byte", torch::kByte},
+      {"Bool", torch::kBool}};
   return types.at(name);  // the unpickler only lets these names through
 }
 
@@ -64,7 +64,8 @@ class storage_loader {
 
   torch::Tensor tensor(const pickle::tensor_ref& ref, const std::string& key) {
     torch::Tensor storage = load(ref, key);
-    return storage.as_strided(ref.sizes, ref.strides, ref.offset).clone(at::MemoryFormat::Contiguous);
+    return storage.as_strided(ref.sizes, ref.strides, ref.offset)
+        .clone(at::MemoryFormat::Contiguous);
   }
 
  private:
@@ -74,23 +75,24 @@ class storage_loader {
     const std::string record = "data/" + ref.storage_key;
     const torch::ScalarType dtype = storage_dtype(ref.dtype);
     if (!reader_.hasRecord(record)) {
-      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": tensor '" + key +
-                              "' refers to missing record '" + record + "'");
+      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": tensor '" +
+                              key + "' refers to missing record '" + record + "'");
     }
     at::DataPtr data;
     std::size_t size = 0;
     try {
       std::tie(data, size) = reader_.getRecord(record);
     } catch (const std::exception& e) {
-      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": cannot read record '" + record +
-                              "' (" + first_line(e) + ")");
+      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) +
+                              ": cannot read record '" + record + "' (" + first_line(e) + ")");
     }
     torch::Tensor storage = torch::empty({ref.storage_numel}, torch::TensorOptions().dtype(dtype));
     const std::size_t expected = static_cast<std::size_t>(storage.nbytes());
     if (size != expected) {
-      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": record '" + record + "' of '" +
-                              key + "' has " + std::to_string(size) + " bytes, expected " + std::to_string(expected) +
-                              " (" + std::to_string(ref.storage_numel) + " " + ref.dtype + " elements)");
+      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": record '" +
+                              record + "' of '" + key + "' has " + std::to_string(size) +
+                              " bytes, expected " + std::to_string(expected) + " (" +
+                              std::to_string(ref.storage_numel) + " " + ref.dtype + " elements)");
     }
     if (size > 0) std::memcpy(storage.data_ptr(), data.get(), size);
     storages_.emplace(ref.storage_key, storage);
@@ -128,7 +130,8 @@ class torch_save_pickler {
       uint64_t bits;
       const double d = v.toDouble();
       std::memcpy(&bits, &d, 8);
-      for (int i = 7; i >= 0; --i) out_ += static_cast<char>((bits >> (8 * i)) & 0xff);  // big-endian
+      for (int i = 7; i >= 0; --i)
+        out_ += static_cast<char>((bits >> (8 * i)) & 0xff);  // big-endian
     } else if (v.isString()) {
       string(v.toStringRef());
     } else if (v.isTensor()) {
@@ -147,7 +150,8 @@ class torch_save_pickler {
       }
       out_ += 'u';
     } else {
-      SEDLOSS_CHECK(false, "save_torch_dict: entry '" << key << "' has unsupported type " << v.tagKind());
+      SEDLOSS_CHECK(false,
+                    "save_torch_dict: entry '" << key << "' has unsupported type " << v.tagKind());
     }
   }
   void string(const std::string& s) {
@@ -186,9 +190,12 @@ class torch_save_pickler {
     for (int64_t x : values) integer(x);
     out_ += 't';
   }
-  void global(const std::string& module, const std::string& name) { out_ += "c" + module + "\n" + name + "\n"; }
+  void global(const std::string& module, const std::string& name) {
+    out_ += "c" + module + "\n" + name + "\n";
+  }
   void tensor(const torch::Tensor& t) {
-    const torch::Tensor data = t.detach().to(torch::kCPU).contiguous().clone();  // own, exact-size storage
+    const torch::Tensor data =
+        t.detach().to(torch::kCPU).contiguous().clone();  // own, exact-size storage
     const std::string key = std::to_string(storages_.size());
     storages_.push_back(data);
     global("torch._utils", "_rebuild_tensor_v2");
@@ -208,17 +215,28 @@ class torch_save_pickler {
   }
   static std::string storage_name(torch::ScalarType type) {
     switch (type) {
-      case torch::kFloat: return "FloatStorage";
-      case torch::kDouble: return "DoubleStorage";
-      case torch::kHalf: return "HalfStorage";
-      case torch::kBFloat16: return "BFloat16Storage";
-      case torch::kLong: return "LongStorage";
-      case torch::kInt: return "IntStorage";
-      case torch::kShort: return "ShortStorage";
-      case torch::kChar: return "CharStorage";
-      case torch::kByte: return "ByteStorage";
-      case torch::kBool: return "BoolStorage";
-      default: SEDLOSS_CHECK(false, "save_torch_dict: unsupported tensor dtype " << type);
+      case torch::kFloat:
+        return "FloatStorage";
+      case torch::kDouble:
+        return "DoubleStorage";
+      case torch::kHalf:
+        return "HalfStorage";
+      case torch::kBFloat16:
+        return "BFloat16Storage";
+      case torch::kLong:
+        return "LongStorage";
+      case torch::kInt:
+        return "IntStorage";
+      case torch::kShort:
+        return "ShortStorage";
+      case torch::kChar:
+        return "CharStorage";
+      case torch::kByte:
+        return "ByteStorage";
+      case torch::kBool:
+        return "BoolStorage";
+      default:
+        SEDLOSS_CHECK(false, "save_torch_dict: unsupported tensor dtype " << type);
     }
     return {};
   }
@@ -229,7 +247,8 @@ class torch_save_pickler {
 
 c10::Dict<std::string, at::Tensor> tensors_to_dict(const torch::nn::Module& model) {
   c10::Dict<std::string, at::Tensor> dict;
-  for (const auto& [name, tensor] : state_dict(model)) dict.insert(name, tensor.detach().cpu().clone());
+  for (const auto& [name, tensor] : state_dict(model))
+    dict.insert(name, tensor.detach().cpu().clone());
   return dict;
 }
 
@@ -247,8 +266,8 @@ std::vector<std::pair<std::string, torch::Tensor>> state_dict(const torch::nn::M
   return out;
 }
 
-std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(const std::string& path,
-                                                                              const std::string& key) {
+std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(
+    const std::string& path, const std::string& key) {
   const std::string where = "read_torch_save_state_dict: " + quoted_file(path);
   {
     std::ifstream probe(path, std::ios::binary);
@@ -257,10 +276,11 @@ std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(co
     probe.read(magic, 4);
     if (probe.gcount() < 4 || std::memcmp(magic, "PK\x03\x04", 4) != 0) {
       const bool legacy = probe.gcount() >= 1 && static_cast<unsigned char>(magic[0]) == 0x80;
-      throw sedloss::io_error(where + " is not a zip-format torch.save archive" +
-                              (legacy ? std::string(" (it looks like the legacy pre-1.6 format; re-save it with "
-                                                    "torch.save(obj, path, _use_new_zipfile_serialization=True))")
-                                      : std::string()));
+      throw sedloss::io_error(
+          where + " is not a zip-format torch.save archive" +
+          (legacy ? std::string(" (it looks like the legacy pre-1.6 format; re-save it with "
+                                "torch.save(obj, path, _use_new_zipfile_serialization=True))")
+                  : std::string()));
     }
   }
   std::unique_ptr<caffe2::serialize::PyTorchStreamReader> reader;
@@ -268,7 +288,8 @@ std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(co
   std::size_t pickle_size = 0;
   try {
     reader = std::make_unique<caffe2::serialize::PyTorchStreamReader>(path);
-    if (!reader->hasRecord("data.pkl")) throw sedloss::io_error(where + " has no 'data.pkl' record");
+    if (!reader->hasRecord("data.pkl"))
+      throw sedloss::io_error(where + " has no 'data.pkl' record");
     if (reader->hasRecord("byteorder")) {
       auto [order, n] = reader->getRecord("byteorder");
       if (std::string(static_cast<const char*>(order.get()), n) != "little") {
@@ -279,52 +300,61 @@ std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(co
   } catch (const sedloss::io_error&) {
     throw;
   } catch (const std::exception& e) {
-    throw sedloss::io_error(where + " is not a readable torch.save zip archive (" + first_line(e) + ")");
+    throw sedloss::io_error(where + " is not a readable torch.save zip archive (" + first_line(e) +
+                            ")");
   }
 
-  const pickle::value_ptr root =
-      pickle::unpickle(static_cast<const char*>(pickle_data.get()), pickle_size, where + ", record 'data.pkl'");
+  const pickle::value_ptr root = pickle::unpickle(static_cast<const char*>(pickle_data.get()),
+                                                  pickle_size, where + ", record 'data.pkl'");
   if (root->type != pickle::value::kind::dict) {
     throw sedloss::io_error(where + " holds a " + root->type_name() + ", expected a dict");
   }
   pickle::value_ptr dict = key.empty() ? root : root->find(key);
   if (!dict) {
     bool all_tensors = !root->entries.empty();
-    for (const auto& entry : root->entries) all_tensors = all_tensors && entry.second->type == pickle::value::kind::tensor;
+    for (const auto& entry : root->entries)
+      all_tensors = all_tensors && entry.second->type == pickle::value::kind::tensor;
     if (!all_tensors) {
       std::string keys;
       for (const auto& entry : root->entries) {
-        if (entry.first->type == pickle::value::kind::string) keys += (keys.empty() ? "'" : ", '") + entry.first->text + "'";
+        if (entry.first->type == pickle::value::kind::string)
+          keys += (keys.empty() ? "'" : ", '") + entry.first->text + "'";
       }
       throw sedloss::io_error(where + " has no key '" + key + "' (top-level keys: " + keys + ")");
     }
     dict = root;  // a bare state dict
   }
   if (dict->type != pickle::value::kind::dict) {
-    throw sedloss::io_error(where + ": '" + key + "' is a " + dict->type_name() + ", expected a dict of tensors");
+    throw sedloss::io_error(where + ": '" + key + "' is a " + dict->type_name() +
+                            ", expected a dict of tensors");
   }
 
   storage_loader loader(*reader, path);
   named_tensors out;
   for (const auto& [k, v] : dict->entries) {
-    if (k->type != pickle::value::kind::string) throw sedloss::io_error(where + ": state dict key is a " + k->type_name());
+    if (k->type != pickle::value::kind::string)
+      throw sedloss::io_error(where + ": state dict key is a " + k->type_name());
     if (v->type != pickle::value::kind::tensor) {
-      throw sedloss::io_error(where + ": state dict entry '" + k->text + "' is a " + v->type_name() + ", not a tensor");
+      throw sedloss::io_error(where + ": state dict entry '" + k->text + "' is a " +
+                              v->type_name() + ", not a tensor");
     }
     out.emplace_back(k->text, loader.tensor(v->tensor, k->text));
   }
   return out;
 }
 
-void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
+void assign_state_dict(torch::nn::Module& module,
+                       const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
                        const std::string& origin) {
   static const std::string parallel_prefix = "module.";
   std::map<std::string, torch::Tensor> given;
   for (const auto& [name, tensor] : tensors) {
-    const std::string stripped =
-        name.compare(0, parallel_prefix.size(), parallel_prefix) == 0 ? name.substr(parallel_prefix.size()) : name;
+    const std::string stripped = name.compare(0, parallel_prefix.size(), parallel_prefix) == 0
+                                     ? name.substr(parallel_prefix.size())
+                                     : name;
     if (!given.emplace(stripped, tensor).second) {
-      throw sedloss::io_error(origin + ": key '" + stripped + "' appears twice (with and without 'module.')");
+      throw sedloss::io_error(origin + ": key '" + stripped +
+                              "' appears twice (with and without 'module.')");
     }
   }
   const named_tensors expected = state_dict(module);
@@ -340,7 +370,8 @@ void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<st
   if (!missing.empty() || !unexpected.empty()) {
     auto list = [](const std::vector<std::string>& names) {
       std::string s;
-      for (std::size_t i = 0; i < names.size() && i < 5; ++i) s += (i ? ", '" : "'") + names[i] + "'";
+      for (std::size_t i = 0; i < names.size() && i < 5; ++i)
+        s += (i ? ", '" : "'") + names[i] + "'";
       if (names.size() > 5) s += ", ... (" + std::to_string(names.size()) + " in all)";
       return s;
     };
@@ -352,8 +383,9 @@ void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<st
   for (const auto& [name, target] : expected) {
     const torch::Tensor& source = given.at(name);
     if (source.sizes() != target.sizes()) {
-      throw sedloss::io_error(origin + ": key '" + name + "' has shape " + shape_string(source.sizes()) +
-                              ", the model expects " + shape_string(target.sizes()));
+      throw sedloss::io_error(origin + ": key '" + name + "' has shape " +
+                              shape_string(source.sizes()) + ", the model expects " +
+                              shape_string(target.sizes()));
     }
   }
   torch::NoGradGuard no_grad;
@@ -361,10 +393,12 @@ void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<st
 }
 
 void load_model_weights(torch::nn::Module& model, const std::string& path) {
-  assign_state_dict(model, read_torch_save_state_dict(path, "model"), "load_model_weights: " + quoted_file(path));
+  assign_state_dict(model, read_torch_save_state_dict(path, "model"),
+                    "load_model_weights: " + quoted_file(path));
 }
 
-void save_torch_dict(const std::string& path, const std::vector<std::pair<std::string, c10::IValue>>& entries) {
+void save_torch_dict(const std::string& path,
+                     const std::vector<std::pair<std::string, c10::IValue>>& entries) {
   torch_save_pickler pickler;
   pickler.begin_dict();
   for (const auto& [key, v] : entries) {
@@ -390,11 +424,12 @@ void save_torch_dict(const std::string& path, const std::vector<std::pair<std::s
 }
 
 void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch) {
-  save_torch_dict(path, {{"epoch", c10::IValue(epoch)}, {"model", c10::IValue(tensors_to_dict(model))}});
+  save_torch_dict(path,
+                  {{"epoch", c10::IValue(epoch)}, {"model", c10::IValue(tensors_to_dict(model))}});
 }
 
-void save_training_state(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer& optimizer,
-                         const TrainingState& state) {
+void save_training_state(const std::string& path, torch::nn::Module& model,
+                         torch::optim::Optimizer& optimizer, const TrainingState& state) {
   torch::serialize::OutputArchive archive;
   archive.write("format", c10::IValue(std::string(training_state_format)));
   archive.write("epoch", c10::IValue(state.epoch));
@@ -420,15 +455,17 @@ void save_training_state(const std::string& path, torch::nn::Module& model, torc
 TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
                                   torch::optim::Optimizer& optimizer) {
   const std::string where = "load_training_state: " + quoted_file(path);
-  if (!std::ifstream(path, std::ios::binary)) throw sedloss::io_error(where + " cannot be opened: " + std::strerror(errno));
+  if (!std::ifstream(path, std::ios::binary))
+    throw sedloss::io_error(where + " cannot be opened: " + std::strerror(errno));
   TrainingState state;
   try {
     torch::serialize::InputArchive archive;
     archive.load_from(path);
     c10::IValue format, epoch, step, extra_json, weights;
-    if (!archive.try_read("format", format) || !format.isString() || format.toStringRef() != training_state_format) {
-      throw sedloss::io_error(where + " is not a sednet training state (format '" + std::string(training_state_format) +
-                              "')");
+    if (!archive.try_read("format", format) || !format.isString() ||
+        format.toStringRef() != training_state_format) {
+      throw sedloss::io_error(where + " is not a sednet training state (format '" +
+                              std::string(training_state_format) + "')");
     }
     archive.read("epoch", epoch);
     archive.read("step", step);
@@ -462,7 +499,8 @@ void atomic_write_file(const std::string& path, const std::string& bytes) {
   const int fd = ::mkstemp(temp.data());
   auto fail = [&](const std::string& what) {
     const std::string reason = std::strerror(errno);
-    throw sedloss::io_error("atomic_write_file: " + quoted_file(path) + ": " + what + ": " + reason);
+    throw sedloss::io_error("atomic_write_file: " + quoted_file(path) + ": " + what + ": " +
+                            reason);
   };
   if (fd < 0) fail("cannot create a temporary file in '" + directory.string() + "'");
   auto fail_and_clean = [&](const std::string& what) {

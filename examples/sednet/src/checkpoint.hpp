@@ -30,14 +30,15 @@ std::vector<std::pair<std::string, torch::Tensor>> state_dict(const torch::nn::M
 /// a top-level dict without `key` whose values are all tensors is accepted as the state dict too.
 /// Throws sedloss::io_error naming the file (and the key / record / pickle offset) when the file
 /// is missing, not a zip archive, truncated, or holds anything else.
-std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(const std::string& path,
-                                                                              const std::string& key = "model");
+std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(
+    const std::string& path, const std::string& key = "model");
 
 /// Copies a state dict into the module, strictly: the names (after stripping one leading
 /// "module.") must be exactly the module's, and every shape must match; dtypes are converted.
 /// `origin` names the source in error messages. Throws sedloss::io_error listing the missing /
 /// unexpected keys or the first mismatching shape.
-void assign_state_dict(torch::nn::Module& module, const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
+void assign_state_dict(torch::nn::Module& module,
+                       const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
                        const std::string& origin);
 
 /// Loads `path` (a reference or our own checkpoint: the 'model' entry) into the model, strictly
@@ -53,7 +54,8 @@ void save_model_checkpoint(const std::string& path, torch::nn::Module& model, in
 /// tensor (stored as a contiguous CPU copy) or a dict of str → tensor (stored as a
 /// collections.OrderedDict, as nn.Module.state_dict()). Throws sedloss::invalid_argument for other
 /// values and sedloss::io_error when the file cannot be written.
-void save_torch_dict(const std::string& path, const std::vector<std::pair<std::string, c10::IValue>>& entries);
+void save_torch_dict(const std::string& path,
+                     const std::vector<std::pair<std::string, c10::IValue>>& entries);
 
 /// Where training stands, stored beside the weights when resuming.
 struct TrainingState {
@@ -64,8 +66,8 @@ struct TrainingState {
 
 /// Writes model (reference names), optimizer state, the CPU generator state and `state` to `path`
 /// (LibTorch archive format), atomically.
-void save_training_state(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer& optimizer,
-                         const TrainingState& state);
+void save_training_state(const std::string& path, torch::nn::Module& model,
+                         torch::optim::Optimizer& optimizer, const TrainingState& state);
 
 /// Restores what save_training_state wrote: model (strictly), optimizer, CPU generator state;
 /// returns epoch, step and extra_json. Throws sedloss::io_error naming the file on any problem.

@@ -1,8 +1,7 @@
 #include "model.hpp"
 
-#include <sedloss/error.hpp>
-
 #include <cmath>
+#include <sedloss/error.hpp>
 
 namespace sednet {
 
@@ -34,21 +33,25 @@ torch::Tensor ConvBn2dImpl::forward(torch::Tensor x) { return bn_(conv_(x)); }
 
 ConvBn3dImpl::ConvBn3dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad) {
   conv_ = register_module(
-      "0", torch::nn::Conv3d(torch::nn::Conv3dOptions(in, out, kernel).stride(stride).padding(pad).bias(false)));
+      "0", torch::nn::Conv3d(
+               torch::nn::Conv3dOptions(in, out, kernel).stride(stride).padding(pad).bias(false)));
   bn_ = register_module("1", torch::nn::BatchNorm3d(out));
 }
 
 torch::Tensor ConvBn3dImpl::forward(torch::Tensor x) { return bn_(conv_(x)); }
 
-BasicBlockImpl::BasicBlockImpl(int64_t in, int64_t planes, int64_t stride, int64_t pad, int64_t dilation) {
-  conv1_ = register_module("conv1", torch::nn::Sequential(ConvBn2d(in, planes, 3, stride, pad, dilation),
-                                                          torch::nn::ReLU()));
+BasicBlockImpl::BasicBlockImpl(int64_t in, int64_t planes, int64_t stride, int64_t pad,
+                               int64_t dilation) {
+  conv1_ = register_module(
+      "conv1",
+      torch::nn::Sequential(ConvBn2d(in, planes, 3, stride, pad, dilation), torch::nn::ReLU()));
   conv2_ = register_module("conv2", ConvBn2d(planes, planes, 3, 1, pad, dilation));
   if (stride != 1 || in != planes) {
     downsample_ = register_module(
         "downsample",
-        torch::nn::Sequential(torch::nn::Conv2d(torch::nn::Conv2dOptions(in, planes, 1).stride(stride).bias(false)),
-                              torch::nn::BatchNorm2d(planes)));
+        torch::nn::Sequential(
+            torch::nn::Conv2d(torch::nn::Conv2dOptions(in, planes, 1).stride(stride).bias(false)),
+            torch::nn::BatchNorm2d(planes)));
   }
 }
 
@@ -65,7 +68,8 @@ torch::nn::Sequential make_layer(int64_t& inplanes, int64_t planes, int64_t bloc
   torch::nn::Sequential layer;
   layer->push_back(BasicBlock(inplanes, planes, stride, pad, dilation));
   inplanes = planes;
-  for (int64_t i = 1; i < blocks; ++i) layer->push_back(BasicBlock(inplanes, planes, 1, pad, dilation));
+  for (int64_t i = 1; i < blocks; ++i)
+    layer->push_back(BasicBlock(inplanes, planes, 1, pad, dilation));
   return layer;
 }
 
@@ -86,8 +90,9 @@ FeatureExtractionImpl::FeatureExtractionImpl(bool concat_feature, int64_t concat
   if (concat_feature) {
     lastconv_ = register_module(
         "lastconv",
-        torch::nn::Sequential(ConvBn2d(c64 + 2 * c128, c128, 3, 1, 1, 1), torch::nn::ReLU(),
-                              torch::nn::Conv2d(torch::nn::Conv2dOptions(c128, concat_channels, 1).bias(false))));
+        torch::nn::Sequential(
+            ConvBn2d(c64 + 2 * c128, c128, 3, 1, 1, 1), torch::nn::ReLU(),
+            torch::nn::Conv2d(torch::nn::Conv2dOptions(c128, concat_channels, 1).bias(false))));
   }
 }
 
@@ -110,10 +115,14 @@ HourglassImpl::HourglassImpl(int64_t c) {
   conv3_ = register_module("conv3", Sequential(ConvBn3d(2 * c, 4 * c, 3, 2, 1), ReLU()));
   conv4_ = register_module("conv4", Sequential(ConvBn3d(4 * c, 4 * c, 3, 1, 1), ReLU()));
   auto deconv = [](int64_t in, int64_t out) {
-    return torch::nn::ConvTranspose3d(
-        torch::nn::ConvTranspose3dOptions(in, out, 3).padding(1).output_padding(1).stride(2).bias(false));
+    return torch::nn::ConvTranspose3d(torch::nn::ConvTranspose3dOptions(in, out, 3)
+                                          .padding(1)
+                                          .output_padding(1)
+                                          .stride(2)
+                                          .bias(false));
   };
-  conv5_ = register_module("conv5", Sequential(deconv(4 * c, 2 * c), torch::nn::BatchNorm3d(2 * c)));
+  conv5_ =
+      register_module("conv5", Sequential(deconv(4 * c, 2 * c), torch::nn::BatchNorm3d(2 * c)));
   conv6_ = register_module("conv6", Sequential(deconv(2 * c, c), torch::nn::BatchNorm3d(c)));
   redir1_ = register_module("redir1", ConvBn3d(c, c, 1, 1, 0));
   redir2_ = register_module("redir2", ConvBn3d(2 * c, 2 * c, 1, 1, 0));
@@ -133,7 +142,8 @@ UncertaintyDecoderImpl::UncertaintyDecoderImpl(int64_t maxdisp, double dropout)
   fc3_ = register_module("fc3", torch::nn::Linear(6, 4));
 }
 
-std::vector<torch::Tensor> UncertaintyDecoderImpl::forward(const std::vector<torch::Tensor>& disparities) {
+std::vector<torch::Tensor> UncertaintyDecoderImpl::forward(
+    const std::vector<torch::Tensor>& disparities) {
   SEDLOSS_CHECK(disparities.size() == 4,
                 "UncertaintyDecoder: expected the 4 disparity maps, got " << disparities.size());
   // PDV in the reference order (i < j); each map is divided by maxdisp before the difference.
@@ -154,14 +164,15 @@ std::vector<torch::Tensor> UncertaintyDecoderImpl::forward(const std::vector<tor
 
 // ---------------------------------------------------------------- cost volumes
 
-torch::Tensor build_gwc_volume(const torch::Tensor& left, const torch::Tensor& right, int64_t maxdisp,
-                               int64_t num_groups) {
+torch::Tensor build_gwc_volume(const torch::Tensor& left, const torch::Tensor& right,
+                               int64_t maxdisp, int64_t num_groups) {
   SEDLOSS_CHECK(left.dim() == 4 && left.sizes() == right.sizes(),
                 "build_gwc_volume: left " << left.sizes() << " and right " << right.sizes()
                                           << " must be equal [B,C,H,W] shapes");
   const int64_t B = left.size(0), C = left.size(1), H = left.size(2), W = left.size(3);
-  SEDLOSS_CHECK(num_groups > 0 && C % num_groups == 0,
-                "build_gwc_volume: " << C << " channels do not split into " << num_groups << " groups");
+  SEDLOSS_CHECK(
+      num_groups > 0 && C % num_groups == 0,
+      "build_gwc_volume: " << C << " channels do not split into " << num_groups << " groups");
   auto correlation = [&](const torch::Tensor& a, const torch::Tensor& b) {
     return (a * b).view({B, num_groups, C / num_groups, H, a.size(3)}).mean(2);
   };
@@ -173,7 +184,8 @@ torch::Tensor build_gwc_volume(const torch::Tensor& left, const torch::Tensor& r
     } else if (d == 0) {
       slices.push_back(correlation(left, right));
     } else {
-      // Columns x < d have no match in the right image: zero, as the reference's zero-initialised volume.
+      // Columns x < d have no match in the right image: zero, as the reference's zero-initialised
+      // volume.
       torch::Tensor cost = correlation(left.narrow(3, d, W - d), right.narrow(3, 0, W - d));
       slices.push_back(torch::constant_pad_nd(cost, {d, 0}));
     }
@@ -181,7 +193,8 @@ torch::Tensor build_gwc_volume(const torch::Tensor& left, const torch::Tensor& r
   return torch::stack(slices, 2);
 }
 
-torch::Tensor build_concat_volume(const torch::Tensor& left, const torch::Tensor& right, int64_t maxdisp) {
+torch::Tensor build_concat_volume(const torch::Tensor& left, const torch::Tensor& right,
+                                  int64_t maxdisp) {
   SEDLOSS_CHECK(left.dim() == 4 && left.sizes() == right.sizes(),
                 "build_concat_volume: left " << left.sizes() << " and right " << right.sizes()
                                              << " must be equal [B,C,H,W] shapes");
@@ -221,7 +234,8 @@ void initialise_weights(torch::nn::Module& root) {
       conv->weight.normal_(0.0, std::sqrt(2.0 / n));
     } else if (auto* conv3 = module->as<torch::nn::Conv3d>()) {
       const auto& k = conv3->options.kernel_size();
-      const double n = static_cast<double>(k->at(0) * k->at(1) * k->at(2) * conv3->options.out_channels());
+      const double n =
+          static_cast<double>(k->at(0) * k->at(1) * k->at(2) * conv3->options.out_channels());
       conv3->weight.normal_(0.0, std::sqrt(2.0 / n));
     } else if (auto* bn2 = module->as<torch::nn::BatchNorm2d>()) {
       bn2->weight.fill_(1.0);
@@ -235,8 +249,10 @@ void initialise_weights(torch::nn::Module& root) {
   }
 }
 
-// Soft-argmax of one head: upsample (D/4,H/4,W/4) -> (maxdisp,H,W), softmax over disparity, regress.
-torch::Tensor regress_disparity(const torch::Tensor& cost, int64_t maxdisp, int64_t height, int64_t width) {
+// Soft-argmax of one head: upsample (D/4,H/4,W/4) -> (maxdisp,H,W), softmax over disparity,
+// regress.
+torch::Tensor regress_disparity(const torch::Tensor& cost, int64_t maxdisp, int64_t height,
+                                int64_t width) {
   torch::Tensor up = F::interpolate(cost, F::InterpolateFuncOptions()
                                               .size(std::vector<int64_t>{maxdisp, height, width})
                                               .mode(torch::kTrilinear)
@@ -251,11 +267,13 @@ torch::Tensor regress_disparity(const torch::Tensor& cost, int64_t maxdisp, int6
 
 GwcNetImpl::GwcNetImpl(ModelConfig config) : config_(std::move(config)) {
   const std::string& name = config_.name;
-  SEDLOSS_CHECK(name == "gwcnet-g" || name == "gwcnet-gc" || name == "gwcnet-gcs",
-                "GwcNet: unknown model name '" << name << "' (expected gwcnet-g, gwcnet-gc or gwcnet-gcs)");
+  SEDLOSS_CHECK(
+      name == "gwcnet-g" || name == "gwcnet-gc" || name == "gwcnet-gcs",
+      "GwcNet: unknown model name '" << name << "' (expected gwcnet-g, gwcnet-gc or gwcnet-gcs)");
   SEDLOSS_CHECK(config_.maxdisp >= 16 && (config_.maxdisp / 4) % 4 == 0,
-                "GwcNet: maxdisp = " << config_.maxdisp
-                                     << ", but maxdisp / 4 must be a positive multiple of 4 (e.g. 192, 96, 48)");
+                "GwcNet: maxdisp = "
+                    << config_.maxdisp
+                    << ", but maxdisp / 4 must be a positive multiple of 4 (e.g. 192, 96, 48)");
   const int64_t d = config_.width_divisor;
   SEDLOSS_CHECK(d == 1 || d == 2 || d == 4 || d == 8,
                 "GwcNet: width_divisor = " << d << ", expected 1, 2, 4 or 8");
@@ -265,12 +283,15 @@ GwcNetImpl::GwcNetImpl(ModelConfig config) : config_(std::move(config)) {
   const bool concat = name != "gwcnet-g";
   concat_channels_ = concat ? 12 : 0;
   const int64_t c = 32 / d;
-  feature_extraction_ = register_module("feature_extraction", FeatureExtraction(concat, concat_channels_, d));
-  dres0_ = register_module("dres0", torch::nn::Sequential(ConvBn3d(num_groups_ + 2 * concat_channels_, c, 3, 1, 1),
-                                                          torch::nn::ReLU(), ConvBn3d(c, c, 3, 1, 1),
-                                                          torch::nn::ReLU()));
-  dres1_ = register_module("dres1",
-                           torch::nn::Sequential(ConvBn3d(c, c, 3, 1, 1), torch::nn::ReLU(), ConvBn3d(c, c, 3, 1, 1)));
+  feature_extraction_ =
+      register_module("feature_extraction", FeatureExtraction(concat, concat_channels_, d));
+  dres0_ = register_module(
+      "dres0",
+      torch::nn::Sequential(ConvBn3d(num_groups_ + 2 * concat_channels_, c, 3, 1, 1),
+                            torch::nn::ReLU(), ConvBn3d(c, c, 3, 1, 1), torch::nn::ReLU()));
+  dres1_ = register_module(
+      "dres1",
+      torch::nn::Sequential(ConvBn3d(c, c, 3, 1, 1), torch::nn::ReLU(), ConvBn3d(c, c, 3, 1, 1)));
   dres2_ = register_module("dres2", Hourglass(c));
   dres3_ = register_module("dres3", Hourglass(c));
   dres4_ = register_module("dres4", Hourglass(c));
@@ -290,8 +311,9 @@ ModelOutput GwcNetImpl::forward(torch::Tensor left, torch::Tensor right) {
                                          << " must be equal [B,3,H,W] shapes");
   const int64_t height = left.size(2), width = left.size(3);
   SEDLOSS_CHECK(height % 16 == 0 && width % 16 == 0 && height > 0 && width > 0,
-                "GwcNet::forward: image size " << height << "x" << width
-                                               << " (HxW) must be a positive multiple of 16 (pad the input)");
+                "GwcNet::forward: image size "
+                    << height << "x" << width
+                    << " (HxW) must be a positive multiple of 16 (pad the input)");
   const int64_t maxdisp = config_.maxdisp;
 
   auto [gwc_left, concat_left] = feature_extraction_->forward(left);

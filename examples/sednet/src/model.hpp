@@ -3,7 +3,8 @@
 /// GwcNet-g, GwcNet-gc (Guo et al., CVPR 2019) and SEDNet (= GwcNet-gc + the uncertainty decoder
 /// over the pairwise differences vector, paper §3.3) in LibTorch, with the reference
 /// implementation's module tree so that `state_dict` names and shapes are identical to the
-/// reference checkpoints (`shared/reference/gwcnet_gc_state_dict.tsv`, `gwcnet_gcs_state_dict.tsv`).
+/// reference checkpoints (`shared/reference/gwcnet_gc_state_dict.tsv`,
+/// `gwcnet_gcs_state_dict.tsv`).
 
 #include <torch/torch.h>
 
@@ -46,7 +47,8 @@ struct ModelOutput {
 /// nn.Sequential. Padding = dilation when dilation > 1, else `pad` (reference `convbn`).
 class ConvBn2dImpl : public torch::nn::Module {
  public:
-  ConvBn2dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad, int64_t dilation);
+  ConvBn2dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad,
+               int64_t dilation);
   torch::Tensor forward(torch::Tensor x);
 
  private:
@@ -130,7 +132,8 @@ TORCH_MODULE(UncertaintyDecoder);
 /// GwcNet / SEDNet. Module names follow the reference (feature_extraction, dres0..dres4,
 /// classif0..classif3, uncertdec). Weights are initialised as the reference: Conv2d/Conv3d weights
 /// ~ N(0, sqrt(2/n)), n = kernel volume × out_channels; BatchNorm weight 1, bias 0; Linear bias 0;
-/// ConvTranspose3d and Linear weights keep the framework default (the reference's init loop skips them).
+/// ConvTranspose3d and Linear weights keep the framework default (the reference's init loop skips
+/// them).
 class GwcNetImpl : public torch::nn::Module {
  public:
   /// Throws sedloss::invalid_argument for an unknown name, a maxdisp with maxdisp/4 not a
@@ -153,7 +156,8 @@ class GwcNetImpl : public torch::nn::Module {
   FeatureExtraction feature_extraction_{nullptr};
   torch::nn::Sequential dres0_{nullptr}, dres1_{nullptr};
   Hourglass dres2_{nullptr}, dres3_{nullptr}, dres4_{nullptr};
-  torch::nn::Sequential classif0_{nullptr}, classif1_{nullptr}, classif2_{nullptr}, classif3_{nullptr};
+  torch::nn::Sequential classif0_{nullptr}, classif1_{nullptr}, classif2_{nullptr},
+      classif3_{nullptr};
   UncertaintyDecoder uncertdec_{nullptr};
 };
 TORCH_MODULE(GwcNet);
@@ -164,10 +168,11 @@ int64_t count_parameters(const torch::nn::Module& module);
 
 /// Group-wise correlation volume (GwcNet eq. 1): for d in [0, maxdisp), the mean over each of
 /// `num_groups` channel groups of left(x)·right(x − d); zero where x < d. Returns [B,G,D,H,W].
-torch::Tensor build_gwc_volume(const torch::Tensor& left, const torch::Tensor& right, int64_t maxdisp,
-                               int64_t num_groups);
+torch::Tensor build_gwc_volume(const torch::Tensor& left, const torch::Tensor& right,
+                               int64_t maxdisp, int64_t num_groups);
 
 /// Concatenation volume: channels [left(x), right(x − d)], zero where x < d. Returns [B,2C,D,H,W].
-torch::Tensor build_concat_volume(const torch::Tensor& left, const torch::Tensor& right, int64_t maxdisp);
+torch::Tensor build_concat_volume(const torch::Tensor& left, const torch::Tensor& right,
+                                  int64_t maxdisp);
 
 }  // namespace sednet

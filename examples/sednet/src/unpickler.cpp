@@ -1,9 +1,8 @@
 #include "unpickler.hpp"
 
-#include <sedloss/error.hpp>
-
 #include <cstring>
 #include <iomanip>
+#include <sedloss/error.hpp>
 #include <sstream>
 #include <unordered_map>
 
@@ -19,17 +18,28 @@ value_ptr value::find(const std::string& key) const {
 
 const char* value::type_name() const {
   switch (type) {
-    case kind::none: return "None";
-    case kind::boolean: return "bool";
-    case kind::integer: return "int";
-    case kind::floating: return "float";
-    case kind::string: return "str";
-    case kind::tuple: return "tuple";
-    case kind::list: return "list";
-    case kind::dict: return "dict";
-    case kind::global: return "global";
-    case kind::storage: return "storage";
-    case kind::tensor: return "tensor";
+    case kind::none:
+      return "None";
+    case kind::boolean:
+      return "bool";
+    case kind::integer:
+      return "int";
+    case kind::floating:
+      return "float";
+    case kind::string:
+      return "str";
+    case kind::tuple:
+      return "tuple";
+    case kind::list:
+      return "list";
+    case kind::dict:
+      return "dict";
+    case kind::global:
+      return "global";
+    case kind::storage:
+      return "storage";
+    case kind::tensor:
+      return "tensor";
   }
   return "?";
 }
@@ -67,20 +77,43 @@ class reader {
           if (version > 4) fail("unsupported pickle protocol " + std::to_string(version));
           break;
         }
-        case 0x95: take(8); break;  // FRAME: a length hint, nothing to do
-        case '.':                    // STOP
-          if (stack_.size() != 1 || !marks_.empty()) fail("STOP with " + std::to_string(stack_.size()) + " values on the stack");
+        case 0x95:
+          take(8);
+          break;   // FRAME: a length hint, nothing to do
+        case '.':  // STOP
+          if (stack_.size() != 1 || !marks_.empty())
+            fail("STOP with " + std::to_string(stack_.size()) + " values on the stack");
           return stack_.back();
-        case '(': marks_.push_back(stack_.size()); break;
-        case '}': push(make(value::kind::dict)); break;
-        case ']': push(make(value::kind::list)); break;
-        case ')': push(make(value::kind::tuple)); break;
-        case 't': push(make_tuple(pop_to_mark())); break;
-        case 0x85: push(make_tuple(pop_n(1))); break;
-        case 0x86: push(make_tuple(pop_n(2))); break;
-        case 0x87: push(make_tuple(pop_n(3))); break;
-        case 'X': push(make_string(take_u32())); break;
-        case 0x8c: push(make_string(take_byte())); break;
+        case '(':
+          marks_.push_back(stack_.size());
+          break;
+        case '}':
+          push(make(value::kind::dict));
+          break;
+        case ']':
+          push(make(value::kind::list));
+          break;
+        case ')':
+          push(make(value::kind::tuple));
+          break;
+        case 't':
+          push(make_tuple(pop_to_mark()));
+          break;
+        case 0x85:
+          push(make_tuple(pop_n(1)));
+          break;
+        case 0x86:
+          push(make_tuple(pop_n(2)));
+          break;
+        case 0x87:
+          push(make_tuple(pop_n(3)));
+          break;
+        case 'X':
+          push(make_string(take_u32()));
+          break;
+        case 0x8c:
+          push(make_string(take_byte()));
+          break;
         case 'J': {
           const uint32_t u = take_u32();
           int32_t s;
@@ -88,13 +121,17 @@ class reader {
           push(make_integer(s));
           break;
         }
-        case 'K': push(make_integer(take_byte())); break;
+        case 'K':
+          push(make_integer(take_byte()));
+          break;
         case 'M': {
           const unsigned lo = take_byte(), hi = take_byte();
           push(make_integer(static_cast<int64_t>(lo | (hi << 8))));
           break;
         }
-        case 0x8a: push(make_integer(take_long(take_byte()))); break;
+        case 0x8a:
+          push(make_integer(take_long(take_byte())));
+          break;
         case 'G': {  // BINFLOAT: 8-byte big-endian IEEE double
           const unsigned char* p = take(8);
           uint64_t bits = 0;
@@ -104,9 +141,15 @@ class reader {
           push(v);
           break;
         }
-        case 0x88: push(make_bool(true)); break;
-        case 0x89: push(make_bool(false)); break;
-        case 'N': push(make(value::kind::none)); break;
+        case 0x88:
+          push(make_bool(true));
+          break;
+        case 0x89:
+          push(make_bool(false));
+          break;
+        case 'N':
+          push(make(value::kind::none));
+          break;
         case 'c': {
           const std::string module = take_line();
           const std::string name = take_line();
@@ -115,11 +158,14 @@ class reader {
         }
         case 0x93: {  // STACK_GLOBAL
           value_ptr name = pop(), module = pop();
-          if (name->type != value::kind::string || module->type != value::kind::string) fail("STACK_GLOBAL needs two strings");
+          if (name->type != value::kind::string || module->type != value::kind::string)
+            fail("STACK_GLOBAL needs two strings");
           push(make_global(module->text, name->text));
           break;
         }
-        case 'Q': push(persistent_load(pop())); break;
+        case 'Q':
+          push(persistent_load(pop()));
+          break;
         case 'R': {
           value_ptr args = pop(), callable = pop();
           push(call(callable, args));
@@ -130,7 +176,8 @@ class reader {
           // torch.save pickles an OrderedDict state_dict with its `_metadata` attribute as state;
           // the metadata (module versions) is not needed to load the weights.
           if (top()->type != value::kind::dict || state->type != value::kind::dict) {
-            fail(std::string("BUILD on a ") + top()->type_name() + " (only dict attributes are supported)");
+            fail(std::string("BUILD on a ") + top()->type_name() +
+                 " (only dict attributes are supported)");
           }
           break;
         }
@@ -154,14 +201,25 @@ class reader {
           std::vector<value_ptr> items = pop_to_mark();
           if (items.size() % 2 != 0) fail("SETITEMS with an odd number of values");
           value_ptr dict = dict_target();
-          for (std::size_t i = 0; i < items.size(); i += 2) dict->entries.emplace_back(items[i], items[i + 1]);
+          for (std::size_t i = 0; i < items.size(); i += 2)
+            dict->entries.emplace_back(items[i], items[i + 1]);
           break;
         }
-        case 'q': memo_[take_byte()] = top(); break;
-        case 'r': memo_[take_u32()] = top(); break;
-        case 0x94: memo_[static_cast<uint32_t>(memo_.size())] = top(); break;
-        case 'h': push(memo_get(take_byte())); break;
-        case 'j': push(memo_get(take_u32())); break;
+        case 'q':
+          memo_[take_byte()] = top();
+          break;
+        case 'r':
+          memo_[take_u32()] = top();
+          break;
+        case 0x94:
+          memo_[static_cast<uint32_t>(memo_.size())] = top();
+          break;
+        case 'h':
+          push(memo_get(take_byte()));
+          break;
+        case 'j':
+          push(memo_get(take_u32()));
+          break;
         default: {
           std::ostringstream message;
           message << "unsupported pickle opcode 0x" << std::hex << std::setw(2) << std::setfill('0')
@@ -175,12 +233,13 @@ class reader {
 
  private:
   [[noreturn]] void fail(const std::string& what) const {
-    throw sedloss::io_error(origin_ + ": " + what + " at byte offset " + std::to_string(op_offset_) +
-                            " of the pickle");
+    throw sedloss::io_error(origin_ + ": " + what + " at byte offset " +
+                            std::to_string(op_offset_) + " of the pickle");
   }
 
   const unsigned char* take(std::size_t n) {
-    if (n > size_ - pos_) fail("pickle data truncated (needs " + std::to_string(n) + " more bytes)");
+    if (n > size_ - pos_)
+      fail("pickle data truncated (needs " + std::to_string(n) + " more bytes)");
     const unsigned char* p = data_ + pos_;
     pos_ += n;
     return p;
@@ -188,8 +247,8 @@ class reader {
   unsigned take_byte() { return *take(1); }
   uint32_t take_u32() {
     const unsigned char* p = take(4);
-    return static_cast<uint32_t>(p[0]) | (static_cast<uint32_t>(p[1]) << 8) | (static_cast<uint32_t>(p[2]) << 16) |
-           (static_cast<uint32_t>(p[3]) << 24);
+    return static_cast<uint32_t>(p[0]) | (static_cast<uint32_t>(p[1]) << 8) |
+           (static_cast<uint32_t>(p[2]) << 16) | (static_cast<uint32_t>(p[3]) << 24);
   }
   int64_t take_long(std::size_t n) {  // little-endian two's complement, as LONG1
     if (n > 8) fail("integer of " + std::to_string(n) + " bytes does not fit in 64 bits");
@@ -205,7 +264,8 @@ class reader {
   std::string take_line() {
     const void* end = std::memchr(data_ + pos_, '\n', size_ - pos_);
     if (end == nullptr) fail("pickle data truncated (unterminated GLOBAL name)");
-    const std::size_t n = static_cast<std::size_t>(static_cast<const unsigned char*>(end) - (data_ + pos_));
+    const std::size_t n =
+        static_cast<std::size_t>(static_cast<const unsigned char*>(end) - (data_ + pos_));
     std::string line(reinterpret_cast<const char*>(data_ + pos_), n);
     pos_ += n + 1;
     return line;
@@ -213,7 +273,8 @@ class reader {
 
   void push(value_ptr v) { stack_.push_back(std::move(v)); }
   value_ptr& top() {
-    if (stack_.empty() || (!marks_.empty() && marks_.back() == stack_.size())) fail("pickle stack underflow");
+    if (stack_.empty() || (!marks_.empty() && marks_.back() == stack_.size()))
+      fail("pickle stack underflow");
     return stack_.back();
   }
   value_ptr pop() {
@@ -274,13 +335,17 @@ class reader {
     return v;
   }
   value_ptr make_global(const std::string& module, const std::string& name) {
-    static const char* const allowed[] = {"collections.OrderedDict", "torch._utils._rebuild_tensor_v2",
-                                          "torch._utils._rebuild_tensor", "torch._utils._rebuild_parameter",
-                                          "torch._tensor._rebuild_from_type_v2", "torch.Tensor",
+    static const char* const allowed[] = {"collections.OrderedDict",
+                                          "torch._utils._rebuild_tensor_v2",
+                                          "torch._utils._rebuild_tensor",
+                                          "torch._utils._rebuild_parameter",
+                                          "torch._tensor._rebuild_from_type_v2",
+                                          "torch.Tensor",
                                           "torch.nn.parameter.Parameter"};
     const std::string full = module + "." + name;
     bool ok = (module == "torch" || module == "torch.cuda") && name.size() > 7 &&
-              name.compare(name.size() - 7, 7, "Storage") == 0 && is_storage_dtype(name.substr(0, name.size() - 7));
+              name.compare(name.size() - 7, 7, "Storage") == 0 &&
+              is_storage_dtype(name.substr(0, name.size() - 7));
     for (const char* a : allowed) ok = ok || full == a;
     if (!ok) fail("unsupported global '" + full + "' (not part of a torch.save state dict)");
     auto v = make(value::kind::global);
@@ -292,8 +357,9 @@ class reader {
   value_ptr persistent_load(const value_ptr& pid) {
     const auto& it = pid->items;
     if (pid->type != value::kind::tuple || it.size() != 5 || it[0]->type != value::kind::string ||
-        it[0]->text != "storage" || it[1]->type != value::kind::global || it[2]->type != value::kind::string ||
-        it[3]->type != value::kind::string || it[4]->type != value::kind::integer || it[4]->integer < 0) {
+        it[0]->text != "storage" || it[1]->type != value::kind::global ||
+        it[2]->type != value::kind::string || it[3]->type != value::kind::string ||
+        it[4]->type != value::kind::integer || it[4]->integer < 0) {
       fail("persistent id is not ('storage', type, key, location, numel)");
     }
     const std::string& type = it[1]->text;
@@ -331,20 +397,24 @@ class reader {
       if (size < 0 || stride < 0) fail(what + " has a negative size or stride");
       v->tensor.sizes.push_back(size);
       v->tensor.strides.push_back(stride);
-      if (size == 0) empty = true;
-      else last += (size - 1) * stride;
+      if (size == 0)
+        empty = true;
+      else
+        last += (size - 1) * stride;
     }
     if (v->tensor.offset < 0 || (!empty && last >= v->tensor.storage_numel)) {
       fail(what + " reaches element " + std::to_string(last) + " of a storage of " +
            std::to_string(v->tensor.storage_numel));
     }
-    if (a.size() >= 5 && a[4]->type == value::kind::boolean) v->tensor.requires_grad = a[4]->boolean;
+    if (a.size() >= 5 && a[4]->type == value::kind::boolean)
+      v->tensor.requires_grad = a[4]->boolean;
     return v;
   }
 
   value_ptr call(const value_ptr& callable, const value_ptr& args) {
     if (callable->type != value::kind::global || args->type != value::kind::tuple) {
-      fail(std::string("REDUCE on a ") + callable->type_name() + " with " + args->type_name() + " arguments");
+      fail(std::string("REDUCE on a ") + callable->type_name() + " with " + args->type_name() +
+           " arguments");
     }
     const std::string& f = callable->text;
     const auto& a = args->items;
@@ -358,7 +428,8 @@ class reader {
     if (f == "torch._utils._rebuild_parameter") {
       if (a.empty() || a[0]->type != value::kind::tensor) fail(f + " needs a tensor");
       auto v = std::make_shared<value>(*a[0]);
-      if (a.size() >= 2 && a[1]->type == value::kind::boolean) v->tensor.requires_grad = a[1]->boolean;
+      if (a.size() >= 2 && a[1]->type == value::kind::boolean)
+        v->tensor.requires_grad = a[1]->boolean;
       return v;
     }
     if (f == "torch._tensor._rebuild_from_type_v2") {

@@ -23,11 +23,11 @@ namespace sednet::pickle {
 
 /// A tensor as described by the pickle: a view of storage `storage_key`.
 struct tensor_ref {
-  std::string storage_key;      ///< record name is "data/<storage_key>" in the zip archive
-  std::string dtype;            ///< storage type name without "Storage": "Float", "Long", ...
-  std::string location;         ///< "cpu", "cuda:0", ... (informational; we always load to CPU)
-  int64_t storage_numel = 0;    ///< elements in the storage
-  int64_t offset = 0;           ///< storage offset, in elements
+  std::string storage_key;    ///< record name is "data/<storage_key>" in the zip archive
+  std::string dtype;          ///< storage type name without "Storage": "Float", "Long", ...
+  std::string location;       ///< "cpu", "cuda:0", ... (informational; we always load to CPU)
+  int64_t storage_numel = 0;  ///< elements in the storage
+  int64_t offset = 0;         ///< storage offset, in elements
   std::vector<int64_t> sizes, strides;
   bool requires_grad = false;
 };
@@ -37,15 +37,27 @@ using value_ptr = std::shared_ptr<value>;
 
 /// A Python value of the supported subset. Containers are shared (the pickle memo aliases them).
 struct value {
-  enum class kind { none, boolean, integer, floating, string, tuple, list, dict, global, storage, tensor };
+  enum class kind {
+    none,
+    boolean,
+    integer,
+    floating,
+    string,
+    tuple,
+    list,
+    dict,
+    global,
+    storage,
+    tensor
+  };
   kind type = kind::none;
   bool boolean = false;
   int64_t integer = 0;
   double floating = 0.0;
-  std::string text;                                     ///< string; global: "module.name"
-  std::vector<value_ptr> items;                         ///< tuple, list
+  std::string text;                                      ///< string; global: "module.name"
+  std::vector<value_ptr> items;                          ///< tuple, list
   std::vector<std::pair<value_ptr, value_ptr>> entries;  ///< dict, insertion order
-  tensor_ref tensor;                                    ///< storage (sizes empty) or tensor
+  tensor_ref tensor;                                     ///< storage (sizes empty) or tensor
 
   /// Dict lookup by string key; nullptr when absent or when this is not a dict.
   value_ptr find(const std::string& key) const;

@@ -85,6 +85,23 @@ inline bool constant_softmax_shift(double lambda1) noexcept {
   return lambda1 >= 0.0 && lambda1 <= limit;
 }
 
+/// ws.inv_sum[t] = 1/Σ_k e_kt in double (0 for padding, t ≥ cnt). Every histogram sum is
+/// formed as e_jt · (1/Σ_k e_kt) in double, so it carries no float rounding of p (b = 0 gives
+/// exactly uniform histograms), and the backward's g_j − Σ_k p_kt g_k, which cancels, is
+/// formed in double too.
+template <class T>
+SEDLOSS_ALWAYS_INLINE void normalisers(std::size_t cnt, tile_workspace<T>& ws) {
+  constexpr std::size_t N = tile_samples;
+  const std::size_t m = ws.m;
+  const T* e = ws.prob.data();
+  double* inv = ws.inv_sum;
+  for (std::size_t t = 0; t < N; ++t) inv[t] = static_cast<double>(e[t]);
+  for (std::size_t j = 1; j < m; ++j)
+    for (std::size_t t = 0; t < N; ++t) inv[t] += static_cast<double>(e[j * N + t]);
+  for (std::size_t t = 0; t < N; ++t) inv[t] = 1.0 / inv[t];
+  for (std::size_t t = cnt; t < N; ++t) inv[t] = 0.0;  // padding
+}
+
 /// Fills ws.x, ws.diff, ws.weight, ws.prob (= e) and ws.inv_sum for samples x[0, cnt),
 /// 0 < cnt ≤ tile_size.
 template <std::size_t Bytes, class T>
@@ -137,15 +154,7 @@ SEDLOSS_ALWAYS_INLINE void soft_assign_tile(const double* x, std::size_t cnt,
       for (std::size_t t = 0; t < N; ++t) e[j * N + t] = w[j * N + t] - mx[t];
   }
   vexp_for<Bytes>(e, e, size);
-  // 1/Σ_k e_kt in double: every histogram sum is formed as e_jt · (1/Σ_k e_kt) in double, so
-  // it carries no float rounding of p (b = 0 gives exactly uniform histograms), and the
-  // backward's g_j − Σ_k p_kt g_k, which cancels, is formed in double too.
-  double* inv = ws.inv_sum;
-  for (std::size_t t = 0; t < N; ++t) inv[t] = static_cast<double>(e[t]);
-  for (std::size_t j = 1; j < m; ++j)
-    for (std::size_t t = 0; t < N; ++t) inv[t] += static_cast<double>(e[j * N + t]);
-  for (std::size_t t = 0; t < N; ++t) inv[t] = 1.0 / inv[t];
-  for (std::size_t t = cnt; t < N; ++t) inv[t] = 0.0;  // padding
+  normalisers(cnt, ws);
 }
 
 /// Forward body: hist[j] += Σ_t p_jt.

@@ -38,7 +38,7 @@ enum class loss_type { uc, kg, smooth_l1 };
 /// Defaults reproduce the reference implementation (SPEC).
 struct sed_loss_options {
   loss_type type = loss_type::uc;
-  bin_options bins;                   ///< log schedule, 11 bins, α_max = 5
+  bin_options bins;                   ///< log schedule, 11 bins, α_max = 5, double centres
   soft_histogram_options histogram;   ///< λ1 = 10, λ2 = 5
   inlier_options inliers;             ///< adaptive two-sided, k = 3
   likelihood nll = likelihood::laplace;
@@ -179,7 +179,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
 
   const std::vector<double> alpha = bin_coefficients(options.bins);
   std::vector<double> centres(m);
-  bin_centres(alpha, mean, std_dev, centres);
+  bin_centres(alpha, mean, std_dev, centres, options.bins.float32_centres);
   const double lambda1 = options.histogram.lambda1, lambda2 = options.histogram.lambda2;
 
   // Per-pixel terms on a tile of valid pixels: ε, s, σ, 1/σ, inlier flag.

@@ -11,7 +11,8 @@
 ///
 /// Semantics (SPEC.md, reference SEDNet `models/loss.py`), per scale with the n valid pixels
 /// (`mask`, or `0 < gt < max_disp` when no mask is given), ε = |d̂ − d|, s = log σ:
-///   μ = mean ε, b = unbiased std ε, C_j = μ + α_j·b (gradient flows through μ and b),
+///   μ = mean ε, b = unbiased std ε, C_j = μ + α_j·b (gradient flows through μ and b; by
+///   default rounded to float32 as the reference does, see SEDLossOptions::float32_centres),
 ///   H(j) = (1/n) Σ_i softmax_j(λ1·exp(−(C_j − x_i)²/λ2)) for x = ε and x = σ = e^s,
 ///   UC:  loss = mean_inliers(ε·e^{−s} + s) + Σ_j H_ε(j)(log H_ε(j) − log H_σ(j)),
 ///   KG:  loss = mean_inliers(ε·e^{−s} + s),
@@ -63,6 +64,13 @@ struct SEDLossOptions {
   TORCH_ARG(double, max_disp) = 192.0;
   /// true: no gradient through μ and b into the bin centres.
   TORCH_ARG(bool, detach_centres) = false;
+  /// true (default, as the reference module): bin coefficients and centres in float32, as the
+  /// reference computes them (torch.logspace / linspace at their default float32, and
+  /// `μ + α·b` stays float32 since the 1-d float32 α wins type promotion over the 0-d μ, b):
+  /// α_j as torch's float32 logspace/linspace, C_j = fl32(fl32(μ) + fl32(α_j·fl32(b))), used
+  /// in the input dtype; the gradient flows with the same float α_j. false: exact double
+  /// centres μ + α_j·b (the core's default, sedloss::bin_options::float32_centres).
+  TORCH_ARG(bool, float32_centres) = true;
   /// "laplace" (ε/σ + log σ, the paper) or "gaussian" (ε²/(2σ²) + log σ).
   TORCH_ARG(std::string, likelihood) = "laplace";
   /// Optional cross-process sum of the loss statistics (data-parallel training, see
