@@ -14,7 +14,7 @@ option(SEDLOSS_BUILD_EXAMPLES "Build the SEDNet trainer example (needs LibTorch)
 option(SEDLOSS_BUILD_FUZZERS "Build libFuzzer targets for the file readers (needs clang)" OFF)
 option(SEDLOSS_WITH_TORCH "Build the LibTorch adapter if LibTorch is found" ON)
 option(SEDLOSS_WITH_OPENMP "Let the fused kernels use OpenMP threads if found" ON)
-option(SEDLOSS_WITH_EIGEN_SIMD "vexp on Eigen's packet math instead of the built-in vector kernel (slower here, see bench/README.md)" OFF)
+option(SEDLOSS_WITH_EIGEN_SIMD "vexp on Eigen's packet math instead of the built-in vector kernel (faster only with -march=native, see bench/README.md)" OFF)
 set(SEDLOSS_SANITIZE "" CACHE STRING "Sanitizers for tests and tools, e.g. address,undefined")
 
 if(SEDLOSS_TOP_LEVEL AND NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)

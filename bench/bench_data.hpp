@@ -47,11 +47,14 @@ inline loss_inputs make_loss_inputs(std::size_t n, std::uint64_t seed = 2023) {
     // Student-t(2) by inversion: t = (2u − 1) / sqrt(2u(1 − u)).
     const double u = rng.uniform();
     double d = (2.0 * u - 1.0) / std::sqrt(2.0 * u * (1.0 - u));
-    if (rng.uniform() < 0.03) d = (rng.uniform() < 0.5 ? -1.0 : 1.0) * (20.0 + 40.0 * rng.uniform());
+    if (rng.uniform() < 0.03)
+      d = (rng.uniform() < 0.5 ? -1.0 : 1.0) * (20.0 + 40.0 * rng.uniform());
     const double noise = rng.uniform() - 0.5;
     const double v = rng.uniform();
-    if (v < 0.05) g = 0.0;
-    else if (v < 0.10) g = 192.0 + 10.0 * rng.uniform();
+    if (v < 0.05)
+      g = 0.0;
+    else if (v < 0.10)
+      g = 192.0 + 10.0 * rng.uniform();
     in.gt[i] = static_cast<float>(g);
     in.pred[i] = static_cast<float>(g + d);
     in.log_sigma[i] = static_cast<float>(0.7 * std::log(0.3 + std::fabs(d)) + 0.8 * noise);

@@ -127,10 +127,7 @@ void BM_SoftHistogram_Fwd(benchmark::State& state) {
   }
   set_pixel_counters(state, n);
 }
-BENCHMARK(BM_SoftHistogram_Fwd)
-    ->ArgsProduct({sizes})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
+BENCHMARK(BM_SoftHistogram_Fwd)->ArgsProduct({sizes})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_SoftHistogram_FwdBwd(benchmark::State& state) {
   const auto n = static_cast<std::size_t>(state.range(0));
@@ -140,8 +137,8 @@ void BM_SoftHistogram_FwdBwd(benchmark::State& state) {
   std::vector<float> grad_x(n);
   for (auto _ : state) {
     sedloss::soft_histogram<float>(h.error, h.centres, {}, hist, {}, 1);
-    sedloss::soft_histogram_backward<float>(h.error, h.centres, {}, grad_hist, grad_x,
-                                            grad_centres, {}, 1);
+    sedloss::soft_histogram_backward<float>(h.error, h.centres, {}, grad_hist, grad_x, grad_centres,
+                                            {}, 1);
     benchmark::DoNotOptimize(grad_x.data());
     benchmark::ClobberMemory();
   }
@@ -171,13 +168,10 @@ void BM_ExpFloor(benchmark::State& state) {
     benchmark::ClobberMemory();
   }
   set_pixel_counters(state, n);
-  state.counters["exp_per_second"] = benchmark::Counter(
-      static_cast<double>(total) * static_cast<double>(state.iterations()),
-      benchmark::Counter::kIsRate);
+  state.counters["exp_per_second"] =
+      benchmark::Counter(static_cast<double>(total) * static_cast<double>(state.iterations()),
+                         benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_ExpFloor)
-    ->ArgsProduct({sizes})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
+BENCHMARK(BM_ExpFloor)->ArgsProduct({sizes})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace

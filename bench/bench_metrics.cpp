@@ -47,8 +47,8 @@ double auc_exact(const std::vector<double>& key, const std::vector<double>& valu
 
 /// 10^8 pixels need ≈ 1.6 GB of inputs and as much again inside each call.
 bool enough_memory(std::size_t n) {
-  const double available = static_cast<double>(sysconf(_SC_AVPHYS_PAGES)) *
-                           static_cast<double>(sysconf(_SC_PAGESIZE));
+  const double available =
+      static_cast<double>(sysconf(_SC_AVPHYS_PAGES)) * static_cast<double>(sysconf(_SC_PAGESIZE));
   return available > 64.0 * static_cast<double>(n);
 }
 

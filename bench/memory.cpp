@@ -45,9 +45,8 @@ std::atomic<long long> peak_bytes{0};
 
 void count_allocation(void* p) {
   if (p == nullptr) return;
-  const long long now =
-      live_bytes.fetch_add(static_cast<long long>(malloc_usable_size(p))) +
-      static_cast<long long>(malloc_usable_size(p));
+  const long long now = live_bytes.fetch_add(static_cast<long long>(malloc_usable_size(p))) +
+                        static_cast<long long>(malloc_usable_size(p));
   long long peak = peak_bytes.load();
   while (now > peak && !peak_bytes.compare_exchange_weak(peak, now)) {
   }
@@ -86,9 +85,7 @@ void* memalign(std::size_t alignment, std::size_t size) {
   count_allocation(p);
   return p;
 }
-void* aligned_alloc(std::size_t alignment, std::size_t size) {
-  return memalign(alignment, size);
-}
+void* aligned_alloc(std::size_t alignment, std::size_t size) { return memalign(alignment, size); }
 int posix_memalign(void** out, std::size_t alignment, std::size_t size) {
   void* p = memalign(alignment, size);
   if (p == nullptr) return ENOMEM;
@@ -132,12 +129,13 @@ void measure_fused(std::size_t n, int threads) {
                                           grad_log_sigma)
                .loss;
   };
-  const long long first = extra_heap_of(call);   // includes the OpenMP thread pool's start
+  const long long first = extra_heap_of(call);  // includes the OpenMP thread pool's start
   const long long steady = extra_heap_of(call);
-  std::printf("fused  n=%zu threads=%d  inputs+gradients %.1f MiB  extra heap: first call "
-              "%lld B (%.3f MiB), next call %lld B (%.3f MiB)  loss %.9g  max RSS %.1f MiB\n",
-              n, threads, mib(static_cast<long long>(5 * n * sizeof(float))), first, mib(first),
-              steady, mib(steady), loss, static_cast<double>(max_rss_kib()) / 1024.0);
+  std::printf(
+      "fused  n=%zu threads=%d  inputs+gradients %.1f MiB  extra heap: first call "
+      "%lld B (%.3f MiB), next call %lld B (%.3f MiB)  loss %.9g  max RSS %.1f MiB\n",
+      n, threads, mib(static_cast<long long>(5 * n * sizeof(float))), first, mib(first), steady,
+      mib(steady), loss, static_cast<double>(max_rss_kib()) / 1024.0);
 }
 
 #ifdef SEDLOSS_BENCH_HAS_TORCH
@@ -152,10 +150,11 @@ void measure_torch(std::size_t n, int threads) {
   const long long first = extra_heap_of([&] { loss = reference.forward_backward(); });
   const long long steady = extra_heap_of([&] { loss = reference.forward_backward(); });
   const long long gradients = static_cast<long long>(2 * n * sizeof(float));
-  std::printf("torch  n=%zu threads=%d  extra heap beyond the 2 gradient tensors: first call "
-              "%.1f MiB, next call %.1f MiB  loss %.9g  max RSS %.1f MiB\n",
-              n, threads, mib(first - gradients), mib(steady - gradients), loss,
-              static_cast<double>(max_rss_kib()) / 1024.0);
+  std::printf(
+      "torch  n=%zu threads=%d  extra heap beyond the 2 gradient tensors: first call "
+      "%.1f MiB, next call %.1f MiB  loss %.9g  max RSS %.1f MiB\n",
+      n, threads, mib(first - gradients), mib(steady - gradients), loss,
+      static_cast<double>(max_rss_kib()) / 1024.0);
 }
 #endif
 

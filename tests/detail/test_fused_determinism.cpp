@@ -83,8 +83,8 @@ TEST_CASE_TEMPLATE("sed_loss_scale: bitwise identical for 1, 2, 3 and 8 threads"
   }
 }
 
-TEST_CASE_TEMPLATE("soft_histogram and its backward: bitwise identical for 1, 2, 3, 8 threads",
-                   T, float, double) {
+TEST_CASE_TEMPLATE("soft_histogram and its backward: bitwise identical for 1, 2, 3, 8 threads", T,
+                   float, double) {
   const auto in = make_inputs<T>(4096 * 5 + 13, 23);
   std::vector<T> x(in.pred.size());
   for (std::size_t i = 0; i < x.size(); ++i) x[i] = std::fabs(in.pred[i] - in.gt[i]);

@@ -1,13 +1,14 @@
 // Tests of sedloss::detail::vexp against an independent reference: std::exp in double for
-// float arguments, std::exp in long double for double arguments (80-bit on x86-64). Every implementation compiled into this binary is tested (on x86-64 the AVX-512
-// and AVX2 variants too, where the CPU runs them).
+// float arguments, std::exp in long double for double arguments (80-bit on x86-64). Every
+// implementation compiled into this binary is tested (on x86-64 the AVX-512 and AVX2 variants too,
+// where the CPU runs them).
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <algorithm>
 #include <limits>
 #include <random>
 #include <string>
@@ -38,13 +39,12 @@ constexpr double public_vexp_max_ulp = 2.0;
 template <class T>
 std::vector<implementation<T>> implementations() {
   std::vector<implementation<T>> list{
-      {std::string("vexp = ") + sedloss::detail::vexp_implementation(),
-       &sedloss::detail::vexp<T>, public_vexp_max_ulp}};
+      {std::string("vexp = ") + sedloss::detail::vexp_implementation(), &sedloss::detail::vexp<T>,
+       public_vexp_max_ulp}};
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
   namespace k = sedloss::detail::vexp_kernel;
-  list.push_back({"16-byte vectors", [](const T* x, T* y, std::size_t n) {
-                    k::vexp_body<T, 16>(x, y, n);
-                  }});
+  list.push_back(
+      {"16-byte vectors", [](const T* x, T* y, std::size_t n) { k::vexp_body<T, 16>(x, y, n); }});
 #if defined(SEDLOSS_VEXP_DISPATCH)
   if (k::level() >= 1) list.push_back({"avx2+fma", &k::vexp_avx2<T>});
   if (k::level() >= 2) list.push_back({"avx512f+fma", &k::vexp_avx512<T>});
@@ -66,10 +66,9 @@ reference exact_exp(T x) {
   const long double e = static_cast<long double>(std::exp(static_cast<wider>(x)));
   constexpr int digits = std::numeric_limits<T>::digits;
   const long double smallest_normal = static_cast<long double>(std::numeric_limits<T>::min());
-  const long double ulp =
-      e < smallest_normal
-          ? static_cast<long double>(std::numeric_limits<T>::denorm_min())
-          : std::ldexp(1.0L, std::ilogb(static_cast<T>(e)) - (digits - 1));
+  const long double ulp = e < smallest_normal
+                              ? static_cast<long double>(std::numeric_limits<T>::denorm_min())
+                              : std::ldexp(1.0L, std::ilogb(static_cast<T>(e)) - (digits - 1));
   return {e, ulp};
 }
 
@@ -135,8 +134,8 @@ void check_sweep(const implementation<T>& impl, const std::vector<T>& xs,
                  const std::vector<reference>& refs) {
   const sweep_result r = sweep(impl, xs, refs);
   INFO(impl.name << ": worst " << r.worst_normal << " ulp at x = " << r.worst_x_normal
-                 << ", subnormal results: worst " << r.worst_subnormal << " at x = "
-                 << r.worst_x_subnormal);
+                 << ", subnormal results: worst " << r.worst_subnormal
+                 << " at x = " << r.worst_x_subnormal);
   CHECK(r.worst_normal <= impl.max_ulp);
   CHECK(r.worst_subnormal <= 2.0);
   CHECK(r.zero_mismatches == 0);
@@ -280,8 +279,8 @@ TEST_CASE_TEMPLATE("vexp in place (x == y) equals out of place, for every length
   }
 }
 
-TEST_CASE_TEMPLATE("vexp: each result depends only on its argument, not on position or length",
-                   T, float, double) {
+TEST_CASE_TEMPLATE("vexp: each result depends only on its argument, not on position or length", T,
+                   float, double) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<T> dist(T(-110), T(90));
   std::vector<T> x(70);
@@ -330,8 +329,7 @@ TEST_CASE("vexp_nonpositive (double, x in [-708, 0]) is within 1e-14 relative") 
   CHECK(worst <= 1e-14);
   // in place
   body = xs;
-  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(body.data(),
-                                                                              body.data(),
-                                                                              body.size());
+  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(
+      body.data(), body.data(), body.size());
   CHECK(std::memcmp(body.data(), ys.data(), ys.size() * sizeof(double)) == 0);
 }

@@ -33,13 +33,16 @@ inline constexpr std::size_t tile_samples = tile_size;
 template <class T = double>
 struct tile_workspace {
   explicit tile_workspace(std::size_t bins)
-      : m(bins), diff(bins * tile_samples), weight(bins * tile_samples),
-        prob(bins * tile_samples), kernel(bins * tile_samples) {}
+      : m(bins),
+        diff(bins * tile_samples),
+        weight(bins * tile_samples),
+        prob(bins * tile_samples),
+        kernel(bins * tile_samples) {}
   std::size_t m;
   std::vector<T> diff;    ///< C_j − x_t
   std::vector<T> weight;  ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2)
   std::vector<T> prob;    ///< e_jt = exp(w_jt − shift) (arguments before); backward terms after
-  std::vector<double> kernel;  ///< exp(−(C_j − x_t)²/λ2) in double (exponent before)
+  std::vector<double> kernel;    ///< exp(−(C_j − x_t)²/λ2) in double (exponent before)
   double x[tile_samples];        ///< the (padded) samples
   double inv_sum[tile_samples];  ///< 1/Σ_k e_kt (0 for padding), so p_jt = e_jt · inv_sum_t
   double inner[tile_samples];    ///< Σ_k p_kt g_k
@@ -105,9 +108,8 @@ SEDLOSS_ALWAYS_INLINE void normalisers(std::size_t cnt, tile_workspace<T>& ws) {
 /// Fills ws.x, ws.diff, ws.weight, ws.prob (= e) and ws.inv_sum for samples x[0, cnt),
 /// 0 < cnt ≤ tile_size.
 template <std::size_t Bytes, class T>
-SEDLOSS_ALWAYS_INLINE void soft_assign_tile(const double* x, std::size_t cnt,
-                                            const double* centres, double lambda1,
-                                            double lambda2, tile_workspace<T>& ws) {
+SEDLOSS_ALWAYS_INLINE void soft_assign_tile(const double* x, std::size_t cnt, const double* centres,
+                                            double lambda1, double lambda2, tile_workspace<T>& ws) {
   constexpr std::size_t N = tile_samples;
   const std::size_t m = ws.m, size = m * N;
   double* xs = ws.x;
@@ -227,9 +229,11 @@ __attribute__((target("avx512f,fma"))) void soft_histogram_tile_avx512(
   soft_histogram_tile_impl<64>(x, cnt, centres, lambda1, lambda2, ws, hist);
 }
 template <class T>
-__attribute__((target("avx2,fma"))) void soft_histogram_tile_avx2(
-    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
-    tile_workspace<T>& ws, double* hist) {
+__attribute__((target("avx2,fma"))) void soft_histogram_tile_avx2(const double* x, std::size_t cnt,
+                                                                  const double* centres,
+                                                                  double lambda1, double lambda2,
+                                                                  tile_workspace<T>& ws,
+                                                                  double* hist) {
   soft_histogram_tile_impl<32>(x, cnt, centres, lambda1, lambda2, ws, hist);
 }
 template <class T>
@@ -276,8 +280,8 @@ inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const
 #if defined(SEDLOSS_VEXP_DISPATCH)
   switch (vexp_kernel::level()) {
     case 2:
-      return soft_histogram_tile_backward_avx512(x, cnt, centres, lambda1, lambda2, grad_hist,
-                                                 ws, grad_x, grad_centres);
+      return soft_histogram_tile_backward_avx512(x, cnt, centres, lambda1, lambda2, grad_hist, ws,
+                                                 grad_x, grad_centres);
     case 1:
       return soft_histogram_tile_backward_avx2(x, cnt, centres, lambda1, lambda2, grad_hist, ws,
                                                grad_x, grad_centres);
@@ -291,8 +295,7 @@ inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const
 
 /// σ_t = exp(s_t) through vexp and 1/σ_t by a division, in double: s = ±100 gives finite
 /// values in both (their product is 1 to rounding).
-inline void sigma_tile(const double* log_sigma, std::size_t cnt, double* sigma,
-                       double* inv_sigma) {
+inline void sigma_tile(const double* log_sigma, std::size_t cnt, double* sigma, double* inv_sigma) {
   vexp(log_sigma, sigma, cnt);
   for (std::size_t t = 0; t < cnt; ++t) inv_sigma[t] = 1.0 / sigma[t];
 }

@@ -11,9 +11,11 @@
 /// - SEDLOSS_HAS_EIGEN_SIMD defined (CMake option SEDLOSS_WITH_EIGEN_SIMD, off by default):
 ///   Eigen's packet `pexp` on the widest packet the compiler flags enable, plus a fix-up of the
 ///   lanes outside the range where Eigen 3.4's result is right (it clamps its argument:
-///   exp(−1000) ≈ 3e-39, and exp(88.5f) = ∞ on AVX-512). Measured here it is slower than the
-///   kernel above (float, 1 core: 0.42 G/s with SSE2 flags, 4.8 G/s with -march=native; see
-///   bench/README.md), and it cannot dispatch at run time, hence off by default.
+///   exp(−1000) ≈ 3e-39, and exp(88.5f) = ∞ on AVX-512). Measured here (float, one core,
+///   arguments in [−20, 0]): 0.46 G/s with plain -O2 (SSE2 packets; the kernel below gets
+///   4.0 G/s there through its run-time dispatch), 6.7 G/s with -march=native (the kernel
+///   below: 4.2 G/s). Hence off by default: the default flags are what most users build with;
+///   with -march=native it is the faster choice, at ≤ 5 ulp instead of ≤ 1 ulp.
 /// - neither: a plain std::exp loop.
 /// All TUs of one program must agree on SEDLOSS_HAS_EIGEN_SIMD (it is an INTERFACE definition
 /// of the sedloss target).
@@ -118,8 +120,7 @@ struct vector_types {
 /// v = exp(v) on one vector; branch-free and free of undefined conversions. In place by
 /// reference, because passing vectors by value changes the ABI between instruction sets.
 template <class T, std::size_t Bytes>
-__attribute__((always_inline)) inline void exp_vector(
-    typename vector_types<T, Bytes>::real& v) {
+__attribute__((always_inline)) inline void exp_vector(typename vector_types<T, Bytes>::real& v) {
   using C = exp_constants<T>;
   using types = vector_types<T, Bytes>;
   using real = typename types::real;
@@ -239,8 +240,7 @@ inline constexpr std::size_t native_bytes = 16;
 #if defined(SEDLOSS_VEXP_DISPATCH)
 // Compiled for AVX-512 and AVX2 in addition to the baseline; `level()` picks one per process.
 template <class T>
-__attribute__((target("avx512f,fma"))) inline void vexp_avx512(const T* x, T* y,
-                                                                std::size_t n) {
+__attribute__((target("avx512f,fma"))) inline void vexp_avx512(const T* x, T* y, std::size_t n) {
   vexp_body<T, 64>(x, y, n);
 }
 template <class T>
@@ -402,7 +402,8 @@ inline void vexp(const T* x, T* y, std::size_t n) {
     constexpr std::size_t w = Eigen::internal::packet_traits<T>::size;
     if constexpr (w > 1) {
       std::size_t i = 0;
-      for (; i + w <= n; i += w) ei::pstoreu(y + i, eigen_simd::exp_packet<T>(ei::ploadu<P>(x + i)));
+      for (; i + w <= n; i += w)
+        ei::pstoreu(y + i, eigen_simd::exp_packet<T>(ei::ploadu<P>(x + i)));
       if (i < n) {
         T buffer[w] = {};
         for (std::size_t k = 0; k < n - i; ++k) buffer[k] = x[i + k];
