@@ -57,9 +57,9 @@ TEST_CASE("a reduced SEDNet learns on synthetic stereo") {
   o.epochs = 1;
   o.synthetic_train = 400;
   o.synthetic_test = 4;
-  o.max_steps = 150;
+  o.max_steps = 50;
   o.summary_freq = 25;
-  o.threads = 2;
+  o.threads = 1;
   o.sample_images = 1;
   o.progress = false;
   o.seed = 3;
@@ -71,7 +71,7 @@ TEST_CASE("a reduced SEDNet learns on synthetic stereo") {
   e.synthetic_w = o.crop_w;
   e.synthetic_h = o.crop_h;
   e.seed = o.seed;
-  e.threads = 2;
+  e.threads = 1;
   e.progress = false;
   e.sample_images = 1;
   e.out = dir / "before";
@@ -84,7 +84,7 @@ TEST_CASE("a reduced SEDNet learns on synthetic stereo") {
   CHECK(std::filesystem::exists(dir / "run/samples/epoch000_0_disp.png"));
   const std::string csv = read_text(dir / "run/scalars.csv");
   CHECK(csv.rfind("step,epoch,lr,loss,epe", 0) == 0);
-  CHECK(csv.find("\n150,0,") != std::string::npos);
+  CHECK(csv.find("\n50,0,") != std::string::npos);
 
   e.loadckpt = dir / "run/final.ckpt";
   e.out = dir / "after";

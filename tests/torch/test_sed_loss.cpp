@@ -453,7 +453,13 @@ TEST_CASE("finite-difference gradient check of the module in double") {
     for (const bool aten : {false, true}) {
       CAPTURE(type);
       CAPTURE(aten);
-      const auto o = SEDLossOptions().loss_type(type).force_aten(aten).weights({0.7, 1.0});
+      // Exact centres: float32-rounded ones make the loss a step function at the 1e-7 scale,
+      // below any useful difference step (their gradient is checked against the oracle).
+      const auto o = SEDLossOptions()
+                         .loss_type(type)
+                         .force_aten(aten)
+                         .weights({0.7, 1.0})
+                         .float32_centres(false);
       const grads g = module_grads(d, o);
       SEDLoss loss(o);
       const bool smooth = type == "smooth_l1";
@@ -536,7 +542,7 @@ TEST_CASE("the autograd Functions equal autograd of their formulas, and compose 
     const Tensor inl = ((e_full - e.mean()).abs() < 3.0 * e.std()).logical_and(valid).detach();
     const Tensor nll = sedloss::torch::laplace_nll(e_full, s, inl, aten);
     const Tensor composed = nll + kl;
-    const auto o = SEDLossOptions().force_aten(aten);
+    const auto o = SEDLossOptions().force_aten(aten).float32_centres(false);  // as composed
     const Tensor reference = oracle::scale_loss(pred, s, d.gt, {}, o);
     CHECK(oracle::relative_error(composed, reference) <= 1e-12);
     const auto gc = torch::autograd::grad({composed}, {pred, s});

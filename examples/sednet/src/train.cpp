@@ -142,6 +142,7 @@ class scalar_log {
     jsonl_.open(logdir + "/scalars.jsonl", std::ios::app);
     eval_.open(logdir + "/eval.jsonl", std::ios::app);
     SEDLOSS_CHECK(csv_ && jsonl_ && eval_, "train: cannot write the logs in '" << logdir << "'");
+    csv_ << std::setprecision(9);
     if (fresh) csv_ << "step,epoch,lr,loss,epe,d1,thres1,thres2,thres3,inlier_fraction,step_time\n";
   }
   void train(const json& j) {
@@ -251,8 +252,13 @@ int run_train(const train_options& o) {
   }
   group.broadcast_from_rank0(model->parameters());
   group.broadcast_from_rank0(model->buffers());
-  // Dropout masks differ per rank (as with one process they differ per sample).
-  torch::manual_seed(o.seed + 1000003ULL * static_cast<std::uint64_t>(o.rank) + static_cast<std::uint64_t>(global_step));
+  // Dropout masks differ per rank (as with one process they differ per sample). After a resume,
+  // rank 0 continues with the restored generator state; the other ranks derive theirs.
+  if (!o.resume)
+    torch::manual_seed(o.seed + 1000003ULL * static_cast<std::uint64_t>(o.rank));
+  else if (o.rank > 0)
+    torch::manual_seed(o.seed + 1000003ULL * static_cast<std::uint64_t>(o.rank) +
+                       static_cast<std::uint64_t>(global_step));
 
   auto reducer = std::make_shared<group_reducer>(group);
   const bool global_statistics = o.world_size > 1 && !o.per_rank_statistics;

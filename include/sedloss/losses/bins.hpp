@@ -48,7 +48,8 @@ inline void check_bin_options(const bin_options& options) {
 ///   linspace: float32 step Δ = fl32(α_max)/(m−1); scalar elements fma(Δ, j, 0) or
 ///     fma(−Δ, m−1−j, α_max) (the kernel is compiled with FMA contraction); elements in runs
 ///     of 16 take two 8-lane vectors, each from its first element b as b + fl32(k·Δ), k < 8.
-/// Matches torch 1.13.1 bit for bit for m = 2..64 (tests/losses/test_ops.cpp).
+/// Matches torch 1.13.1 bit for bit for m = 2..64 (tests/losses/test_float32_centres.cpp,
+/// tests/torch/test_sed_loss.cpp); the linspace run structure is that of the AVX2 kernels.
 inline std::vector<double> float32_bin_coefficients(const bin_options& options) {
   check_bin_options(options);
   const int m = options.count;

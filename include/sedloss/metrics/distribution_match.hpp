@@ -109,7 +109,7 @@ inline distribution_match weighted_distribution_match(span<const double> error, 
   r.std = std;
   const std::vector<double> alpha = bin_coefficients(options.bins);
   r.centres.resize(alpha.size());
-  bin_centres(alpha, mean, std, r.centres);
+  bin_centres(alpha, mean, std, r.centres, options.bins.float32_centres);
   r.hist_error = detail::weighted_soft_histogram(error, error_weight, r.centres, options.histogram);
   r.hist_sigma = detail::weighted_soft_histogram(sigma, sigma_weight, r.centres, options.histogram);
   r.value = kl_divergence(r.hist_error, r.hist_sigma);
@@ -129,7 +129,7 @@ inline distribution_match compute_distribution_match(span<const double> error, s
   r.std = std;
   const std::vector<double> alpha = bin_coefficients(options.bins);
   r.centres.resize(alpha.size());
-  bin_centres(alpha, mean, std, r.centres);
+  bin_centres(alpha, mean, std, r.centres, options.bins.float32_centres);
   r.hist_error.resize(alpha.size());
   r.hist_sigma.resize(alpha.size());
   soft_histogram(error, r.centres, options.histogram, span<double>(r.hist_error));
