@@ -55,5 +55,5 @@ print()
 print(f"EPE fell from {f(before['epe'])} to {f(after['epe'])} px; "
       f"AUC est. {f(after['auc_est'])} vs {f(after['auc_random'])} for a random uncertainty "
       f"(optimum {f(after['auc_opt'])}).")
-print(f"report: {report}  (metrics JSON, density-EPE plot, images)   total {seconds // 60} min {seconds % 60} s")
+print(f"report: {report}/trained (metrics.json, plots/density_epe.png, images/)  total {seconds // 60} min {seconds % 60} s")
 EOF

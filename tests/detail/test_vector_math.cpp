@@ -66,9 +66,11 @@ reference exact_exp(T x) {
   const long double e = static_cast<long double>(std::exp(static_cast<wider>(x)));
   constexpr int digits = std::numeric_limits<T>::digits;
   const long double smallest_normal = static_cast<long double>(std::numeric_limits<T>::min());
-  const long double ulp = e < smallest_normal
-                              ? static_cast<long double>(std::numeric_limits<T>::denorm_min())
-                              : std::ldexp(1.0L, std::ilogb(static_cast<T>(e)) - (digits - 1));
+  // NaN and ∞ have no ulp (ilogb would return FP_ILOGBNAN = INT_MIN, and INT_MIN − 23 overflows).
+  const long double ulp =
+      !std::isfinite(e)     ? std::numeric_limits<long double>::quiet_NaN()
+      : e < smallest_normal ? static_cast<long double>(std::numeric_limits<T>::denorm_min())
+                            : std::ldexp(1.0L, std::ilogb(static_cast<T>(e)) - (digits - 1));
   return {e, ulp};
 }
 

@@ -81,9 +81,15 @@ TEST_CASE("2 Gloo processes (file store) = 1 process with the global batch: smoo
   check_equal(r.one, r.two);
 }
 
+/// The UC runs, made once for the two test cases that read them.
+const two_runs& uc_runs() {
+  static temp_dir dir("dist_uc");
+  static const two_runs r = run_both(dir, " --loss_type UC");
+  return r;
+}
+
 TEST_CASE("2 Gloo processes = 1 process with the global batch: UC loss and decoder gradient") {
-  temp_dir dir("dist_uc");
-  const auto r = run_both(dir, " --loss_type UC");
+  const auto& r = uc_runs();
   REQUIRE(r.one.size() > decoder_parameters);
   check_equal(r.one, r.two, r.one.size() - decoder_parameters);
 }
@@ -94,8 +100,7 @@ TEST_CASE("2 Gloo processes = 1 process with the global batch: UC loss and decod
 // exactly), while the loss and the decoder gradient agree: a batch coupling in the backward pass
 // of the network, not in the distributed code.
 TEST_CASE("2 Gloo processes = 1 process with the global batch: UC, whole gradient" * doctest::may_fail()) {
-  temp_dir dir("dist_uc_all");
-  const auto r = run_both(dir, " --loss_type UC");
+  const auto& r = uc_runs();
   check_equal(r.one, r.two);
 }
 

@@ -15,6 +15,7 @@
 
 #include <sedloss/error.hpp>
 #include <sedloss/metrics/density_curve.hpp>
+#include <sedloss/io/formats.hpp>
 #include <sedloss/progress.hpp>
 
 #include "checkpoint.hpp"
@@ -92,37 +93,64 @@ std::vector<prediction> predict(GwcNet& model, stereo_batch& batch) {
   return result;
 }
 
-void evaluation_accumulator::add(const prediction& p) {
+namespace {
+
+sedloss::io::image<float> as_map(const std::vector<float>& data, int width, int height) {
+  sedloss::io::image<float> img;
+  img.width = data.empty() ? 0 : width;
+  img.height = data.empty() ? 0 : height;
+  img.channels = 1;
+  img.data = data;
+  return img;
+}
+
+sedloss::evaluation::evaluation_options evaluator_options(double max_disp, bool has_uncertainty) {
+  sedloss::evaluation::evaluation_options o;
+  o.accumulator.kind = has_uncertainty ? sedloss::metrics::uncertainty_kind::log_sigma
+                                       : sedloss::metrics::uncertainty_kind::none;
+  o.accumulator.metrics.max_disp = max_disp;
+  return o;
+}
+
+}  // namespace
+
+evaluation_accumulator::evaluation_accumulator(double max_disp, bool has_uncertainty)
+    : max_disp_(max_disp),
+      kind_(has_uncertainty ? sedloss::metrics::uncertainty_kind::log_sigma : sedloss::metrics::uncertainty_kind::none),
+      evaluator_(evaluator_options(max_disp, has_uncertainty)) {}
+
+void evaluation_accumulator::add(const std::string& name, const prediction& p) {
   if (p.gt.empty()) return;
-  using sedloss::metrics::uncertainty_kind;
-  const auto kind = p.log_sigma.empty() ? uncertainty_kind::none : uncertainty_kind::log_sigma;
-  const auto s = sedloss::metrics::gather<float>(p.disparity, p.gt, p.log_sigma, kind, options_);
-  per_image_.push_back(sedloss::metrics::evaluate(s, options_));
-  pooled_.append(s);
+  evaluator_.add(name, as_map(p.disparity, p.width, p.height), as_map(p.gt, p.width, p.height),
+                 as_map(p.log_sigma, p.width, p.height));
 }
 
-evaluation_summary evaluation_accumulator::summarise(std::uint64_t seed) const {
-  evaluation_summary r;
-  r.images = static_cast<std::int64_t>(per_image_.size());
-  r.pooled = sedloss::metrics::evaluate(pooled_, options_);
-  r.per_image = sedloss::metrics::average_over_images(per_image_, options_.min_valid_fraction);
-  // The baseline of an uninformative uncertainty: a random ranking of the same errors.
-  std::vector<double> key(pooled_.size());
-  std::mt19937_64 rng(seed + 12345);
-  for (double& k : key) k = static_cast<double>(rng() >> 11);
-  r.auc_random = pooled_.size() == 0 ? std::nan("")
-                                     : sedloss::metrics::curve_auc(sedloss::metrics::density_curve(
-                                           key, pooled_.error, options_.curve_points));
-  return r;
+evaluation_summary evaluation_accumulator::summarise() const {
+  evaluation_summary s;
+  s.report = evaluator_.report();
+  const double epe = s.report.pooled.epe;
+  std::vector<double> random_curve(static_cast<std::size_t>(s.report.pooled.curve_opt.size()), epe);
+  if (!random_curve.empty()) random_curve[0] = 0.0;
+  s.auc_random = random_curve.empty() ? std::nan("") : sedloss::metrics::curve_auc(random_curve);
+  return s;
 }
 
-void write_sample_images(const std::string& stem, const prediction& p, double max_disp) {
-  write_disparity_png(stem + "_disp.png", p.disparity, p.width, p.height, max_disp);
-  if (!p.gt.empty()) {
-    write_disparity_png(stem + "_gt.png", p.gt, p.width, p.height, max_disp);
-    write_error_png(stem + "_error.png", p.disparity, p.gt, p.width, p.height);
-  }
-  if (!p.log_sigma.empty()) write_uncertainty_png(stem + "_uncertainty.png", p.log_sigma, p.width, p.height);
+void write_evaluation(const std::string& dir, const evaluation_summary& summary) {
+  fs::create_directories(dir);
+  nlohmann::ordered_json j = nlohmann::ordered_json::parse(sedloss::evaluation::to_json(summary.report, true));
+  j["auc_random"] = summary.auc_random;
+  std::ofstream(dir + "/metrics.json") << j.dump(2) << "\n";
+  sedloss::evaluation::write_csv(dir + "/metrics.csv", summary.report);
+  if (!sedloss::evaluation::write_plots(dir + "/plots", summary.report))
+    std::cerr << "note: gnuplot not found; plot data and scripts are in " << dir << "/plots" << std::endl;
+}
+
+void write_sample_images(const std::string& dir, const std::string& name, const prediction& p, double max_disp) {
+  const auto kind = p.log_sigma.empty() ? sedloss::metrics::uncertainty_kind::none
+                                        : sedloss::metrics::uncertainty_kind::log_sigma;
+  sedloss::evaluation::write_image_maps(dir, name, as_map(p.disparity, p.width, p.height),
+                                        as_map(p.gt, p.width, p.height), as_map(p.log_sigma, p.width, p.height),
+                                        kind, max_disp);
 }
 
 // ---------------------------------------------------------------- sednet eval
@@ -154,43 +182,29 @@ int run_eval(const eval_options& o) {
   loader.start_epoch(0);
 
   fs::create_directories(o.out + "/images");
-  evaluation_accumulator acc(max_disp);
+  evaluation_accumulator acc(max_disp, model->has_uncertainty());
   sedloss::progress_bar bar(static_cast<std::size_t>(loader.steps()), "eval", o.progress);
   stereo_batch b;
   int written = 0;
   for (std::int64_t i = 0; loader.next(b); ++i) {
-    for (const prediction& p : predict(model, b)) {
-      acc.add(p);
-      if (written < o.sample_images) {
-        const std::string stem = o.out + "/images/" + std::to_string(written++);
-        write_sample_images(stem, p, max_disp);
+    const auto predictions = predict(model, b);
+    for (std::size_t k = 0; k < predictions.size(); ++k) {
+      const prediction& p = predictions[k];
+      const std::string name = b.samples[k].name;
+      acc.add(name, p);
+      if (written < o.sample_images && !p.gt.empty()) {
+        write_sample_images(o.out + "/images", std::to_string(written++), p, max_disp);
       }
     }
     if (o.progress) bar.update(static_cast<std::size_t>(i + 1), "");
   }
   if (o.progress) bar.finish();
-  const evaluation_summary s = acc.summarise(o.seed);
-  const auto& r = s.pooled;
-  nlohmann::json j;
-  auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-  j["checkpoint"] = o.loadckpt;
-  j["model"] = o.net.model;
-  j["images"] = s.images;
-  j["pixels"] = r.n_pixels;
-  j["epe"] = number(r.epe);
-  j["d1"] = number(r.d1);
-  for (std::size_t k = 0; k < r.bad.size(); ++k) j["thres" + std::to_string(k + 1)] = number(r.bad[k]);
-  j["ape_mean"] = number(r.ape_mean);
-  j["ape_median"] = number(r.ape_median);
-  j["auc_opt"] = number(r.auc_opt);
-  j["auc_est"] = number(r.auc_est);
-  j["auc_random"] = number(s.auc_random);
-  j["curve_opt"] = r.curve_opt;
-  j["curve_est"] = r.curve_est;
-  std::ofstream(o.out + "/metrics.json") << j.dump(2) << "\n";
-  std::cout << "EPE " << r.epe << "  D1 " << 100 * r.d1 << " %";
-  if (r.has_sigma) std::cout << "  AUC opt " << r.auc_opt << "  est " << r.auc_est << "  random " << s.auc_random;
-  std::cout << "\nwrote " << o.out << "/metrics.json" << std::endl;
+  const evaluation_summary s = acc.summarise();
+  write_evaluation(o.out, s);
+  std::cout << sedloss::evaluation::format_table(s.report);
+  if (s.report.pooled.has_sigma)
+    std::cout << "AUC of a random uncertainty (expected): " << s.auc_random << "\n";
+  std::cout << "wrote " << o.out << "/metrics.json, metrics.csv, plots/, images/" << std::endl;
   return 0;
 }
 

@@ -12,6 +12,8 @@
 
 #include <sedloss/metrics/report.hpp>
 
+#include "evaluation.hpp"  // tools/sedloss_eval (sedloss::evaluation)
+
 #include "datasets.hpp"
 #include "model.hpp"
 #include "train.hpp"
@@ -41,31 +43,36 @@ struct prediction {
 /// sample's top/right padding removed.
 std::vector<prediction> predict(GwcNet& model, stereo_batch& batch);
 
-/// Pooled and per-image evaluation over a test set, plus the AUC of a random uncertainty
-/// (the density–EPE curve of a random ranking, the baseline an uncertainty must beat).
+/// Test-set evaluation through the sedloss-eval library (sedloss::evaluation): pooled and
+/// per-image metrics, and the AUC an uninformative uncertainty would get.
 struct evaluation_summary {
-  sedloss::metrics::metrics_report pooled;
-  sedloss::metrics::image_average per_image;
+  sedloss::evaluation::evaluation_report report;
+  /// Expected density–EPE AUC of a random ranking: every density keeps a random subset whose
+  /// expected mean error is the EPE, so the curve is (0, EPE, ..., EPE) and the AUC 97.5·EPE.
   double auc_random = 0.0;
-  std::int64_t images = 0;
 };
 
-/// Accumulates predictions and evaluates them.
+/// Accumulates predictions (kind log σ when the model has an uncertainty output).
 class evaluation_accumulator {
  public:
-  explicit evaluation_accumulator(double max_disp) { options_.max_disp = max_disp; }
-  void add(const prediction& p);
-  evaluation_summary summarise(std::uint64_t seed = 0) const;
-  const sedloss::metrics::metric_options& options() const { return options_; }
+  evaluation_accumulator(double max_disp, bool has_uncertainty);
+  /// Adds one prediction with ground truth (predictions without ground truth are ignored).
+  void add(const std::string& name, const prediction& p);
+  evaluation_summary summarise() const;
+  double max_disp() const { return max_disp_; }
 
  private:
-  sedloss::metrics::metric_options options_;
-  sedloss::metrics::sample_set pooled_;
-  std::vector<sedloss::metrics::metrics_report> per_image_;
+  double max_disp_;
+  sedloss::metrics::uncertainty_kind kind_;
+  sedloss::evaluation::evaluator evaluator_;
 };
 
-/// Writes `<stem>_disp.png`, `<stem>_error.png` (with gt), `<stem>_uncertainty.png`
-/// (with log σ) for one prediction.
-void write_sample_images(const std::string& stem, const prediction& p, double max_disp);
+/// `metrics.json` (the sedloss-eval JSON plus "auc_random"), `metrics.csv` and `plots/`.
+void write_evaluation(const std::string& dir, const evaluation_summary& summary);
+
+/// Disparity, ground truth, error and uncertainty images of one prediction (sedloss-eval's
+/// write_image_maps: DIR/<name>_{disp,gt,error,uncertainty,overview}.png).
+void write_sample_images(const std::string& dir, const std::string& name, const prediction& p,
+                         double max_disp);
 
 }  // namespace sednet

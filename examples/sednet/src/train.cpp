@@ -168,10 +168,10 @@ class scalar_log {
 };
 
 json summary_json(const evaluation_summary& s) {
-  const auto& r = s.pooled;
+  const auto& r = s.report.pooled;
   auto number = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
   json j;
-  j["images"] = s.images;
+  j["images"] = s.report.images.size();
   j["pixels"] = r.n_pixels;
   j["epe"] = number(r.epe);
   j["d1"] = number(r.d1);
@@ -182,8 +182,8 @@ json summary_json(const evaluation_summary& s) {
   j["auc_opt"] = number(r.auc_opt);
   j["auc_est"] = number(r.auc_est);
   j["auc_random"] = number(s.auc_random);
-  j["per_image_epe"] = number(s.per_image.mean.epe);
-  j["per_image_d1"] = number(s.per_image.mean.d1);
+  j["per_image_epe"] = number(s.report.per_image_mean.mean.epe);
+  j["per_image_d1"] = number(s.report.per_image_mean.mean.d1);
   return j;
 }
 
@@ -313,7 +313,7 @@ int run_train(const train_options& o) {
   auto evaluate = [&](std::int64_t epoch) {
     if (!test_set || !main_rank) return;
     model->eval();
-    evaluation_accumulator acc(max_disp);
+    evaluation_accumulator acc(max_disp, model->has_uncertainty());
     sampler_options ts;
     ts.shuffle = false;
     ts.drop_last = false;
@@ -328,28 +328,30 @@ int run_train(const train_options& o) {
     const std::string sample_dir = o.logdir + "/samples";
     fs::create_directories(sample_dir);
     for (std::int64_t i = 0; i < n_batches && test_loader.next(b); ++i) {
-      for (const prediction& p : predict(model, b)) {
-        acc.add(p);
+      const auto predictions = predict(model, b);
+      for (std::size_t k = 0; k < predictions.size(); ++k) {
+        acc.add(b.samples[k].name, predictions[k]);
         if (written < o.sample_images) {
           std::ostringstream stem;
-          stem << sample_dir << "/epoch" << std::setw(3) << std::setfill('0') << epoch << "_"
-               << written++;
-          write_sample_images(stem.str(), p, max_disp);
+          stem << "epoch" << std::setw(3) << std::setfill('0') << epoch << "_" << written++;
+          write_sample_images(sample_dir, stem.str(), predictions[k], max_disp);
         }
       }
       if (o.progress) bar.update(static_cast<std::size_t>(i + 1), "");
     }
     if (o.progress) bar.finish();
-    const evaluation_summary s = acc.summarise(o.seed);
+    const evaluation_summary s = acc.summarise();
+    const auto& r = s.report.pooled;
     json j = summary_json(s);
     j["epoch"] = epoch;
     j["step"] = global_step;
     log.evaluation(j);
-    std::cout << "eval epoch " << epoch << ": EPE " << std::fixed << std::setprecision(3) << s.pooled.epe
-              << "  D1 " << 100 * s.pooled.d1 << " %  Thres3 " << 100 * s.pooled.bad[2] << " %";
-    if (s.pooled.has_sigma)
-      std::cout << "  APE " << s.pooled.ape_mean << "  AUC opt " << s.pooled.auc_opt << " est "
-                << s.pooled.auc_est << " (random " << s.auc_random << ")";
+    std::cout << "eval epoch " << epoch << ": EPE " << std::fixed << std::setprecision(3) << r.epe
+              << "  D1 " << 100 * r.d1 << " %  Thres1-3 " << 100 * r.bad[0] << " / " << 100 * r.bad[1]
+              << " / " << 100 * r.bad[2] << " %";
+    if (r.has_sigma)
+      std::cout << "  APE " << r.ape_mean << "  AUC opt " << r.auc_opt << " est " << r.auc_est
+                << " (random " << s.auc_random << ")";
     std::cout << std::defaultfloat << std::endl;
     model->train();
   };
@@ -375,7 +377,10 @@ int run_train(const train_options& o) {
 
     const std::int64_t first = global_step - epoch * steps;
     loader.start_epoch(epoch, first);
-    sedloss::progress_bar bar(static_cast<std::size_t>(steps), "epoch " + std::to_string(epoch), o.progress && main_rank);
+    // The bar runs to the end of the epoch, or to --max_steps when that comes first.
+    const std::int64_t bar_end = std::min(steps, total_steps - epoch * steps);
+    sedloss::progress_bar bar(static_cast<std::size_t>(bar_end), "epoch " + std::to_string(epoch),
+                              o.progress && main_rank);
     stereo_batch b;
     for (std::int64_t i = first; i < steps && loader.next(b); ++i) {
       const auto t0 = std::chrono::steady_clock::now();

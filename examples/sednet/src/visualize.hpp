@@ -1,7 +1,7 @@
 #pragma once
 /// \file visualize.hpp
-/// File outputs of the trainer (torch-free): NPY arrays and colour-mapped PNGs, written through
-/// sedloss::io (io/npy, io/png, io/colormap).
+/// File outputs of `sednet infer` (torch-free): NPY arrays and colour-mapped PNGs, written through
+/// sedloss::io (formats.hpp, colormap.hpp). Test-set images go through sedloss-eval's write_image_maps.
 
 #include <string>
 #include <vector>
@@ -15,15 +15,8 @@ void write_npy_image(const std::string& path, const std::vector<float>& data, in
 void write_disparity_png(const std::string& path, const std::vector<float>& disparity, int width,
                          int height, double max_disp);
 
-/// KITTI error colour map of |pred − gt| (pixels without ground truth black).
-void write_error_png(const std::string& path, const std::vector<float>& disparity,
-                     const std::vector<float>& gt, int width, int height);
-
 /// Uncertainty colour map of σ = exp(log σ).
 void write_uncertainty_png(const std::string& path, const std::vector<float>& log_sigma, int width,
                            int height);
-
-/// 8-bit RGB PNG of an ImageNet-normalised CHW image (undoes the normalisation).
-void write_input_png(const std::string& path, const std::vector<float>& chw, int width, int height);
 
 }  // namespace sednet
