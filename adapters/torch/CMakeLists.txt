@@ -11,3 +11,12 @@ target_link_libraries(sedloss_torch PUBLIC sedloss::sedloss ${TORCH_LIBRARIES})
 target_compile_features(sedloss_torch PUBLIC cxx_std_17)
 set_target_properties(sedloss_torch PROPERTIES POSITION_INDEPENDENT_CODE ON)
 sedloss_warnings(sedloss_torch)
+set_target_properties(sedloss_torch PROPERTIES EXPORT_NAME torch)
+
+# Installed as the optional package component `torch`: find_package(sedloss COMPONENTS torch).
+install(TARGETS sedloss_torch EXPORT sedlossTorchTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/sedloss/torch DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/sedloss)
+install(EXPORT sedlossTorchTargets NAMESPACE sedloss:: FILE sedlossTorchTargets.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sedloss)
