@@ -23,9 +23,11 @@ using sedloss_bench::metric_inputs_of_size;
 constexpr int curve_points = 21;
 
 /// The straightforward way: sort (key, value) pairs by key, then prefix sums at the cuts.
-double auc_by_sort(const std::vector<double>& key, const std::vector<double>& value) {
+/// `pairs` is the caller's buffer, reused across calls (no first-touch page faults timed).
+double auc_by_sort(const std::vector<double>& key, const std::vector<double>& value,
+                   std::vector<std::pair<double, double>>& pairs) {
   const std::size_t n = key.size();
-  std::vector<std::pair<double, double>> pairs(n);
+  pairs.resize(n);
   for (std::size_t i = 0; i < n; ++i) pairs[i] = {key[i], value[i]};
   std::sort(pairs.begin(), pairs.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -69,9 +71,10 @@ void BM_Auc_Sort(benchmark::State& state) {
   const auto n = static_cast<std::size_t>(state.range(0));
   if (!enough_memory(n)) return state.SkipWithError("not enough free memory");
   const metric_inputs& in = metric_inputs_of_size(n);
+  std::vector<std::pair<double, double>> pairs(n);
   double auc = 0.0;
   for (auto _ : state) {
-    auc = auc_by_sort(in.sigma, in.error);
+    auc = auc_by_sort(in.sigma, in.error, pairs);
     benchmark::DoNotOptimize(auc);
   }
   // Same curve (the inputs have no ties, so both are exact).

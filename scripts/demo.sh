@@ -3,12 +3,17 @@
 # the CPU, evaluate it against the untrained network, and write a report folder.
 #   scripts/demo.sh [REPORT_DIR]          (default: demo-report/)
 # Environment: SEDNET_DEMO_STEPS (training steps, default 600), SEDNET_DEMO_THREADS (default:
-# all cores), SEDLOSS_BUILD_DIR (default build/).
+# half the cores, at least 1), SEDLOSS_BUILD_DIR (default build/).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 report=$(realpath -m "${1:-demo-report}")
 steps=${SEDNET_DEMO_STEPS:-600}
-threads=${SEDNET_DEMO_THREADS:-$(nproc 2>/dev/null || echo 2)}
+# One LibTorch thread per two cores: on 2-vCPU machines the second thread shares the first one's
+# arithmetic units (no speed-up measured), and GNU OpenMP's spinning made 2-thread steps 5-10x
+# slower whenever anything else ran on the machine.
+cores=$(nproc 2>/dev/null || echo 2)
+threads=${SEDNET_DEMO_THREADS:-$(( cores > 2 ? cores / 2 : 1 ))}
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 build=${SEDLOSS_BUILD_DIR:-$root/build}
 start=$(date +%s)
 

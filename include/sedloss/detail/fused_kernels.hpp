@@ -42,7 +42,7 @@ struct tile_workspace {
   std::vector<T> diff;    ///< C_j − x_t
   std::vector<T> weight;  ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2)
   std::vector<T> prob;    ///< e_jt = exp(w_jt − shift) (arguments before); backward terms after
-  std::vector<double> kernel;    ///< exp(−(C_j − x_t)²/λ2) in double (exponent before)
+  std::vector<T> kernel;         ///< exp(−(C_j − x_t)²/λ2) (exponent before)
   double x[tile_samples];        ///< the (padded) samples
   double inv_sum[tile_samples];  ///< 1/Σ_k e_kt (0 for padding), so p_jt = e_jt · inv_sum_t
   double inner[tile_samples];    ///< Σ_k p_kt g_k
@@ -118,44 +118,47 @@ SEDLOSS_ALWAYS_INLINE void soft_assign_tile(const double* x, std::size_t cnt, co
   T* d = ws.diff.data();
   T* w = ws.weight.data();
   T* e = ws.prob.data();
-  double* g = ws.kernel.data();
-  // The kernel weights exp(−(C_j − x_t)²/λ2) are computed in double: the softmax multiplies
-  // their relative error by λ1 (= 10), and a float exponential would leave ≈ 1e-6 of it in
-  // p and in the per-pixel gradients. Everything after is in T.
+  T* g = ws.kernel.data();
+  // Everything per (sample, bin) is in T; only the distance C_j − x_t is formed in double and
+  // rounded once. For float this leaves ≈ 1e-6 relative error in p (the softmax multiplies the
+  // kernel weight's float rounding by λ1), well inside float32 autograd's own error of the same
+  // formula (≈ 1e-5); every sum over samples is still accumulated in double.
   // Numeric guard: the exponent is floored at kernel_floor<T> (exp ≈ 1.6e-38 for float,
   // 3e-308 for double, just above the smallest normal number): a smaller weight changes no
   // output (it is added to e^0-sized terms), but would cost subnormal arithmetic.
-  const double neg_inv_lambda2 = -1.0 / lambda2;
-  const double floor = static_cast<double>(kernel_floor<T>);
+  const T neg_inv_lambda2 = static_cast<T>(-1.0 / lambda2);
+  const T floor = kernel_floor<T>;
   for (std::size_t j = 0; j < m; ++j) {
     const double c = centres[j];
     T* dj = d + j * N;
-    double* gj = g + j * N;
+    T* gj = g + j * N;
     for (std::size_t t = 0; t < N; ++t) {
-      const double dist = c - xs[t];
-      dj[t] = static_cast<T>(dist);
-      const double arg = dist * dist * neg_inv_lambda2;
+      const T dist = static_cast<T>(c - xs[t]);
+      dj[t] = dist;
+      const T arg = dist * dist * neg_inv_lambda2;
       gj[t] = arg < floor ? floor : arg;
     }
   }
   vexp_nonpositive_for<Bytes>(g, g, size);
-  const double l1 = lambda1;
+  const T l1 = static_cast<T>(lambda1);
   if (constant_softmax_shift<T>(lambda1)) {
-    // λ1·g − λ1 in double, rounded once (the dominant bins, w ≈ λ1, get an exponent ≈ 0).
+    // Shift by the constant λ1: every exponent λ1·g − λ1 lies in [−λ1, 0] ⊂ [−80, 0], so the
+    // range-restricted exp applies (the dominant bins, w ≈ λ1, get an exponent ≈ 0).
     for (std::size_t i = 0; i < size; ++i) {
-      w[i] = static_cast<T>(g[i] * l1);
-      e[i] = static_cast<T>(g[i] * l1 - l1);
+      w[i] = g[i] * l1;
+      e[i] = g[i] * l1 - l1;
     }
+    vexp_nonpositive_for<Bytes>(e, e, size);
   } else {  // shift by each sample's maximum
     T* mx = ws.row;
-    for (std::size_t i = 0; i < size; ++i) w[i] = static_cast<T>(g[i] * l1);
+    for (std::size_t i = 0; i < size; ++i) w[i] = g[i] * l1;
     for (std::size_t t = 0; t < N; ++t) mx[t] = w[t];
     for (std::size_t j = 1; j < m; ++j)
       for (std::size_t t = 0; t < N; ++t) mx[t] = std::max(mx[t], w[j * N + t]);
     for (std::size_t j = 0; j < m; ++j)
       for (std::size_t t = 0; t < N; ++t) e[j * N + t] = w[j * N + t] - mx[t];
+    vexp_for<Bytes>(e, e, size);
   }
-  vexp_for<Bytes>(e, e, size);
   normalisers(cnt, ws);
 }
 
@@ -198,9 +201,9 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(
   T* centred = ws.row;
   T* gx = ws.grad;
   const T two_over_lambda2 = static_cast<T>(2.0 / lambda2);
-  double floor_kernel = static_cast<double>(kernel_floor<T>);
+  T floor_kernel = kernel_floor<T>;
   vexp_nonpositive_for<Bytes>(&floor_kernel, &floor_kernel, 1);
-  const T floor_weight = std::abs(static_cast<T>(floor_kernel * lambda1));
+  const T floor_weight = std::abs(floor_kernel * static_cast<T>(lambda1));
   for (std::size_t t = 0; t < N; ++t) gx[t] = T(0);
   for (std::size_t j = 0; j < m; ++j) {
     const double gj = grad_hist[j];

@@ -181,51 +181,55 @@ __attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size
   }
 }
 
-/// exp for double arguments in [−708, 0] only (the kernel weights of the soft histogram): no
-/// special values, no subnormal results, a single 2^k factor, Taylor degree 11 (≤ 1e-14
-/// relative). About as cheap per element as the float kernel, so the fused kernels can afford
-/// double precision where float's would be amplified.
-template <std::size_t Bytes>
+/// exp for arguments in [−708, 0] (double) or [−87, 0] (float) only (the kernel weights and
+/// the constant-shift softmax of the soft histogram): no special values, no subnormal results,
+/// a single 2^k factor, no clamping or NaN handling.
+/// Taylor degree of exp_nonpositive_vector: ≤ 1e-14 relative for double, ≈ 1 ulp for float.
+template <class T>
+inline constexpr int nonpositive_degree = sizeof(T) == sizeof(float) ? 7 : 11;
+
+template <class T, std::size_t Bytes>
 __attribute__((always_inline)) inline void exp_nonpositive_vector(
-    typename vector_types<double, Bytes>::real& v) {
-  using C = exp_constants<double>;
-  using types = vector_types<double, Bytes>;
+    typename vector_types<T, Bytes>::real& v) {
+  using C = exp_constants<T>;
+  using types = vector_types<T, Bytes>;
   using real = typename types::real;
   using bits = typename types::bits;
   using index = typename types::index;
+  constexpr int degree = nonpositive_degree<T>;
   const real x = v;
   // k = round(x·log2e) = −floor(½ − x·log2e); the truncated number is ≥ ½.
-  const index neg_k = __builtin_convertvector(0.5 - x * C::log2e, index);
+  const index neg_k = __builtin_convertvector(T(0.5) - x * C::log2e, index);
   const real nk = __builtin_convertvector(neg_k, real);
   const real r = (x + nk * C::ln2_hi) + nk * C::ln2_lo;
-  constexpr auto& coef = taylor_exp_coefficients<double, 11>::value;
-  real p = real{} + coef[11];
+  constexpr auto& coef = taylor_exp_coefficients<T, degree>::value;
+  real p = real{} + coef[degree];
 #pragma GCC unroll 16
-  for (int power = 10; power >= 0; --power) p = p * r + coef[static_cast<std::size_t>(power)];
+  for (int power = degree - 1; power >= 0; --power)
+    p = p * r + coef[static_cast<std::size_t>(power)];
   bits b = __builtin_convertvector(C::exponent_bias - neg_k, bits) << C::mantissa_bits;
   real scale;
   std::memcpy(&scale, &b, sizeof scale);
   v = p * scale;
 }
 
-template <std::size_t Bytes>
-__attribute__((always_inline)) inline void vexp_nonpositive_body(const double* x, double* y,
-                                                                 std::size_t n) {
-  using real = typename vector_types<double, Bytes>::real;
-  constexpr std::size_t w = vector_types<double, Bytes>::lanes;
+template <class T, std::size_t Bytes>
+__attribute__((always_inline)) inline void vexp_nonpositive_body(const T* x, T* y, std::size_t n) {
+  using real = typename vector_types<T, Bytes>::real;
+  constexpr std::size_t w = vector_types<T, Bytes>::lanes;
   std::size_t i = 0;
   for (; i + w <= n; i += w) {
     real v;
     std::memcpy(&v, x + i, sizeof v);
-    exp_nonpositive_vector<Bytes>(v);
+    exp_nonpositive_vector<T, Bytes>(v);
     std::memcpy(y + i, &v, sizeof v);
   }
   if (i < n) {
     real v{};
     const std::size_t rest = n - i;
-    std::memcpy(&v, x + i, rest * sizeof(double));
-    exp_nonpositive_vector<Bytes>(v);
-    std::memcpy(y + i, &v, rest * sizeof(double));
+    std::memcpy(&v, x + i, rest * sizeof(T));
+    exp_nonpositive_vector<T, Bytes>(v);
+    std::memcpy(y + i, &v, rest * sizeof(T));
   }
 }
 
@@ -345,11 +349,11 @@ SEDLOSS_ALWAYS_INLINE void vexp_for(const T* x, T* y, std::size_t n) {
 /// y[i] = exp(x[i]) for x[i] in [−708, 0] only (the caller guarantees it; see
 /// exp_nonpositive_vector), double, on `Bytes`-byte vectors like vexp_for. Relative error
 /// ≤ 1e-14 (tested); x == y allowed.
-template <std::size_t Bytes>
-SEDLOSS_ALWAYS_INLINE void vexp_nonpositive_for(const double* x, double* y, std::size_t n) {
+template <std::size_t Bytes, class T>
+SEDLOSS_ALWAYS_INLINE void vexp_nonpositive_for(const T* x, T* y, std::size_t n) {
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
-  if constexpr (Bytes > 0) {
-    vexp_kernel::vexp_nonpositive_body<Bytes>(x, y, n);
+  if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
+    vexp_kernel::vexp_nonpositive_body<T, Bytes>(x, y, n);
     return;
   }
 #endif

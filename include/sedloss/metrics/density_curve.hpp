@@ -33,20 +33,11 @@ inline std::vector<double> density_curve(span<const double> key, span<const doub
                             n == 0 ? std::numeric_limits<double>::quiet_NaN() : 0.0);
   if (n == 0) return curve;
   curve[0] = 0.0;
-  std::vector<std::size_t> cuts, positions;
-  for (std::size_t i = 1; i <= steps; ++i) {
-    cuts.push_back(i * n / steps);  // ⌊i·N/(P−1)⌋, exact in integers
-    if (cuts.back() > 0) positions.push_back(cuts.back() - 1);
-  }
-  const std::vector<double> cut_keys = order_statistics(key, positions);
-  const threshold_sums sums = sums_at_thresholds(key, value, cut_keys);
-  std::size_t k = 0;
-  for (std::size_t i = 1; i <= steps; ++i) {
-    const std::size_t c = cuts[i - 1];
-    if (c == 0) continue;
-    const std::size_t j = sums.index_of(cut_keys[k++]);
-    curve[i] = sums.tie_rule_sum(j, c) / static_cast<double>(c);
-  }
+  std::vector<std::size_t> cuts;
+  for (std::size_t i = 1; i <= steps; ++i) cuts.push_back(i * n / steps);  // ⌊i·N/(P−1)⌋, exact
+  const std::vector<double> sums = tie_rule_prefix_sums(key, value, cuts);
+  for (std::size_t i = 1; i <= steps; ++i)
+    if (cuts[i - 1] > 0) curve[i] = sums[i - 1] / static_cast<double>(cuts[i - 1]);
   return curve;
 }
 

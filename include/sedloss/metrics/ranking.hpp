@@ -9,11 +9,16 @@
 /// S(c) is thus a function of the multiset of (key, value) pairs only: it never depends on the
 /// sort or selection algorithm, nor on the input order. Without ties it is the plain prefix sum.
 ///
-/// Cost: one multi-selection (nth_element on shrinking ranges, O(n log P) expected) for the P
-/// cut keys, then one pass that bins every pixel between the P cut keys (binary search).
+/// Cost of tie_rule_prefix_sums() (the density curves): O(n) in three streaming passes over a
+/// bucket histogram of the key's order-preserving bit pattern; only the ≤ P buckets that hold a
+/// cut are then resolved exactly. order_statistics() / sums_at_thresholds() (sparsification):
+/// nth_element on shrinking ranges, O(n log P) expected, then one binary-search binning pass.
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
+#include <limits>
 #include <vector>
 
 #include "sedloss/error.hpp"
@@ -109,6 +114,113 @@ inline threshold_sums sums_at_thresholds(span<const double> key, span<const doub
   r.sum_equal = std::move(equal_sum);
   r.thresholds = std::move(thresholds);
   return r;
+}
+
+namespace detail {
+/// Order-preserving map of a double to uint64 (−0 folded onto +0, so equal keys ⇔ equal bits).
+inline std::uint64_t ordered_bits64(double x) noexcept {
+  if (x == 0.0) x = 0.0;
+  std::uint64_t b;
+  std::memcpy(&b, &x, sizeof b);
+  return (b >> 63) ? ~b : (b | (std::uint64_t{1} << 63));
+}
+}  // namespace detail
+
+/// Tie-rule sums S(c) (file comment) of `value` over the c smallest-`key` pixels, for each c of
+/// `counts` (ascending, each ≤ n; S(0) = 0).
+///
+/// Why buckets: equal keys have equal bit patterns, so a tie group never spans two buckets of
+/// the bit pattern; a cut that ends exactly at a bucket boundary is then a plain prefix sum of
+/// bucket sums, and only the buckets that a cut falls inside are gathered and resolved with the
+/// exact selection (order_statistics + sums_at_thresholds) on their few pixels.
+/// Pass 1: range of the bit patterns; pass 2: count and Σ value per bucket (2^16 buckets
+/// spanning that range); pass 3: gather the pixels of the cut buckets.
+inline std::vector<double> tie_rule_prefix_sums(span<const double> key, span<const double> value,
+                                                const std::vector<std::size_t>& counts) {
+  SEDLOSS_CHECK(key.size() == value.size(), "tie_rule_prefix_sums: key has " << key.size()
+                                                << " elements, value has " << value.size());
+  const std::size_t n = key.size();
+  for (std::size_t k = 0; k < counts.size(); ++k)
+    SEDLOSS_CHECK(counts[k] <= n && (k == 0 || counts[k - 1] <= counts[k]),
+                  "tie_rule_prefix_sums: counts must be ascending and <= " << n << ", counts[" << k
+                                                                           << "] = " << counts[k]);
+  std::vector<double> out(counts.size(), 0.0);
+  if (n == 0) return out;
+  std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint64_t b = detail::ordered_bits64(key[i]);
+    lo = std::min(lo, b);
+    hi = std::max(hi, b);
+  }
+  int bits = 16;  // ≈ n/4 buckets for small n, at most 2^16 (fits in L2)
+  while (bits > 2 && (std::size_t{1} << (bits + 2)) > n) --bits;
+  const std::size_t buckets = std::size_t{1} << bits;
+  int shift = 0;
+  while (((hi - lo) >> shift) >= buckets) ++shift;
+  std::vector<std::size_t> bucket_count(buckets, 0);
+  std::vector<double> bucket_sum(buckets, 0.0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t j = static_cast<std::size_t>((detail::ordered_bits64(key[i]) - lo) >> shift);
+    ++bucket_count[j];
+    bucket_sum[j] += value[i];
+  }
+  // Place every cut: the bucket it ends in, and what lies in the buckets before that one.
+  struct open_cut {
+    std::size_t index, bucket, rank;  // rank: 1..count−1 within the bucket
+    double before_sum;
+  };
+  std::vector<open_cut> open;
+  std::vector<std::size_t> slot(buckets, buckets);  // cut buckets → 0, 1, ... (else `buckets`)
+  std::vector<std::size_t> slot_bucket;
+  std::size_t before_count = 0, b = 0;
+  double before_sum = 0.0;
+  for (std::size_t k = 0; k < counts.size(); ++k) {
+    const std::size_t c = counts[k];
+    if (c == 0) continue;
+    while (before_count + bucket_count[b] < c) {
+      before_count += bucket_count[b];
+      before_sum += bucket_sum[b];
+      ++b;
+    }
+    if (before_count + bucket_count[b] == c) {  // ends with the bucket: no tie group straddles it
+      out[k] = before_sum + bucket_sum[b];
+      continue;
+    }
+    if (slot[b] == buckets) {
+      slot[b] = slot_bucket.size();
+      slot_bucket.push_back(b);
+    }
+    open.push_back({k, b, c - before_count, before_sum});
+  }
+  if (open.empty()) return out;
+  // Gather the pixels of the cut buckets, grouped by bucket.
+  std::vector<std::size_t> begin(slot_bucket.size() + 1, 0);
+  for (std::size_t s = 0; s < slot_bucket.size(); ++s) begin[s + 1] = begin[s] + bucket_count[slot_bucket[s]];
+  std::vector<double> local_key(begin.back()), local_value(begin.back());
+  std::vector<std::size_t> fill(begin.begin(), begin.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t s = slot[static_cast<std::size_t>((detail::ordered_bits64(key[i]) - lo) >> shift)];
+    if (s == buckets) continue;
+    local_key[fill[s]] = key[i];
+    local_value[fill[s]++] = value[i];
+  }
+  // Resolve each cut bucket exactly, all its cuts at once.
+  for (std::size_t first = 0; first < open.size();) {
+    std::size_t last = first;
+    while (last < open.size() && open[last].bucket == open[first].bucket) ++last;
+    const std::size_t s = slot[open[first].bucket];
+    const span<const double> k_s(local_key.data() + begin[s], begin[s + 1] - begin[s]);
+    const span<const double> v_s(local_value.data() + begin[s], begin[s + 1] - begin[s]);
+    std::vector<std::size_t> positions;
+    for (std::size_t q = first; q < last; ++q) positions.push_back(open[q].rank - 1);
+    const std::vector<double> cut_keys = order_statistics(k_s, positions);
+    const threshold_sums sums = sums_at_thresholds(k_s, v_s, cut_keys);
+    for (std::size_t q = first; q < last; ++q)
+      out[open[q].index] =
+          open[q].before_sum + sums.tie_rule_sum(sums.index_of(cut_keys[q - first]), open[q].rank);
+    first = last;
+  }
+  return out;
 }
 
 }  // namespace sedloss::metrics
