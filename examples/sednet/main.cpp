@@ -97,6 +97,7 @@ int main(int argc, char** argv) {
   train->add_option("--test_steps", t.test_steps, "cap the test batches per evaluation (0 = all)");
   train->add_option("--seed", t.seed, "random seed")->capture_default_str();
   train->add_flag("--bn_eval", t.bn_eval, "BatchNorm uses running statistics while training");
+  train->add_flag("--float64", t.float64, "train in float64 (numerical checks)");
   train->add_option("--logdir", t.logdir, "logs, samples and checkpoints")->capture_default_str();
   train->add_flag("--resume", t.resume, "continue from <logdir>/state.pt (or --loadckpt, a state file)");
   train->add_option("--loadckpt", t.loadckpt, "initial weights (reference or sednet checkpoint)");

@@ -21,7 +21,12 @@ namespace {
 // Per-type tolerance against the oracle (evaluated in double on the same, Scalar-rounded inputs).
 template <class T> struct tolerance;
 template <> struct tolerance<double> { static constexpr double value = 1e-12, grad = 1e-12; };
-template <> struct tolerance<float> { static constexpr double value = 1e-6, grad = 1e-6; };
+// float32: the kernels compute per (pixel, bin) in float (sums over pixels in double). The
+// softmax multiplies a kernel weight's float rounding by λ1 = 10, which leaves ≈ 1.1e-6 in the
+// gradients relative to the largest one; 1e-5 is torch's own float32 autograd error of the same
+// formula against double (measured, issue 6), so the fused float path is no worse than the
+// reference's. Values and histograms are sums over pixels and keep 1e-6.
+template <> struct tolerance<float> { static constexpr double value = 1e-6, grad = 1e-5; };
 
 struct library_result {
   sedloss::scale_breakdown b;

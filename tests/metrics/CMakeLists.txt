@@ -1,1 +1,2 @@
-sedloss_add_test(sedloss_test_metrics test_metrics.cpp test_accumulator.cpp LABELS metrics)
+sedloss_add_test(sedloss_test_metrics test_metrics.cpp test_accumulator.cpp test_density_buckets.cpp
+                 LABELS metrics)

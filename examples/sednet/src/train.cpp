@@ -239,6 +239,8 @@ int run_train(const train_options& o) {
   SEDLOSS_CHECK(model->has_uncertainty() || o.loss_type == "smooth_l1",
                 "train: --loss_type " << o.loss_type << " needs an uncertainty output; use --model gwcnet-gcs");
   if (!o.loadckpt.empty() && !o.resume) load_model_weights(*model, o.loadckpt);
+  const auto dtype = o.float64 ? torch::kFloat64 : torch::kFloat32;
+  model->to(dtype);  // before the optimizer takes the parameters
   torch::optim::Adam optimizer(model->parameters(),
                                torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
 
@@ -384,9 +386,9 @@ int run_train(const train_options& o) {
     stereo_batch b;
     for (std::int64_t i = first; i < steps && loader.next(b); ++i) {
       const auto t0 = std::chrono::steady_clock::now();
-      auto left = as_tensor(b.left, b.batch, 3, b.height, b.width);
-      auto right = as_tensor(b.right, b.batch, 3, b.height, b.width);
-      auto gt = as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1);
+      auto left = as_tensor(b.left, b.batch, 3, b.height, b.width).to(dtype);
+      auto right = as_tensor(b.right, b.batch, 3, b.height, b.width).to(dtype);
+      auto gt = as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1).to(dtype);
 
       optimizer.zero_grad();
       ModelOutput out = model->forward(left, right);

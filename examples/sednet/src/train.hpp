@@ -50,6 +50,9 @@ struct train_options {
   std::int64_t test_steps = 0;       ///< 0 = the whole test set
   std::uint64_t seed = 999;
   bool bn_eval = false;         ///< BatchNorm uses its running statistics while training
+  /// Weights, activations and loss in float64 (checks: an untrained --bn_eval network has
+  /// exploding activations, so its float32 gradients below the heads are rounding noise).
+  bool float64 = false;
   // output
   std::string logdir = "logs";
   bool resume = false;
