@@ -335,3 +335,29 @@ TEST_CASE("vexp_nonpositive (double, x in [-708, 0]) is within 1e-14 relative") 
       body.data(), body.data(), body.size());
   CHECK(std::memcmp(body.data(), ys.data(), ys.size() * sizeof(double)) == 0);
 }
+
+TEST_CASE("vexp_nonpositive (float, x in [-87, 0]) is within 2e-7 relative") {
+  // The float series (degree 7) serves the kernel weights exp(-d²/λ2) and the softmax shifts
+  // w − λ1, whose arguments are floored at −87 so that no result is subnormal.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> wide(-87.0f, 0.0f), near(-1.0f, 0.0f);
+  std::vector<float> xs = {0.0f, -0.0f, -87.0f, -1e-30f, -0.5f * std::log(2.0f), -std::log(2.0f)};
+  for (int i = 0; i < 100000; ++i) {
+    xs.push_back(wide(rng));
+    xs.push_back(near(rng));
+  }
+  std::vector<float> ys(xs.size()), body(xs.size());
+  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(xs.data(), ys.data(),
+                                                                              xs.size());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < xs.size(); ++i) {
+    const double ref = std::exp(static_cast<double>(xs[i]));
+    worst = std::max(worst, std::fabs((static_cast<double>(ys[i]) - ref) / ref));
+  }
+  INFO("worst relative error " << worst);
+  CHECK(worst <= 2e-7);
+  body = xs;
+  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(
+      body.data(), body.data(), body.size());
+  CHECK(std::memcmp(body.data(), ys.data(), ys.size() * sizeof(float)) == 0);
+}

@@ -1,10 +1,19 @@
 // Data-parallel training over c10d Gloo on loopback: 2 processes with batch 1 each give the
 // loss and the gradients of 1 process with the global batch of 2 (global loss statistics,
-// summed gradient shares). Checked for the smooth-L1 loss (the whole gradient) and for the
-// SEDNet loss UC (the loss, the uncertainty decoder's gradient; the whole gradient is a
-// may_fail case, see below). BatchNorm uses running statistics (--bn_eval) and dropout is off,
+// summed gradient shares). Checked for the smooth-L1 loss (the whole gradient), for the SEDNet
+// loss UC in float32 (the loss, the uncertainty decoder's gradient) and for UC and KG in float64
+// (the whole gradient). BatchNorm uses running statistics (--bn_eval) and dropout is off,
 // because both are per process by nature (the reference's DataParallel has per-GPU BatchNorm
 // too); everything else — sampler, loss reducer, gradient all-reduce — is what is compared.
+//
+// Why float64 for the whole gradient: the untrained network with --bn_eval (running mean 0,
+// variance 1) does not normalise, so the 25 residual blocks blow the features up (std ~7e3 on
+// these inputs), the cost volumes reach ~1e7 and the soft-argmax softmax saturates. The true
+// gradient below the heads is then tiny (smooth-L1: max 1.4e-9 in float64) and the float32
+// backward returns rounding residues of order 1 instead. Those residues repeat bit for bit for
+// bit-identical inputs (smooth-L1), but log σ comes from a per-pixel Linear whose GEMM has
+// B·H·W rows, so its last bits depend on the batch split, and the residues below the decoder
+// differ by O(1) between 1×2 and 2×1 (measured: 0.75–1.8). In float64 they agree to ~5e-9.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -94,16 +103,14 @@ TEST_CASE("2 Gloo processes = 1 process with the global batch: UC loss and decod
   check_equal(r.one, r.two, r.one.size() - decoder_parameters);
 }
 
-// Known discrepancy (reported to the model owner): with a loss that feeds log σ (UC, KG) the
-// gradient of the layers *below* the uncertainty decoder differs between one batch of 2 and two
-// batches of 1, also with --per_rank_statistics (whose result equals the global-statistics run
-// exactly), while the loss and the decoder gradient agree: a batch coupling in the backward pass
-// of the network, not in the distributed code.
-TEST_CASE("2 Gloo processes = 1 process with the global batch: UC, whole gradient" * doctest::may_fail()) {
-  const auto& r = uc_runs();
-  check_equal(r.one, r.two);
+TEST_CASE("2 Gloo processes = 1 process with the global batch: UC and KG, whole gradient, float64") {
+  for (const std::string loss : {"UC", "KG"}) {
+    CAPTURE(loss);
+    temp_dir dir("dist_f64_" + loss);
+    const auto r = run_both(dir, " --float64 --loss_type " + loss);
+    check_equal(r.one, r.two);
+  }
 }
-
 
 TEST_CASE("2 Gloo processes over a TCP store on loopback; per-rank statistics differ") {
   temp_dir dir("dist_tcp");
