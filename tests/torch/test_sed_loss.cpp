@@ -716,3 +716,37 @@ TEST_CASE("no gradient requested: forward only, no error; module clones and prin
   text << *loss;
   CHECK(text.str().find("loss_type=UC") != std::string::npos);
 }
+
+TEST_CASE("no mask through the ModuleHolder, loss(d, s, gt): validity 0 < gt < max_disp, both paths") {
+  oracle::scales d = oracle::make_data(4, {2, 6, 5}, 404);
+  {
+    torch::NoGradGuard no_grad;
+    d.gt.view(-1).slice(0, 0, 7).zero_();   // gt = 0: invalid
+    d.gt.view(-1).slice(0, 7, 9).fill_(-3.0);  // negative: invalid
+  }
+  // gt spans [0.5, 60.5]: max_disp 40 makes about a third of the rest invalid too.
+  const Tensor rule = (d.gt > 0) & (d.gt < 40.0);
+  REQUIRE(rule.sum().item<int64_t>() > 10);
+  REQUIRE(rule.logical_not().sum().item<int64_t>() > 10);
+  for (const std::string type : {"UC", "KG", "smooth_l1"}) {
+    for (const bool aten : {false, true}) {
+      CAPTURE(type);
+      CAPTURE(aten);
+      const auto o = SEDLossOptions().loss_type(type).max_disp(40.0).force_aten(aten);
+      SEDLoss loss(o);
+      const bool smooth = type == "smooth_l1";
+      const std::vector<Tensor> sigmas = smooth ? std::vector<Tensor>{} : d.log_sigmas;
+      grads g;
+      g.total = loss(d.preds, sigmas, d.gt).total;  // three arguments: the default mask
+      std::vector<Tensor> inputs = d.preds;
+      if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
+      const auto all = torch::autograd::grad({g.total}, inputs);
+      const std::size_t k = d.preds.size();
+      g.pred.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(k));
+      if (!smooth) g.log_sigma.assign(all.begin() + static_cast<std::ptrdiff_t>(k), all.end());
+      // The oracle with the rule as an explicit mask; invalid pixels get no gradient.
+      check_close(g, oracle_grads(d, o, rule), 1e-9);
+      for (const Tensor& gp : g.pred) CHECK(gp.masked_select(rule.logical_not()).abs().max().item<double>() == 0.0);
+    }
+  }
+}

@@ -68,8 +68,10 @@ std::vector<prediction> predict(GwcNet& model, stereo_batch& batch) {
   torch::NoGradGuard no_grad;
   const bool was_training = model->is_training();
   model->eval();
-  auto left = as_tensor(batch.left, batch.batch, 3, batch.height, batch.width);
-  auto right = as_tensor(batch.right, batch.batch, 3, batch.height, batch.width);
+  // In the model's dtype (float64 after `train --float64`).
+  const auto dtype = model->parameters().front().scalar_type();
+  auto left = as_tensor(batch.left, batch.batch, 3, batch.height, batch.width).to(dtype);
+  auto right = as_tensor(batch.right, batch.batch, 3, batch.height, batch.width).to(dtype);
   ModelOutput out = model->forward(left, right);
   if (was_training) model->train();
   const auto disp = out.disparities.back().to(torch::kFloat32).contiguous();
