@@ -19,13 +19,6 @@
 namespace sednet {
 namespace {
 
-std::uint64_t mix(std::uint64_t x) {
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
-
 std::string join_path(const std::string& root, const std::string& relative) {
   if (root.empty() || (!relative.empty() && relative.front() == '/')) return relative;
   return root.back() == '/' ? root + relative : root + "/" + relative;

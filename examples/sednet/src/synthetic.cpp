@@ -10,14 +10,6 @@
 namespace sednet {
 namespace {
 
-/// splitmix64: a well-mixed 64-bit hash, used to derive seeds and the texture lattice values.
-std::uint64_t mix(std::uint64_t x) {
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
-
 /// Uniform in [0, 1) from the top 53 bits (portable, unlike std::uniform_real_distribution).
 double unit(std::uint64_t bits) { return static_cast<double>(bits >> 11) * 0x1.0p-53; }
 

@@ -17,6 +17,14 @@
 
 namespace sednet {
 
+/// splitmix64: a well-mixed 64-bit hash, used to derive seeds (data order, crops, textures).
+inline std::uint64_t mix(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ULL;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+  return x ^ (x >> 31);
+}
+
 /// Scene parameters. All disparities lie in (0.05·max_disp, 0.92·max_disp).
 struct synthetic_options {
   int width = 128;         ///< image width in pixels (any size ≥ 8)

@@ -161,24 +161,33 @@ __attribute__((always_inline)) inline void exp_vector(typename vector_types<T, B
   v = x == x ? y : x;
 }
 
-template <class T, std::size_t Bytes>
-__attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size_t n) {
+/// Applies `kernel` (in place on one vector of T) to x[0..n) → y; the tail goes through a
+/// zero-padded vector, so that it gets the same values as the body.
+template <class T, std::size_t Bytes, class Kernel>
+__attribute__((always_inline)) inline void for_each_vector(const T* x, T* y, std::size_t n,
+                                                           Kernel kernel) {
   using real = typename vector_types<T, Bytes>::real;
   constexpr std::size_t w = vector_types<T, Bytes>::lanes;
   std::size_t i = 0;
   for (; i + w <= n; i += w) {
     real v;
     std::memcpy(&v, x + i, sizeof v);
-    exp_vector<T, Bytes>(v);
+    kernel(v);
     std::memcpy(y + i, &v, sizeof v);
   }
-  if (i < n) {  // tail through a padded vector, so that it gets the same values as the body
+  if (i < n) {
     real v{};
     const std::size_t rest = n - i;
     std::memcpy(&v, x + i, rest * sizeof(T));
-    exp_vector<T, Bytes>(v);
+    kernel(v);
     std::memcpy(y + i, &v, rest * sizeof(T));
   }
+}
+
+template <class T, std::size_t Bytes>
+__attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size_t n) {
+  for_each_vector<T, Bytes>(x, y, n, [](typename vector_types<T, Bytes>::real& v)
+                                         __attribute__((always_inline)) { exp_vector<T, Bytes>(v); });
 }
 
 /// exp for arguments in [−708, 0] (double) or [−87, 0] (float) only (the kernel weights and
@@ -215,22 +224,10 @@ __attribute__((always_inline)) inline void exp_nonpositive_vector(
 
 template <class T, std::size_t Bytes>
 __attribute__((always_inline)) inline void vexp_nonpositive_body(const T* x, T* y, std::size_t n) {
-  using real = typename vector_types<T, Bytes>::real;
-  constexpr std::size_t w = vector_types<T, Bytes>::lanes;
-  std::size_t i = 0;
-  for (; i + w <= n; i += w) {
-    real v;
-    std::memcpy(&v, x + i, sizeof v);
-    exp_nonpositive_vector<T, Bytes>(v);
-    std::memcpy(y + i, &v, sizeof v);
-  }
-  if (i < n) {
-    real v{};
-    const std::size_t rest = n - i;
-    std::memcpy(&v, x + i, rest * sizeof(T));
-    exp_nonpositive_vector<T, Bytes>(v);
-    std::memcpy(y + i, &v, rest * sizeof(T));
-  }
+  for_each_vector<T, Bytes>(x, y, n, [](typename vector_types<T, Bytes>::real& v)
+                                         __attribute__((always_inline)) {
+                                           exp_nonpositive_vector<T, Bytes>(v);
+                                         });
 }
 
 #if defined(__AVX512F__)
