@@ -16,7 +16,6 @@ using metrics::metrics_report;
 using metrics::uncertainty_kind;
 
 namespace {
-[[noreturn]] void io_fail(const std::string& message) { throw ::sedloss::io_error(message); }
 
 const char* kind_name(uncertainty_kind k) {
   switch (k) {
@@ -66,7 +65,7 @@ io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop
   if (!crop.enabled()) return img;
   const int x0 = crop.x, y0 = crop.bottom_left ? img.height - crop.height : crop.y;
   if (x0 < 0 || y0 < 0 || x0 + crop.width > img.width || y0 + crop.height > img.height)
-    io_fail(what + ": the crop " + std::to_string(crop.width) + "x" + std::to_string(crop.height) + " at (" +
+    ::sedloss::detail::throw_io_error(what + ": the crop " + std::to_string(crop.width) + "x" + std::to_string(crop.height) + " at (" +
             std::to_string(x0) + ", " + std::to_string(y0) + ") does not fit the " + std::to_string(img.width) +
             "x" + std::to_string(img.height) + " map");
   io::image<float> out{crop.width, crop.height, img.channels, {}};
@@ -106,17 +105,17 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
     if (uncertainty.width == w && uncertainty.height == h) uncertainty = apply_crop(uncertainty, options_.crop, uname);
   }
   if (disparity.channels != 1 || ground_truth.channels != 1 || (uncertainty.width > 0 && uncertainty.channels != 1))
-    io_fail(name + ": disparity, ground truth and uncertainty maps must have one channel");
+    ::sedloss::detail::throw_io_error(name + ": disparity, ground truth and uncertainty maps must have one channel");
   if (disparity.width != ground_truth.width || disparity.height != ground_truth.height)
-    io_fail(name + ": prediction " + pname + " is " + std::to_string(disparity.width) + "x" +
+    ::sedloss::detail::throw_io_error(name + ": prediction " + pname + " is " + std::to_string(disparity.width) + "x" +
             std::to_string(disparity.height) + " but ground truth " + gname + " is " +
             std::to_string(ground_truth.width) + "x" + std::to_string(ground_truth.height));
   const bool has_uncertainty = uncertainty.width > 0;
   if (has_uncertainty != (kind != uncertainty_kind::none))
-    io_fail(name + (has_uncertainty ? ": an uncertainty map was given but no uncertainty kind"
+    ::sedloss::detail::throw_io_error(name + (has_uncertainty ? ": an uncertainty map was given but no uncertainty kind"
                                     : ": no uncertainty map for this image (" + pname + ")"));
   if (has_uncertainty && (uncertainty.width != disparity.width || uncertainty.height != disparity.height))
-    io_fail(name + ": uncertainty " + uname + " is " + std::to_string(uncertainty.width) + "x" +
+    ::sedloss::detail::throw_io_error(name + ": uncertainty " + uname + " is " + std::to_string(uncertainty.width) + "x" +
             std::to_string(uncertainty.height) + " but prediction " + pname + " is " +
             std::to_string(disparity.width) + "x" + std::to_string(disparity.height));
   const span<const float> u = has_uncertainty ? span<const float>(uncertainty.data) : span<const float>();
@@ -264,14 +263,14 @@ std::string to_json(const evaluation_report& r, bool per_image) {
 
 void write_json(const std::string& path, const evaluation_report& r, bool per_image) {
   std::ofstream f(path);
-  if (!f) io_fail(path + ": cannot open for writing");
+  if (!f) ::sedloss::detail::throw_io_error(path + ": cannot open for writing");
   f << to_json(r, per_image) << "\n";
-  if (!f) io_fail(path + ": write error");
+  if (!f) ::sedloss::detail::throw_io_error(path + ": write error");
 }
 
 void write_csv(const std::string& path, const evaluation_report& r) {
   std::ofstream f(path);
-  if (!f) io_fail(path + ": cannot open for writing");
+  if (!f) ::sedloss::detail::throw_io_error(path + ": cannot open for writing");
   f << "name,n_pixels,epe,d1,thres1,thres2,thres3,ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,auc_d1_est,"
        "ause,aurg,pearson,kl\n";
   const auto row = [&](const std::string& name, const metrics_report& m) {
@@ -292,7 +291,7 @@ void write_csv(const std::string& path, const evaluation_report& r) {
   };
   for (const auto& im : r.images) row(im.name, im.report);
   row("ALL", r.pooled);
-  if (!f) io_fail(path + ": write error");
+  if (!f) ::sedloss::detail::throw_io_error(path + ": write error");
 }
 
 std::string format_table(const evaluation_report& r) {
@@ -353,7 +352,7 @@ std::vector<fs::path> regular_files(const fs::path& dir) {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir, ec))
     if (e.is_regular_file()) files.push_back(e.path());
-  if (ec) io_fail(dir.string() + ": cannot list the directory (" + ec.message() + ")");
+  if (ec) ::sedloss::detail::throw_io_error(dir.string() + ": cannot list the directory (" + ec.message() + ")");
   std::sort(files.begin(), files.end());
   return files;
 }
@@ -364,10 +363,10 @@ fs::path counterpart(const fs::path& dir, const std::vector<fs::path>& files, co
   fs::path found;
   for (const auto& f : files)
     if (f.stem() == p.stem()) {
-      if (!found.empty()) io_fail(dir.string() + ": two files match " + p.filename().string());
+      if (!found.empty()) ::sedloss::detail::throw_io_error(dir.string() + ": two files match " + p.filename().string());
       found = f;
     }
-  if (found.empty()) io_fail(dir.string() + ": no file matches " + p.filename().string());
+  if (found.empty()) ::sedloss::detail::throw_io_error(dir.string() + ": no file matches " + p.filename().string());
   return found;
 }
 }  // namespace
@@ -375,17 +374,17 @@ fs::path counterpart(const fs::path& dir, const std::vector<fs::path>& files, co
 std::vector<input_files> match_inputs(const std::string& prediction, const std::string& ground_truth,
                                       const std::string& uncertainty) {
   std::vector<input_files> out;
-  if (!fs::exists(prediction)) io_fail(prediction + ": no such file or directory");
-  if (!fs::exists(ground_truth)) io_fail(ground_truth + ": no such file or directory");
-  if (!uncertainty.empty() && !fs::exists(uncertainty)) io_fail(uncertainty + ": no such file or directory");
+  if (!fs::exists(prediction)) ::sedloss::detail::throw_io_error(prediction + ": no such file or directory");
+  if (!fs::exists(ground_truth)) ::sedloss::detail::throw_io_error(ground_truth + ": no such file or directory");
+  if (!uncertainty.empty() && !fs::exists(uncertainty)) ::sedloss::detail::throw_io_error(uncertainty + ": no such file or directory");
   if (!fs::is_directory(prediction)) {
-    if (fs::is_directory(ground_truth)) io_fail(ground_truth + ": is a directory but the prediction is a file");
+    if (fs::is_directory(ground_truth)) ::sedloss::detail::throw_io_error(ground_truth + ": is a directory but the prediction is a file");
     out.push_back({fs::path(prediction).stem().string(), prediction, ground_truth, uncertainty});
     return out;
   }
-  if (!fs::is_directory(ground_truth)) io_fail(ground_truth + ": must be a directory like " + prediction);
+  if (!fs::is_directory(ground_truth)) ::sedloss::detail::throw_io_error(ground_truth + ": must be a directory like " + prediction);
   if (!uncertainty.empty() && !fs::is_directory(uncertainty))
-    io_fail(uncertainty + ": must be a directory like " + prediction);
+    ::sedloss::detail::throw_io_error(uncertainty + ": must be a directory like " + prediction);
   const auto gt_files = regular_files(ground_truth);
   const auto un_files = uncertainty.empty() ? std::vector<fs::path>{} : regular_files(uncertainty);
   for (const fs::path& p : regular_files(prediction)) {
@@ -396,13 +395,13 @@ std::vector<input_files> match_inputs(const std::string& prediction, const std::
     if (!uncertainty.empty()) in.uncertainty = counterpart(uncertainty, un_files, p).string();
     out.push_back(in);
   }
-  if (out.empty()) io_fail(prediction + ": the directory holds no files");
+  if (out.empty()) ::sedloss::detail::throw_io_error(prediction + ": the directory holds no files");
   return out;
 }
 
 std::vector<input_files> read_list_file(const std::string& path, const std::string& root) {
   std::ifstream f(path);
-  if (!f) io_fail(path + ": cannot open the list file");
+  if (!f) ::sedloss::detail::throw_io_error(path + ": cannot open the list file");
   std::vector<input_files> out;
   std::string line;
   std::size_t number = 0;
@@ -418,7 +417,7 @@ std::vector<input_files> read_list_file(const std::string& path, const std::stri
     for (std::string w; ss >> w;) fields.push_back(w);
     if (fields.empty()) continue;
     if (fields.size() < 2 || fields.size() > 3)
-      io_fail(path + ":" + std::to_string(number) + ": expected 'prediction ground_truth [uncertainty]', found " +
+      ::sedloss::detail::throw_io_error(path + ":" + std::to_string(number) + ": expected 'prediction ground_truth [uncertainty]', found " +
               std::to_string(fields.size()) + " fields");
     input_files in;
     in.prediction = resolve(fields[0]);
@@ -427,7 +426,7 @@ std::vector<input_files> read_list_file(const std::string& path, const std::stri
     in.name = fs::path(in.prediction).stem().string();
     out.push_back(in);
   }
-  if (out.empty()) io_fail(path + ": the list file names no images");
+  if (out.empty()) ::sedloss::detail::throw_io_error(path + ": the list file names no images");
   // unique names for the per-image outputs
   std::map<std::string, int> seen;
   for (auto& in : out)

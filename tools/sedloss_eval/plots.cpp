@@ -21,11 +21,9 @@ using metrics::uncertainty_kind;
 
 namespace {
 
-[[noreturn]] void io_fail(const std::string& message) { throw ::sedloss::io_error(message); }
-
 std::ofstream open_out(const fs::path& p) {
   std::ofstream f(p);
-  if (!f) io_fail(p.string() + ": cannot open for writing");
+  if (!f) ::sedloss::detail::throw_io_error(p.string() + ": cannot open for writing");
   f.precision(10);
   return f;
 }
