@@ -276,7 +276,8 @@ TEST_CASE_TEMPLATE("vexp in place (x == y) equals out of place, for every length
       impl.run(x.data(), out.data(), n);
       std::vector<T> in_place = x;
       impl.run(in_place.data(), in_place.data(), n);
-      CHECK(std::memcmp(in_place.data(), out.data(), n * sizeof(T)) == 0);
+      // memcmp with n = 0 still needs valid pointers (an empty vector may hold none)
+      CHECK((n == 0 || std::memcmp(in_place.data(), out.data(), n * sizeof(T)) == 0));
     }
   }
 }
