@@ -29,14 +29,18 @@ target_include_directories(sedloss_bench PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(sedloss_bench PRIVATE sedloss::sedloss benchmark::benchmark)
 
 # Heap of one loss call: the fused loss alone (no LibTorch in the process, so that its RSS
-# measured from outside is the loss's), and the LibTorch baseline in its own binary.
+# measured from outside is the loss's), and the LibTorch baseline in its own binary. The
+# counting malloc is shared with tests/torch/test_memory.cpp: tests/support/ is a plain source
+# folder (no target), so it is there whether or not the tests are built.
 add_executable(sedloss_bench_memory memory.cpp)
 target_link_libraries(sedloss_bench_memory PRIVATE sedloss::sedloss)
+target_include_directories(sedloss_bench_memory PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 sedloss_warnings(sedloss_bench_memory)
 sedloss_warnings(sedloss_bench)
 if(TARGET sedloss_bench_torch_reference)
   target_link_libraries(sedloss_bench PRIVATE sedloss_bench_torch_reference)
   add_executable(sedloss_bench_memory_torch memory.cpp)
+  target_include_directories(sedloss_bench_memory_torch PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_link_libraries(sedloss_bench_memory_torch PRIVATE sedloss::sedloss
                                                            sedloss_bench_torch_reference)
   sedloss_warnings(sedloss_bench_memory_torch)

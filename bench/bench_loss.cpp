@@ -152,8 +152,9 @@ BENCHMARK(BM_SoftHistogram_FwdBwd)
 // ---------------------------------------------------------------- exp() floor
 // The fused forward + backward needs 8m + 2 exponentials per pixel: per histogram (error and
 // σ) and per pass (forward, backward recomputation) m kernel weights and m softmax terms, plus
-// σ = e^s once per pass. This is a tight loop over that many float exps through the same vexp,
-// on an L1-resident buffer of arguments in the range the kernels see.
+// σ = e^s once per pass. This is a tight loop over that many float exps through the kernels'
+// own exponential (detail::vexp2_nonpositive, the fastest exp the library has), on an
+// L1-resident buffer of arguments in the range the kernels see.
 void BM_ExpFloor(benchmark::State& state) {
   const auto n = static_cast<std::size_t>(state.range(0));
   const std::size_t total = (8 * bins + 2) * n;
@@ -163,7 +164,7 @@ void BM_ExpFloor(benchmark::State& state) {
   for (auto& v : x) v = static_cast<float>(-20.0 * rng.uniform());
   for (auto _ : state) {
     for (std::size_t done = 0; done < total; done += chunk)
-      sedloss::detail::vexp(x.data(), y.data(), std::min(chunk, total - done));
+      sedloss::detail::vexp2_nonpositive(x.data(), y.data(), std::min(chunk, total - done));
     benchmark::DoNotOptimize(y.data());
     benchmark::ClobberMemory();
   }

@@ -2,22 +2,16 @@
 // beyond its inputs and gradient outputs, for the fused loss and (when built with LibTorch) the
 // autograd baseline.
 //
-// Counting allocator: this executable defines malloc, free, calloc, realloc, posix_memalign,
-// aligned_alloc and memalign, forwarding to glibc's __libc_* entry points. Definitions in the
-// executable take precedence for every shared library too (libstdc++'s operator new, libgomp,
-// LibTorch's CPU allocator), so all heap traffic of the process is counted, by
-// malloc_usable_size. The peak of live heap bytes during a call minus the live bytes before
-// it is the call's extra heap.
+// Every heap byte of the process is counted (tests/support/counting_malloc.hpp); the peak of
+// live heap bytes during a call minus the live bytes before it is the call's extra heap.
 //
 // Usage: sedloss_bench_memory [fused] [n = 4194304] [threads = 1]
 //        sedloss_bench_memory_torch [fused|torch|all] [n] [threads]   (built with LibTorch)
 // The fused-only binary does not load LibTorch, so its RSS measured from outside (e.g.
 // /usr/bin/time -v) is inputs + gradients + the loss's own memory. glibc only (Linux).
 
-#include <malloc.h>
 #include <sys/resource.h>
 
-#include <atomic>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -26,89 +20,12 @@
 
 #include "bench_data.hpp"
 #include "sedloss/losses/sed_loss.hpp"
+#include "support/counting_malloc.hpp"
 #ifdef SEDLOSS_BENCH_HAS_TORCH
 #include "torch_reference.hpp"
 #endif
 
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void* __libc_memalign(std::size_t, std::size_t);
-void __libc_free(void*);
-}
-
 namespace {
-
-std::atomic<long long> live_bytes{0};
-std::atomic<long long> peak_bytes{0};
-
-void count_allocation(void* p) {
-  if (p == nullptr) return;
-  const long long now = live_bytes.fetch_add(static_cast<long long>(malloc_usable_size(p))) +
-                        static_cast<long long>(malloc_usable_size(p));
-  long long peak = peak_bytes.load();
-  while (now > peak && !peak_bytes.compare_exchange_weak(peak, now)) {
-  }
-}
-
-void count_free(void* p) {
-  if (p != nullptr) live_bytes.fetch_sub(static_cast<long long>(malloc_usable_size(p)));
-}
-
-}  // namespace
-
-extern "C" {
-void* malloc(std::size_t size) {
-  void* p = __libc_malloc(size);
-  count_allocation(p);
-  return p;
-}
-void free(void* p) {
-  count_free(p);
-  __libc_free(p);
-}
-void* calloc(std::size_t count, std::size_t size) {
-  void* p = __libc_calloc(count, size);
-  count_allocation(p);
-  return p;
-}
-void* realloc(void* old, std::size_t size) {
-  count_free(old);
-  void* p = __libc_realloc(old, size);
-  if (p == nullptr && old != nullptr && size != 0) count_allocation(old);  // old block kept
-  count_allocation(p);
-  return p;
-}
-void* memalign(std::size_t alignment, std::size_t size) {
-  void* p = __libc_memalign(alignment, size);
-  count_allocation(p);
-  return p;
-}
-void* aligned_alloc(std::size_t alignment, std::size_t size) { return memalign(alignment, size); }
-int posix_memalign(void** out, std::size_t alignment, std::size_t size) {
-  void* p = memalign(alignment, size);
-  if (p == nullptr) return ENOMEM;
-  *out = p;
-  return 0;
-}
-}
-
-namespace {
-
-struct measurement {
-  long long extra_bytes;
-  double loss;
-};
-
-/// Runs f() and returns the peak of live heap bytes above the level before it.
-template <class F>
-long long extra_heap_of(F&& f) {
-  const long long before = live_bytes.load();
-  peak_bytes.store(before);
-  f();
-  return peak_bytes.load() - before;
-}
 
 long max_rss_kib() {
   rusage usage{};
@@ -129,8 +46,9 @@ void measure_fused(std::size_t n, int threads) {
                                           grad_log_sigma)
                .loss;
   };
-  const long long first = extra_heap_of(call);  // includes the OpenMP thread pool's start
-  const long long steady = extra_heap_of(call);
+  const long long first =
+      counting_malloc::extra_heap_of(call);  // includes the OpenMP thread pool's start
+  const long long steady = counting_malloc::extra_heap_of(call);
   std::printf(
       "fused  n=%zu threads=%d  inputs+gradients %.1f MiB  extra heap: first call "
       "%lld B (%.3f MiB), next call %lld B (%.3f MiB)  loss %.9g  max RSS %.1f MiB\n",
@@ -147,8 +65,10 @@ void measure_torch(std::size_t n, int threads) {
   // tensors are allocated by backward(), so they are inside and subtracted below.
   sedloss_bench::torch_reference reference(in, sedloss::bin_coefficients(bins));
   double loss = 0.0;
-  const long long first = extra_heap_of([&] { loss = reference.forward_backward(); });
-  const long long steady = extra_heap_of([&] { loss = reference.forward_backward(); });
+  const long long first =
+      counting_malloc::extra_heap_of([&] { loss = reference.forward_backward(); });
+  const long long steady =
+      counting_malloc::extra_heap_of([&] { loss = reference.forward_backward(); });
   const long long gradients = static_cast<long long>(2 * n * sizeof(float));
   std::printf(
       "torch  n=%zu threads=%d  extra heap beyond the 2 gradient tensors: first call "

@@ -32,16 +32,34 @@ struct file_closer {
 };
 using file_ptr = std::unique_ptr<std::FILE, file_closer>;
 
-/// Destroys the read struct however the function is left.
-struct read_guard {
+enum class png_direction { read, write };
+
+/// The png and info structs of one read or write, created with this file's error handlers and
+/// destroyed however the function is left.
+template <png_direction Direction>
+struct png_structs {
   png_structp png = nullptr;
   png_infop info = nullptr;
-  ~read_guard() { png_destroy_read_struct(&png, info ? &info : nullptr, nullptr); }
-};
-struct write_guard {
-  png_structp png = nullptr;
-  png_infop info = nullptr;
-  ~write_guard() { png_destroy_write_struct(&png, info ? &info : nullptr); }
+  png_structs(const std::string& path, png_error_state& state) {
+    if constexpr (Direction == png_direction::read)
+      png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
+    else
+      png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
+    if (png) info = png_create_info_struct(png);
+    if (!info) {
+      destroy();  // the destructor does not run when the constructor throws
+      detail::fail(path, "libpng: out of memory");
+    }
+  }
+  png_structs(const png_structs&) = delete;
+  png_structs& operator=(const png_structs&) = delete;
+  ~png_structs() { destroy(); }
+  void destroy() {
+    if constexpr (Direction == png_direction::read)
+      png_destroy_read_struct(&png, info ? &info : nullptr, nullptr);
+    else
+      png_destroy_write_struct(&png, info ? &info : nullptr);
+  }
 };
 
 /// What a reader wants libpng to deliver.
@@ -60,11 +78,7 @@ png_result read_png_file(const std::string& path, png_target target) {
   if (std::fread(signature, 1, 8, f.get()) != 8 || png_sig_cmp(signature, 0, 8) != 0)
     detail::fail(path, "not a PNG file (bad signature)");
   png_error_state state;
-  read_guard g;
-  g.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
-  if (!g.png) detail::fail(path, "libpng: out of memory");
-  g.info = png_create_info_struct(g.png);
-  if (!g.info) detail::fail(path, "libpng: out of memory");
+  png_structs<png_direction::read> g(path, state);
   png_result r;
   std::vector<png_bytep> rows;
   std::string problem;  // a check of ours that failed (set before leaving normally)
@@ -122,11 +136,7 @@ void write_png_file(const std::string& path, int width, int height, int channels
   file_ptr f(std::fopen(path.c_str(), "wb"));
   if (!f) detail::fail(path, std::string("cannot open for writing (") + std::strerror(errno) + ")");
   png_error_state state;
-  write_guard g;
-  g.png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, on_png_error, on_png_warning);
-  if (!g.png) detail::fail(path, "libpng: out of memory");
-  g.info = png_create_info_struct(g.png);
-  if (!g.info) detail::fail(path, "libpng: out of memory");
+  png_structs<png_direction::write> g(path, state);
   std::vector<png_bytep> rows(static_cast<std::size_t>(height));
   const std::size_t rowbytes =
       static_cast<std::size_t>(width) * static_cast<std::size_t>(channels) * (bit_depth == 16 ? 2 : 1);

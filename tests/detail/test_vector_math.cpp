@@ -6,6 +6,7 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <cfloat>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -312,53 +313,54 @@ TEST_CASE("vexp: the implementation name is reported") {
   CHECK(!name.empty());
 }
 
-TEST_CASE("vexp_nonpositive (double, x in [-708, 0]) is within 1e-14 relative") {
+/// Worst relative error of vexp2_nonpositive_for against exp2 in long double over `xs`; also
+/// checks that in-place evaluation gives the same bits.
+template <class T>
+double exp2_nonpositive_worst(const std::vector<T>& xs) {
+  std::vector<T> ys(xs.size());
+  sedloss::detail::vexp2_nonpositive_for<sedloss::detail::native_vector_bytes>(xs.data(), ys.data(),
+                                                                               xs.size());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < xs.size(); ++i) {
+    const long double ref = std::exp2(static_cast<long double>(xs[i]));
+    worst = std::max(worst, static_cast<double>(std::fabs((ys[i] - ref) / ref)));
+  }
+  std::vector<T> in_place = xs;
+  sedloss::detail::vexp2_nonpositive_for<sedloss::detail::native_vector_bytes>(
+      in_place.data(), in_place.data(), in_place.size());
+  CHECK(std::equal(in_place.begin(), in_place.end(), ys.begin(), [](T a, T b) {
+    return std::memcmp(&a, &b, sizeof a) == 0;
+  }));
+  return worst;
+}
+
+TEST_CASE("vexp2_nonpositive (double, x in [-1021, 0]) is within 1e-15 relative") {
   std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> wide(-708.0, 0.0), near(-1.0, 0.0);
-  std::vector<double> xs = {0.0, -0.0, -708.0, -1e-300, -0.5 * std::log(2.0), -std::log(2.0)};
+  std::uniform_real_distribution<double> wide(-1021.0, 0.0), near(-1.0, 0.0);
+  std::vector<double> xs = {0.0, -0.0, -1021.0, -1e-300, -0.5, -1.5, -0.49999999999999994};
   for (int i = 0; i < 50000; ++i) {
     xs.push_back(wide(rng));
     xs.push_back(near(rng));
   }
-  std::vector<double> ys(xs.size()), body(xs.size());
-  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(xs.data(), ys.data(),
-                                                                              xs.size());
-  double worst = 0.0;
-  for (std::size_t i = 0; i < xs.size(); ++i) {
-    const long double ref = std::exp(static_cast<long double>(xs[i]));
-    worst = std::max(worst, static_cast<double>(std::fabs((ys[i] - ref) / ref)));
-  }
+  const double worst = exp2_nonpositive_worst(xs);
   INFO("worst relative error " << worst);
-  CHECK(worst <= 1e-14);
-  // in place
-  body = xs;
-  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(
-      body.data(), body.data(), body.size());
-  CHECK(std::memcmp(body.data(), ys.data(), ys.size() * sizeof(double)) == 0);
+  CHECK(worst <= 1e-15);
 }
 
-TEST_CASE("vexp_nonpositive (float, x in [-87, 0]) is within 2e-7 relative") {
-  // The float series (degree 7) serves the kernel weights exp(-d²/λ2) and the softmax shifts
-  // w − λ1, whose arguments are floored at −87 so that no result is subnormal.
+TEST_CASE("vexp2_nonpositive (float, x in [-125, 0]) is within 2 ulp") {
+  // The soft-histogram kernels' exponentials: 2^(−u²) with |u| ≤ √125 and the softmax shifts.
+  // Every 97th float in [-1, -2^-24] (by bit pattern: all exponents, many mantissas), and
+  // uniform samples over the whole range.
+  std::vector<float> xs = {0.0f, -0.0f, -125.0f, -1e-30f, -0.5f, -1.5f, -124.5f};
+  for (std::uint32_t b = 0xB3800000u; b <= 0xBF800000u; b += 97u) {
+    float x;
+    std::memcpy(&x, &b, sizeof x);
+    xs.push_back(x);
+  }
   std::mt19937 rng(11);
-  std::uniform_real_distribution<float> wide(-87.0f, 0.0f), near(-1.0f, 0.0f);
-  std::vector<float> xs = {0.0f, -0.0f, -87.0f, -1e-30f, -0.5f * std::log(2.0f), -std::log(2.0f)};
-  for (int i = 0; i < 100000; ++i) {
-    xs.push_back(wide(rng));
-    xs.push_back(near(rng));
-  }
-  std::vector<float> ys(xs.size()), body(xs.size());
-  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(xs.data(), ys.data(),
-                                                                              xs.size());
-  double worst = 0.0;
-  for (std::size_t i = 0; i < xs.size(); ++i) {
-    const double ref = std::exp(static_cast<double>(xs[i]));
-    worst = std::max(worst, std::fabs((static_cast<double>(ys[i]) - ref) / ref));
-  }
-  INFO("worst relative error " << worst);
-  CHECK(worst <= 2e-7);
-  body = xs;
-  sedloss::detail::vexp_nonpositive_for<sedloss::detail::native_vector_bytes>(
-      body.data(), body.data(), body.size());
-  CHECK(std::memcmp(body.data(), ys.data(), ys.size() * sizeof(float)) == 0);
+  std::uniform_real_distribution<float> wide(-125.0f, 0.0f);
+  for (int i = 0; i < 200000; ++i) xs.push_back(wide(rng));
+  const double worst = exp2_nonpositive_worst(xs);
+  INFO("worst relative error " << worst << " (2 ulp = " << 2.0 * FLT_EPSILON << ")");
+  CHECK(worst <= 2.0 * FLT_EPSILON);
 }

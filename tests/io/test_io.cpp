@@ -7,27 +7,19 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <random>
 #include <string>
 #include <vector>
 
 #include "sedloss/io/formats.hpp"
+#include "support/scratch_dir.hpp"
 
 namespace fs = std::filesystem;
 using namespace sedloss::io;
 
 namespace {
 
-struct scratch_dir {
-  fs::path path = fs::temp_directory_path() / ("sedloss_test_io_" + std::to_string(std::random_device{}()));
-  scratch_dir() { fs::create_directories(path); }
-  ~scratch_dir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
 fs::path temp_dir() {
-  static const scratch_dir dir;
+  static const scratch_dir dir("sedloss_test_io_");
   return dir.path;
 }
 std::string temp(const std::string& name) { return (temp_dir() / name).string(); }

@@ -317,5 +317,7 @@ TEST_CASE("float32 over 4M pixels agrees with double to 1e-6 relative") {
   CHECK(rel_diff(bf.loss, bd.loss) <= 1e-6);
   CHECK(rel_diff(bf.kl, bd.kl) <= 1e-6);
   MESSAGE("4M pixels: loss float " << bf.loss << " double " << bd.loss << " rel diff "
-                                   << rel_diff(bf.loss, bd.loss));
+                                   << rel_diff(bf.loss, bd.loss) << "; KL float " << bf.kl
+                                   << " double " << bd.kl << " rel diff "
+                                   << rel_diff(bf.kl, bd.kl));
 }

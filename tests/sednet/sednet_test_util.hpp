@@ -68,6 +68,11 @@ inline int wait_for(pid_t pid) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
+/// Whether Debian's /usr/bin/python3 (not the first python3 on PATH) can import torch.
+inline bool python_torch_available() {
+  return std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") == 0;
+}
+
 /// Splits a command line at spaces (the tests' arguments contain none).
 inline std::vector<std::string> split(const std::string& line) {
   std::istringstream in(line);

@@ -3,7 +3,6 @@
 // optimizer, RNG), atomic writes, and interoperability with Python's torch.save/torch.load
 // (Debian's python3-torch, when present) through checkpoint_interop.py.
 #include <caffe2/serialize/inline_container.h>
-#include <doctest/doctest.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -16,6 +15,8 @@
 
 #include "checkpoint.hpp"
 #include "model.hpp"
+#include "sednet_test_util.hpp"
+#include "support/torch_doctest.hpp"
 #include "unpickler.hpp"
 
 namespace fs = std::filesystem;
@@ -79,10 +80,6 @@ std::string floats(std::initializer_list<float> values) {
   std::string s(values.size() * sizeof(float), '\0');
   std::memcpy(s.data(), values.begin(), s.size());
   return s;
-}
-
-bool python_torch_available() {
-  return std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") == 0;
 }
 
 int run_python(const std::string& arguments) {
@@ -347,7 +344,7 @@ TEST_CASE("atomic_write_file") {
 }
 
 TEST_CASE("Python interop: torch.load reads ours, we read the reference trainer's torch.save") {
-  if (!python_torch_available()) {
+  if (!sednet_test::python_torch_available()) {
     MESSAGE("skipped: /usr/bin/python3 cannot import torch");
     return;
   }

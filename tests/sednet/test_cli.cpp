@@ -26,6 +26,13 @@ std::string demo_dir() {
 #endif
 }
 
+/// Whether the demo pair is in `demo`; when not, says that the test is skipped.
+bool demo_pair_found(const std::string& demo) {
+  if (fs::exists(demo + "/left.png")) return true;
+  MESSAGE("demo pair not found (set SEDNET_DEMO_DIR): skipped");
+  return false;
+}
+
 void check_map(const std::string& path, std::size_t height, std::size_t width) {
   const auto a = sedloss::io::read_npy(path);
   REQUIRE(a.shape.size() == 2);
@@ -39,10 +46,7 @@ void check_map(const std::string& path, std::size_t height, std::size_t width) {
 
 TEST_CASE("sednet infer: untrained SEDNet on the demo pair") {
   const std::string demo = demo_dir();
-  if (!fs::exists(demo + "/left.png")) {
-    MESSAGE("demo pair not found (set SEDNET_DEMO_DIR): skipped");
-    return;
-  }
+  if (!demo_pair_found(demo)) return;
   temp_dir dir("cli");
   const std::string cli = SEDNET_CLI;
   const std::string out = dir / "untrained";
@@ -61,10 +65,7 @@ TEST_CASE("sednet infer: untrained SEDNet on the demo pair") {
 
 TEST_CASE("sednet infer: a trained checkpoint, an image size that needs padding, GwcNet-gc") {
   const std::string demo = demo_dir();
-  if (!fs::exists(demo + "/left.png")) {
-    MESSAGE("demo pair not found (set SEDNET_DEMO_DIR): skipped");
-    return;
-  }
+  if (!demo_pair_found(demo)) return;
   temp_dir dir("cli_ckpt");
   const std::string cli = SEDNET_CLI;
   // A 250x119 crop of the demo pair: padded to 256x128 (top and right), cropped back.

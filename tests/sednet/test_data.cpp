@@ -47,6 +47,17 @@ std::string pfm_bytes(int w, int h, const std::vector<float>& top_down) {
   return s;
 }
 
+/// A synthetic dataset of `count` pairs, training crops of crop_w × crop_h.
+dataset_options synthetic_dataset(int crop_w, int crop_h, double max_disp, std::int64_t count) {
+  dataset_options o;
+  o.kind = dataset_kind::synthetic;
+  o.crop_w = crop_w;
+  o.crop_h = crop_h;
+  o.synthetic.max_disp = max_disp;
+  o.synthetic_count = count;
+  return o;
+}
+
 float_image ramp(int w, int h, double ax, double ay, double c) {
   float_image img{w, h, 1, std::vector<float>(static_cast<std::size_t>(w) * h)};
   for (int y = 0; y < h; ++y)
@@ -144,12 +155,7 @@ TEST_CASE("ImageNet normalisation, CHW") {
 }
 
 TEST_CASE("synthetic dataset: training crops, test padding at the top and right") {
-  dataset_options o;
-  o.kind = dataset_kind::synthetic;
-  o.crop_w = 64;
-  o.crop_h = 32;
-  o.synthetic.max_disp = 24;
-  o.synthetic_count = 10;
+  dataset_options o = synthetic_dataset(64, 32, 24, 10);
   stereo_dataset train(o);
   CHECK(train.size() == 10);
   const auto s = train.get(3, 0);
@@ -199,12 +205,7 @@ TEST_CASE("distributed sampler: W ranks of batch B see the global batch of one p
 }
 
 TEST_CASE("batch loader: same batches for any worker count, resumable mid-epoch") {
-  dataset_options o;
-  o.kind = dataset_kind::synthetic;
-  o.crop_w = 32;
-  o.crop_h = 16;
-  o.synthetic.max_disp = 12;
-  o.synthetic_count = 12;
+  const dataset_options o = synthetic_dataset(32, 16, 12, 12);
   stereo_dataset data(o);
   sampler_options s;
   s.seed = 9;

@@ -2,7 +2,6 @@
 // weight init, forward shapes and modes, the cost volumes against plain loops, the uncertainty
 // decoder against a hand computation, and (when Debian's python3-torch is present) the whole
 // forward pass against an independent functional implementation (reference_forward.py).
-#include <doctest/doctest.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -17,6 +16,8 @@
 
 #include "checkpoint.hpp"
 #include "model.hpp"
+#include "sednet_test_util.hpp"
+#include "support/torch_doctest.hpp"
 
 namespace {
 
@@ -69,10 +70,6 @@ void check_layout(const sednet::GwcNet& model, const std::vector<reference_entry
       CHECK((actual[i].second.scalar_type() == torch::kFloat));
     }
   }
-}
-
-bool python_torch_available() {
-  return std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") == 0;
 }
 
 std::string scratch_dir(const std::string& name) {
@@ -332,7 +329,7 @@ TEST_CASE("bad configurations and inputs are rejected with clear errors") {
 }
 
 TEST_CASE("forward equals an independent functional implementation (python3-torch)") {
-  if (!python_torch_available()) {
+  if (!sednet_test::python_torch_available()) {
     MESSAGE("skipped: /usr/bin/python3 cannot import torch");
     return;
   }

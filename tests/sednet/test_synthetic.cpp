@@ -44,6 +44,15 @@ double warp_error(const synthetic_pair& p, double offset, int* count) {
   return n > 0 ? sum / (3.0 * n) : 0.0;
 }
 
+/// 128×64 scenes with disparities below 32, spelled out because the checks use these numbers.
+synthetic_options scene_128x64() {
+  synthetic_options o;
+  o.width = 128;
+  o.height = 64;
+  o.max_disp = 32;
+  return o;
+}
+
 }  // namespace
 
 TEST_CASE("synthetic pairs are deterministic by (seed, index) and differ otherwise") {
@@ -61,10 +70,7 @@ TEST_CASE("synthetic pairs are deterministic by (seed, index) and differ otherwi
 }
 
 TEST_CASE("synthetic disparities are dense, in (0, max_disp), with occlusions") {
-  synthetic_options o;
-  o.width = 128;
-  o.height = 64;
-  o.max_disp = 32;
+  const synthetic_options o = scene_128x64();
   for (std::uint64_t index = 0; index < 6; ++index) {
     const auto p = make_synthetic_pair(o, 11, index);
     REQUIRE(p.disparity.size() == static_cast<std::size_t>(128 * 64));
@@ -83,10 +89,7 @@ TEST_CASE("synthetic disparities are dense, in (0, max_disp), with occlusions") 
 }
 
 TEST_CASE("warping the right image by the exact disparity reproduces the left image") {
-  synthetic_options o;
-  o.width = 128;
-  o.height = 64;
-  o.max_disp = 32;
+  const synthetic_options o = scene_128x64();
   for (std::uint64_t index = 0; index < 4; ++index) {
     const auto p = make_synthetic_pair(o, 21, index);
     int n = 0, n_off = 0;

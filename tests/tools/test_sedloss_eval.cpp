@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "sedloss/io/formats.hpp"
+#include "support/scratch_dir.hpp"
 
 namespace fs = std::filesystem;
 using sedloss::io::image;
@@ -21,17 +22,9 @@ using json = nlohmann::json;
 
 namespace {
 
-/// A fresh directory, removed at exit unless SEDLOSS_KEEP_TEST_FILES is set (to look at the plots).
-struct scratch_dir {
-  fs::path path = fs::temp_directory_path() / ("sedloss_test_eval_" + std::to_string(std::random_device{}()));
-  scratch_dir() { fs::create_directories(path); }
-  ~scratch_dir() {
-    std::error_code ec;
-    if (!std::getenv("SEDLOSS_KEEP_TEST_FILES")) fs::remove_all(path, ec);
-  }
-};
+/// Kept after the run when SEDLOSS_KEEP_TEST_FILES is set (to look at the plots).
 fs::path work_dir() {
-  static const scratch_dir d;
+  static const scratch_dir d("sedloss_test_eval_");
   return d.path;
 }
 std::string at(const std::string& name) { return (work_dir() / name).string(); }

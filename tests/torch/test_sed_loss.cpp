@@ -15,17 +15,7 @@
 
 #include "oracle.hpp"
 #include "sedloss/losses/bins.hpp"
-
-// LibTorch pulls in glog, whose CHECK macros would shadow doctest's: include torch first,
-// drop glog's names, then doctest.
-#undef CHECK
-#undef CHECK_EQ
-#undef CHECK_NE
-#undef CHECK_LE
-#undef CHECK_LT
-#undef CHECK_GE
-#undef CHECK_GT
-#include <doctest/doctest.h>
+#include "support/torch_doctest.hpp"
 
 using sedloss::torch::SEDLoss;
 using sedloss::torch::SEDLossOptions;
@@ -38,35 +28,38 @@ struct grads {
   std::vector<Tensor> pred, log_sigma;
 };
 
-/// The module's total and gradients w.r.t. every input map.
-grads module_grads(const oracle::scales& d, const SEDLossOptions& o, const Tensor& mask = {}) {
-  SEDLoss loss(o);
-  const bool smooth = o.loss_type() == "smooth_l1";
-  const std::vector<Tensor> sigmas = smooth ? std::vector<Tensor>{} : d.log_sigmas;
+/// The log σ maps a loss of type o takes: none for smooth_l1.
+std::vector<Tensor> sigmas_for(const oracle::scales& d, const SEDLossOptions& o) {
+  return o.loss_type() == "smooth_l1" ? std::vector<Tensor>{} : d.log_sigmas;
+}
+
+/// `total` and its gradients w.r.t. every pred map of d and every map of `sigmas`.
+/// allow_unused: an input that `total` does not depend on gets an undefined gradient, not an error.
+grads gradients_of(const Tensor& total, const oracle::scales& d, const std::vector<Tensor>& sigmas,
+                   bool allow_unused = false) {
   grads g;
-  g.total = loss(d.preds, sigmas, d.gt, mask).total;
+  g.total = total;
   std::vector<Tensor> inputs = d.preds;
-  if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
-  const auto all = torch::autograd::grad({g.total}, inputs);
-  const std::size_t k = d.preds.size();
-  g.pred.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(k));
-  if (!smooth) g.log_sigma.assign(all.begin() + static_cast<std::ptrdiff_t>(k), all.end());
+  inputs.insert(inputs.end(), sigmas.begin(), sigmas.end());
+  const auto all = torch::autograd::grad({total}, inputs, {}, /*retain_graph=*/false,
+                                         /*create_graph=*/false, allow_unused);
+  const auto k = static_cast<std::ptrdiff_t>(d.preds.size());
+  g.pred.assign(all.begin(), all.begin() + k);
+  g.log_sigma.assign(all.begin() + k, all.end());
   return g;
 }
 
+/// The module's total and gradients w.r.t. every input map.
+grads module_grads(const oracle::scales& d, const SEDLossOptions& o, const Tensor& mask = {}) {
+  SEDLoss loss(o);
+  const std::vector<Tensor> sigmas = sigmas_for(d, o);
+  return gradients_of(loss(d.preds, sigmas, d.gt, mask).total, d, sigmas);
+}
+
 grads oracle_grads(const oracle::scales& d, const SEDLossOptions& o, const Tensor& mask = {}) {
-  const bool smooth = o.loss_type() == "smooth_l1";
-  grads g;
-  g.total =
-      oracle::total_loss(d.preds, smooth ? std::vector<Tensor>{} : d.log_sigmas, d.gt, mask, o);
-  std::vector<Tensor> inputs = d.preds;
-  if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
-  const auto all = torch::autograd::grad({g.total}, inputs, {}, /*retain_graph=*/false,
-                                         /*create_graph=*/false, /*allow_unused=*/true);
-  const std::size_t k = d.preds.size();
-  g.pred.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(k));
-  if (!smooth) g.log_sigma.assign(all.begin() + static_cast<std::ptrdiff_t>(k), all.end());
-  return g;
+  const std::vector<Tensor> sigmas = sigmas_for(d, o);
+  return gradients_of(oracle::total_loss(d.preds, sigmas, d.gt, mask, o), d, sigmas,
+                      /*allow_unused=*/true);
 }
 
 /// Checks totals and every gradient to `tol` relative (max-norm).
@@ -734,16 +727,9 @@ TEST_CASE("no mask through the ModuleHolder, loss(d, s, gt): validity 0 < gt < m
       CAPTURE(aten);
       const auto o = SEDLossOptions().loss_type(type).max_disp(40.0).force_aten(aten);
       SEDLoss loss(o);
-      const bool smooth = type == "smooth_l1";
-      const std::vector<Tensor> sigmas = smooth ? std::vector<Tensor>{} : d.log_sigmas;
-      grads g;
-      g.total = loss(d.preds, sigmas, d.gt).total;  // three arguments: the default mask
-      std::vector<Tensor> inputs = d.preds;
-      if (!smooth) inputs.insert(inputs.end(), d.log_sigmas.begin(), d.log_sigmas.end());
-      const auto all = torch::autograd::grad({g.total}, inputs);
-      const std::size_t k = d.preds.size();
-      g.pred.assign(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(k));
-      if (!smooth) g.log_sigma.assign(all.begin() + static_cast<std::ptrdiff_t>(k), all.end());
+      const std::vector<Tensor> sigmas = sigmas_for(d, o);
+      // three arguments: the default mask
+      const grads g = gradients_of(loss(d.preds, sigmas, d.gt).total, d, sigmas);
       // The oracle with the rule as an explicit mask; invalid pixels get no gradient.
       check_close(g, oracle_grads(d, o, rule), 1e-9);
       for (const Tensor& gp : g.pred) CHECK(gp.masked_select(rule.logical_not()).abs().max().item<double>() == 0.0);

@@ -230,6 +230,37 @@ ScaleOutput run_scale(const Tensor& pred, const Tensor& log_sigma, const Tensor&
 
 // ------------------------------------------------------------------ autograd Functions
 
+namespace {
+void check_no_double_backward(const char* function) {
+  // The saved gradients are constants: a graph of the backward would silently be wrong.
+  TORCH_CHECK(!::torch::autograd::GradMode::is_enabled(), function,
+              ": double backward (create_graph=true) is not supported");
+}
+
+// The Functions below whose forward already computes the gradients of their first two inputs
+// (for an upstream gradient of 1) keep them in ctx; backward scales them by the upstream one.
+void save_input_gradients(AutogradContext* ctx, const Tensor& grad_first,
+                          const Tensor& grad_second) {
+  ctx->saved_data["grad_first"] = grad_first;
+  ctx->saved_data["grad_second"] = grad_second;
+}
+
+/// {grad_first·g, grad_second·g, then undefined for the other inputs}; undefined stays undefined.
+variable_list scaled_input_gradients(AutogradContext* ctx, const variable_list& grad_outputs,
+                                     std::size_t input_count, const char* function) {
+  check_no_double_backward(function);
+  const Tensor& g = grad_outputs[0];
+  const auto scaled = [&](const char* key) {
+    const Tensor t = ctx->saved_data[key].toTensor();
+    return t.defined() ? t * g : Tensor();
+  };
+  variable_list grads(input_count);
+  grads[0] = scaled("grad_first");
+  grads[1] = scaled("grad_second");
+  return grads;
+}
+}  // namespace
+
 variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& pred,
                                             const c10::optional<Tensor>& log_sigma_or_none,
                                             const Tensor& gt,
@@ -245,8 +276,7 @@ variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& 
             : detail::aten_sed_loss_scale(pred, log_sigma, gt, mask, config, need_grad_pred,
                                           need_grad_log_sigma);
   // Gradients for an upstream gradient of 1, computed in the same pass as the value.
-  ctx->saved_data["grad_pred"] = r.grad_pred;
-  ctx->saved_data["grad_log_sigma"] = r.grad_log_sigma;
+  save_input_gradients(ctx, r.grad_pred, r.grad_log_sigma);
   Tensor stats =
       at::tensor(std::vector<double>{r.loss, r.nll, r.kl, r.inlier_fraction, r.mean, r.std},
                  at::dtype(at::kDouble));
@@ -254,29 +284,8 @@ variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& 
   return {at::scalar_tensor(r.loss, pred.options()), stats};
 }
 
-namespace {
-void check_no_double_backward(const char* function) {
-  // The saved gradients are constants: a graph of the backward would silently be wrong.
-  TORCH_CHECK(!::torch::autograd::GradMode::is_enabled(), function,
-              ": double backward (create_graph=true) is not supported");
-}
-
-Tensor scaled(const at::IValue& saved, const Tensor& grad) {
-  const Tensor t = saved.toTensor();
-  return t.defined() ? t * grad : Tensor();
-}
-}  // namespace
-
 variable_list SEDLossScaleFunction::backward(AutogradContext* ctx, variable_list grad_outputs) {
-  check_no_double_backward("SEDLossScaleFunction");
-  const Tensor& g = grad_outputs[0];
-  return {scaled(ctx->saved_data["grad_pred"], g),
-          scaled(ctx->saved_data["grad_log_sigma"], g),
-          Tensor(),
-          Tensor(),
-          Tensor(),
-          Tensor(),
-          Tensor()};
+  return scaled_input_gradients(ctx, grad_outputs, /*input_count=*/7, "SEDLossScaleFunction");
 }
 
 Tensor SoftHistogramFunction::forward(AutogradContext* ctx, const Tensor& x, const Tensor& centres,
@@ -358,15 +367,12 @@ Tensor HistogramKLFunction::forward(AutogradContext* ctx, const Tensor& p, const
     grad_p = detail::from_host(gp, p.options());
     grad_q = detail::from_host(gq, q.options());
   }
-  ctx->saved_data["grad_p"] = grad_p;
-  ctx->saved_data["grad_q"] = grad_q;
+  save_input_gradients(ctx, grad_p, grad_q);
   return value;
 }
 
 variable_list HistogramKLFunction::backward(AutogradContext* ctx, variable_list grad_outputs) {
-  check_no_double_backward("HistogramKLFunction");
-  const Tensor& g = grad_outputs[0];
-  return {scaled(ctx->saved_data["grad_p"], g), scaled(ctx->saved_data["grad_q"], g), Tensor()};
+  return scaled_input_gradients(ctx, grad_outputs, /*input_count=*/3, "HistogramKLFunction");
 }
 
 Tensor LaplaceNLLFunction::forward(AutogradContext* ctx, const Tensor& error,
@@ -408,16 +414,12 @@ Tensor LaplaceNLLFunction::forward(AutogradContext* ctx, const Tensor& error,
     const double mean = error.scalar_type() == at::kDouble ? run(double(0)) : run(float(0));
     value = at::scalar_tensor(mean, error.options());
   }
-  ctx->saved_data["grad_error"] = grad_error;
-  ctx->saved_data["grad_log_sigma"] = grad_log_sigma;
+  save_input_gradients(ctx, grad_error, grad_log_sigma);
   return value;
 }
 
 variable_list LaplaceNLLFunction::backward(AutogradContext* ctx, variable_list grad_outputs) {
-  check_no_double_backward("LaplaceNLLFunction");
-  const Tensor& g = grad_outputs[0];
-  return {scaled(ctx->saved_data["grad_error"], g), scaled(ctx->saved_data["grad_log_sigma"], g),
-          Tensor(), Tensor()};
+  return scaled_input_gradients(ctx, grad_outputs, /*input_count=*/4, "LaplaceNLLFunction");
 }
 
 // ------------------------------------------------------------------ functional interface

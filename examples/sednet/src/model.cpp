@@ -17,28 +17,26 @@ ModelConfig reduced_config(const std::string& name, int64_t maxdisp) {
 
 // ---------------------------------------------------------------- building blocks
 
-ConvBn2dImpl::ConvBn2dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad,
-                           int64_t dilation) {
+template <std::size_t D>
+ConvBnImpl<D>::ConvBnImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad,
+                          int64_t dilation) {
   // Reference convbn: a dilated conv pads by its dilation so that the size is kept.
   const int64_t padding = dilation > 1 ? dilation : pad;
-  conv_ = register_module("0", torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, kernel)
-                                                     .stride(stride)
-                                                     .padding(padding)
-                                                     .dilation(dilation)
-                                                     .bias(false)));
-  bn_ = register_module("1", torch::nn::BatchNorm2d(out));
+  conv_ = register_module("0", Conv(torch::nn::ConvOptions<D>(in, out, kernel)
+                                        .stride(stride)
+                                        .padding(padding)
+                                        .dilation(dilation)
+                                        .bias(false)));
+  bn_ = register_module("1", BatchNorm(out));
 }
 
-torch::Tensor ConvBn2dImpl::forward(torch::Tensor x) { return bn_(conv_(x)); }
-
-ConvBn3dImpl::ConvBn3dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad) {
-  conv_ = register_module(
-      "0", torch::nn::Conv3d(
-               torch::nn::Conv3dOptions(in, out, kernel).stride(stride).padding(pad).bias(false)));
-  bn_ = register_module("1", torch::nn::BatchNorm3d(out));
+template <std::size_t D>
+torch::Tensor ConvBnImpl<D>::forward(torch::Tensor x) {
+  return bn_(conv_(x));
 }
 
-torch::Tensor ConvBn3dImpl::forward(torch::Tensor x) { return bn_(conv_(x)); }
+template class ConvBnImpl<2>;
+template class ConvBnImpl<3>;
 
 BasicBlockImpl::BasicBlockImpl(int64_t in, int64_t planes, int64_t stride, int64_t pad,
                                int64_t dilation) {

@@ -8,8 +8,10 @@
 
 #include <torch/torch.h>
 
+#include <cstddef>
 #include <cstdint>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -43,30 +45,29 @@ struct ModelOutput {
                                            ///< uncertainty (log σ per pixel, [B,H,W]), else empty
 };
 
-/// convbn: Conv2d (no bias) followed by BatchNorm2d; children named "0" and "1" as the reference's
-/// nn.Sequential. Padding = dilation when dilation > 1, else `pad` (reference `convbn`).
-class ConvBn2dImpl : public torch::nn::Module {
+/// convbn / convbn_3d: Conv2d or Conv3d (D = 2, 3; no bias) followed by BatchNorm, children named
+/// "0" and "1" as the reference's nn.Sequential. Padding = dilation when dilation > 1, else `pad`
+/// (reference `convbn`; `convbn_3d` has no dilation, i.e. dilation = 1).
+template <std::size_t D>
+class ConvBnImpl : public torch::nn::Module {
+  static_assert(D == 2 || D == 3, "ConvBnImpl: 2-D or 3-D");
+  using Conv = std::conditional_t<D == 2, torch::nn::Conv2d, torch::nn::Conv3d>;
+  using BatchNorm = std::conditional_t<D == 2, torch::nn::BatchNorm2d, torch::nn::BatchNorm3d>;
+
  public:
-  ConvBn2dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad,
-               int64_t dilation);
+  ConvBnImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad,
+             int64_t dilation = 1);
   torch::Tensor forward(torch::Tensor x);
 
  private:
-  torch::nn::Conv2d conv_{nullptr};
-  torch::nn::BatchNorm2d bn_{nullptr};
+  Conv conv_{nullptr};
+  BatchNorm bn_{nullptr};
 };
+extern template class ConvBnImpl<2>;  // instantiated in model.cpp
+extern template class ConvBnImpl<3>;
+using ConvBn2dImpl = ConvBnImpl<2>;
 TORCH_MODULE(ConvBn2d);
-
-/// convbn_3d: Conv3d (no bias) followed by BatchNorm3d, children "0" and "1".
-class ConvBn3dImpl : public torch::nn::Module {
- public:
-  ConvBn3dImpl(int64_t in, int64_t out, int64_t kernel, int64_t stride, int64_t pad);
-  torch::Tensor forward(torch::Tensor x);
-
- private:
-  torch::nn::Conv3d conv_{nullptr};
-  torch::nn::BatchNorm3d bn_{nullptr};
-};
+using ConvBn3dImpl = ConvBnImpl<3>;
 TORCH_MODULE(ConvBn3d);
 
 /// ResNet basic block of the feature extractor. As in GwcNet (and PSMNet) there is no ReLU after

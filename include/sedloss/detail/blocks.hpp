@@ -9,6 +9,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
+#include <type_traits>
 #include <limits>
 #include <vector>
 
@@ -19,7 +22,7 @@
 namespace sedloss::detail {
 
 /// Pixels handled together by one tile kernel (the exponent batches are tile_size × m).
-inline constexpr std::size_t tile_size = 64;
+inline constexpr std::size_t tile_size = 128;
 
 /// Split of [0, n) into `count` contiguous blocks of `block_size` pixels (the last may be shorter).
 struct block_partition {
@@ -75,7 +78,43 @@ inline void sum_partials(const std::vector<double>& partials, std::size_t block_
 template <class T>
 inline T saturate(double value) noexcept {
   constexpr double hi = static_cast<double>(std::numeric_limits<T>::max());
-  return static_cast<T>(std::clamp(value, -hi, hi));
+  value = value < -hi ? -hi : value;  // selects, not std::clamp: vectorises
+  value = value > hi ? hi : value;
+  return static_cast<T>(value);
+}
+
+/// out[t] = saturate<T>(values[t]) for t < len; `values` is clamped in place. Two loops: GCC
+/// (with the default -ftrapping-math) vectorises a clamp and a conversion apart, not together.
+template <class T>
+inline void saturate_into(double* __restrict values, std::size_t len, T* __restrict out) noexcept {
+  constexpr double hi = static_cast<double>(std::numeric_limits<T>::max());
+  for (std::size_t t = 0; t < len; ++t) {
+    const double v = values[t] < -hi ? -hi : values[t];
+    values[t] = v > hi ? hi : v;
+  }
+  for (std::size_t t = 0; t < len; ++t) out[t] = static_cast<T>(values[t]);
+}
+
+/// out[t] = in[t] as double, t < len.
+template <class T>
+inline void convert(const T* __restrict in, std::size_t len, double* __restrict out) noexcept {
+  for (std::size_t t = 0; t < len; ++t) out[t] = static_cast<double>(in[t]);
+}
+
+/// Whether every element of x[begin, end) is finite: by the exponent bits (all ones for ±∞ and
+/// NaN), so that it vectorises and holds under -ffinite-math-only too.
+template <class T>
+inline bool all_finite(const T* x, std::size_t begin, std::size_t end) noexcept {
+  static_assert(sizeof(T) == 4 || sizeof(T) == 8, "float or double");
+  using bits = std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>;
+  constexpr bits exponent = static_cast<bits>(sizeof(T) == 4 ? 0x7f800000ull : 0x7ff0000000000000ull);
+  bits any = 0;
+  for (std::size_t i = begin; i < end; ++i) {
+    bits b;
+    std::memcpy(&b, x + i, sizeof b);
+    any |= (b & exponent) == exponent ? bits{1} : bits{0};
+  }
+  return any == 0;
 }
 
 /// Index of the first non-finite element of x[begin, end), or `end`.

@@ -1,22 +1,30 @@
 #pragma once
 /// \file fused_kernels.hpp
-/// Tile kernels of the soft histogram (paper eq. 4–5): up to `tile_size` samples × m bins at a
-/// time, in a per-thread workspace of O(m) values, never an n×m buffer. All exponentials go
-/// through detail::vexp in batches of (samples in the tile) × m arguments.
+/// Tile kernels of the soft histogram (paper eq. 4–5) and its backward: up to `tile_size`
+/// samples at a time, one vector of samples against all m bins in registers, in a per-thread
+/// workspace of O(m) vectors — never an n×m buffer.
 ///
-/// Precision: the kernels compute in `T`, the Scalar type of the inputs (float for float32
-/// networks), because the exponentials dominate the cost and a float exp is ≈ 4× cheaper than a
-/// double one here. What float would lose is kept in double: the distances C_j − x_t are formed
-/// in double (the centres are large numbers close to the samples; rounding them to float first
-/// would shift every bin systematically) and rounded once, and every sum over samples (the
-/// histogram sums, Σ_t ∂L/∂C_j) is accumulated in double. T = double is the reference path.
+/// Formulation (base 2, so that no exponential needs a range reduction by ln 2):
+///   u_jt = (C_j − x_t)·q with q = √(log2 e / λ2):  exp(−(C_j − x_t)²/λ2) = 2^{−u²}
+///   w_jt = λ1·2^{−u²},  e_jt = 2^{(w_jt − λ1)·log2 e} = exp(w_jt − λ1),  p_jt = e_jt / Σ_k e_kt.
+/// The softmax is shifted by the constant λ1 (exact: w ≤ λ1) whenever 0 ≤ λ1·log2 e ≤ −floor,
+/// else by each sample's maximum. u is clamped to ±√(−floor): beyond, 2^{−u²} would leave the
+/// normal range; the clamped value (< 1e-37 for float) changes no output.
 ///
-/// Layout: bin-major, element (j, t) at j·cnt + t, so every per-bin loop runs over contiguous
-/// samples and vectorises.
+/// Precision: all per-(sample, bin) arithmetic is in T, the Scalar type of the inputs (float for
+/// float32 networks: the exponentials dominate and a float exp costs a quarter of a double
+/// one). What float would lose is kept: the scaled centres C_j·q and samples x_t·q are split
+/// into T parts hi + lo, so u is the difference of the double values rounded about once
+/// (the centres are large numbers close to the samples); every sum over samples is
+/// accumulated per tile in T over ≤ 16 terms per lane and then in double. The backward's
+/// g_j − Σ_k p_kt g_k, which cancels, is formed from g centred on its mean (the softmax makes it
+/// invariant to a constant shift). T = double is the reference path (≤ 1e-12 from the oracle).
 
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstring>
+#include <type_traits>
 #include <vector>
 
 #include "sedloss/detail/blocks.hpp"
@@ -24,276 +32,407 @@
 
 namespace sedloss::detail {
 
-/// Every tile kernel works on a full tile of N = tile_size samples (a compile-time trip count:
-/// no remainder loops, every loop vectorises). A shorter last tile is padded with copies of its
-/// first sample whose weight 1/Σ_k e_kt is set to 0, so they add exact zeros to every sum.
+/// One vector of `Bytes` bytes of T, or one scalar for Bytes = 0 (compilers without vector
+/// extensions). Only what the kernels need: the type, its width, 2^v.
+template <class T, std::size_t Bytes>
+struct simd;
+
+template <class T>
+struct simd<T, 0> {
+  using real = T;
+  static constexpr std::size_t lanes = 1;
+  template <std::size_t N>
+  static void exp2(real (&v)[N]) noexcept {
+    for (auto& x : v) x = std::exp2(x);
+  }
+};
+
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+template <class T, std::size_t Bytes>
+struct simd {
+  using real = typename vexp_kernel::vector_types<T, Bytes>::real;
+  static constexpr std::size_t lanes = Bytes / sizeof(T);
+  template <std::size_t N>
+  SEDLOSS_ALWAYS_INLINE static void exp2(real (&v)[N]) noexcept {
+    vexp_kernel::exp2_nonpositive_vectors<T, Bytes, N>(v);
+  }
+};
+#endif
+
+/// Most lanes of T any dispatched instruction set uses (AVX-512): sizes the workspace.
+template <class T>
+inline constexpr std::size_t max_lanes = 64 / sizeof(T);
+
+/// Every tile has N = tile_size sample slots; slots past the tile's count are padding: a copy
+/// of its first sample with weight 0, so they add exact zeros to every sum.
 inline constexpr std::size_t tile_samples = tile_size;
 
-/// Scratch of one thread: three m × N arrays of T plus per-sample values.
+/// Per-call constants of the kernels (bin geometry, λ1, λ2), computed once from double inputs.
+template <class T>
+struct histogram_kernel {
+  histogram_kernel(const double* centres, std::size_t bins, double lambda1, double lambda2)
+      : m(bins),
+        scale(std::sqrt(1.4426950408889634 / lambda2)),
+        centre_hi(bins),
+        centre_lo(bins),
+        softmax_scale(static_cast<T>(lambda1 * 1.4426950408889634)),
+        constant_shift(lambda1 >= 0.0 && lambda1 * 1.4426950408889634 <= -exp2_floor<double>),
+        slope(static_cast<T>(2.0 * lambda1 / (lambda2 * scale))) {
+    double largest = 1.0;
+    for (std::size_t j = 0; j < m; ++j) largest = std::max(largest, std::fabs(centres[j] * scale));
+    const int e = std::ilogb(largest) + 1;  // every |C_j q| < 2^e
+    grid = std::ldexp(1.0, e - 12);
+    inv_grid = std::ldexp(1.0, 12 - e);
+    grid_range = std::ldexp(1.0, e + 11);
+    for (std::size_t j = 0; j < m; ++j) split(centres[j] * scale, centre_hi[j], centre_lo[j]);
+    if (constant_shift) {
+      base = static_cast<T>(std::exp2(-static_cast<double>(softmax_scale)));
+      base_total = static_cast<T>(static_cast<double>(m) * static_cast<double>(base));
+    }
+  }
+  /// v = hi + lo in T. For float, hi is v rounded to a multiple of `grid` when |v| < grid_range:
+  /// then hi_centre − hi_sample is exact (both are multiples of grid below 2^24·grid), and
+  /// u = (hi_c − hi_s) + (lo_c − lo_s) is u correctly rounded but for a few units of
+  /// 2^-24·grid. (Rounding both to nearest float instead leaves a bias of ≈ 4e-8 in H that
+  /// sums over millions of samples.) Farther samples are far from every bin (|u| > |v|/2):
+  /// nearest-float rounding is as good there.
+  void split(double v, T& hi, T& lo) const noexcept {
+    if constexpr (sizeof(T) < sizeof(double)) {
+      const double h = std::fabs(v) < grid_range ? std::nearbyint(v * inv_grid) * grid : v;
+      hi = static_cast<T>(h);
+      lo = static_cast<T>(v - static_cast<double>(hi));
+    } else {
+      hi = v;
+      lo = T(0);
+    }
+  }
+  double grid = 1.0;      ///< a power of two
+  double inv_grid = 1.0;
+  double grid_range = 0.0;
+  std::size_t m;
+  double scale;               ///< q = √(log2 e / λ2)
+  std::vector<T> centre_hi;   ///< C_j·q rounded to T
+  std::vector<T> centre_lo;   ///< C_j·q − centre_hi (0 for double)
+  T softmax_scale;            ///< λ1·log2 e: w in base-2 units
+  bool constant_shift;        ///< softmax shifted by λ1 (else by each sample's maximum)
+  T slope;                    ///< 2λ1/(λ2 q): ∂w/∂x = slope · 2^{−u²} · u
+  /// Constant shift: Σ_j e_j is summed as m·base + Σ_j (e_j − base) with base = e^{−λ1}, the
+  /// value of every bin far from the sample. Summing the e_j themselves in T rounds the same
+  /// way for every sample that is far from all bins but one, a bias of ≈ 5e-8 in every H_j.
+  T base = T(0);
+  T base_total = T(0);
+};
+
+/// Lowest clamp of the scaled distance: 2^{−u²} stays normal for |u| ≤ √(−exp2_floor).
+template <class T>
+inline const T distance_limit = static_cast<T>(std::sqrt(-static_cast<double>(exp2_floor<T>)));
+
+/// g_j − mean_k g_k in T (see the file comment).
+template <class T>
+std::vector<T> centred_gradient(const double* grad_hist, std::size_t m) {
+  double mean = 0.0;
+  for (std::size_t j = 0; j < m; ++j) mean += grad_hist[j];
+  mean /= static_cast<double>(m);
+  std::vector<T> g(m);
+  for (std::size_t j = 0; j < m; ++j) g[j] = static_cast<T>(grad_hist[j] - mean);
+  return g;
+}
+
+/// Vectors of samples processed together: independent dependency chains through the two
+/// exponentials of every bin (one chain is ≈ 35 operations long, too long for the out-of-order
+/// window alone). 8 where there are 32 vector registers (AVX-512: measured 1.3× faster than 4;
+/// 16 spills and is slower), else 2.
+template <std::size_t Bytes>
+inline constexpr std::size_t group_vectors = Bytes >= 64 ? 8 : (Bytes > 0 ? 2 : 1);
+
+/// Most samples of one group for any dispatched instruction set: sizes the workspace.
+template <class T>
+inline constexpr std::size_t max_group_samples = 8 * max_lanes<T>;
+static_assert(tile_samples % max_group_samples<float> == 0, "tile size: a multiple of 128");
+
+/// Scratch of one thread: O(m) groups of vectors.
 template <class T = double>
 struct tile_workspace {
   explicit tile_workspace(std::size_t bins)
-      : m(bins),
-        diff(bins * tile_samples),
-        weight(bins * tile_samples),
-        prob(bins * tile_samples),
-        kernel(bins * tile_samples) {}
-  std::size_t m;
-  std::vector<T> diff;    ///< C_j − x_t
-  std::vector<T> weight;  ///< w_jt = λ1·exp(−(C_j − x_t)²/λ2)
-  std::vector<T> prob;    ///< e_jt = exp(w_jt − shift) (arguments before); backward terms after
-  std::vector<T> kernel;         ///< exp(−(C_j − x_t)²/λ2) (exponent before)
-  double x[tile_samples];        ///< the (padded) samples
-  double inv_sum[tile_samples];  ///< 1/Σ_k e_kt (0 for padding), so p_jt = e_jt · inv_sum_t
-  double inner[tile_samples];    ///< Σ_k p_kt g_k
-  T row[tile_samples];           ///< one row of per-sample factors in T
-  T grad[tile_samples];          ///< Σ_j ∂L/∂x_t terms
+      : numerators(bins * max_group_samples<T>),
+        slopes(bins * max_group_samples<T>),
+        sums(bins * max_group_samples<T>) {}
+  std::vector<T> numerators;  ///< e_j of one group of samples (w_j before the shift)
+  std::vector<T> slopes;      ///< 2^{−u²}·u of one group of samples (backward)
+  std::vector<T> sums;        ///< per-bin lane sums over the tile (Σ p or Σ ∂L/∂C)
+  double x[tile_samples];     ///< the samples, padded
+  T hi[tile_samples];         ///< x_t·q split into T parts (histogram_kernel::split)
+  T lo[tile_samples];
+  T weight[tile_samples];     ///< 1, or 0 for padding
+  T grad[tile_samples];       ///< ∂L/∂x_t (backward)
 };
 
-/// Σ_t v[t] (t < N) in double: N/16 terms per T lane, then the 16 lanes in double.
-/// Deterministic order; vectorises.
+template <class T, class V>
+SEDLOSS_ALWAYS_INLINE void load(V& v, const T* p) noexcept {
+  std::memcpy(&v, p, sizeof v);
+}
+template <class T, class V>
+SEDLOSS_ALWAYS_INLINE void store(T* p, const V& v) noexcept {
+  std::memcpy(p, &v, sizeof v);
+}
+
+/// Σ of p[0, count) in double, in order.
 template <class T>
-SEDLOSS_ALWAYS_INLINE double sum_as_double(const T* v) noexcept {
-  constexpr std::size_t lanes = 16;
-  static_assert(tile_samples % lanes == 0, "tile size must be a multiple of 16");
-  T acc[lanes] = {};
-  for (std::size_t t = 0; t < tile_samples; t += lanes)
-    for (std::size_t l = 0; l < lanes; ++l) acc[l] += v[t + l];
+SEDLOSS_ALWAYS_INLINE double sum_in_order(const T* p, std::size_t count) noexcept {
   double sum = 0.0;
-  for (std::size_t l = 0; l < lanes; ++l) sum += static_cast<double>(acc[l]);
+  for (std::size_t l = 0; l < count; ++l) sum += static_cast<double>(p[l]);
   return sum;
 }
 
-/// Σ_t v[t]·u[t] (t < N) in double, in 8 interleaved lanes (deterministic; vectorises).
+/// ws.hi/lo/weight for samples x[0, cnt), 0 < cnt ≤ tile_size. The clamp keeps σ = e^s that
+/// overflowed T (or double) finite, so hi + lo never forms ∞ − ∞.
 template <class T>
-SEDLOSS_ALWAYS_INLINE double dot_as_double(const T* v, const double* u) noexcept {
-  constexpr std::size_t lanes = 8;
-  double acc[lanes] = {};
-  for (std::size_t t = 0; t < tile_samples; t += lanes)
-    for (std::size_t l = 0; l < lanes; ++l) acc[l] += static_cast<double>(v[t + l]) * u[t + l];
-  double sum = 0.0;
-  for (std::size_t l = 0; l < lanes; ++l) sum += acc[l];
-  return sum;
+SEDLOSS_ALWAYS_INLINE void split_samples(const histogram_kernel<T>& kernel, const double* x,
+                                         std::size_t cnt, tile_workspace<T>& ws) noexcept {
+  constexpr double big = 1e30;
+  for (std::size_t t = 0; t < cnt; ++t) ws.x[t] = x[t];
+  for (std::size_t t = cnt; t < tile_samples; ++t) ws.x[t] = x[0];
+  const double scale = kernel.scale, grid = kernel.grid, inv_grid = kernel.inv_grid,
+               range = kernel.grid_range;
+  for (std::size_t t = 0; t < tile_samples; ++t) {  // branch-free: vectorises
+    double v = ws.x[t] * scale;
+    v = v < -big ? -big : v;
+    v = v > big ? big : v;
+    if constexpr (sizeof(T) < sizeof(double)) {
+      const double on_grid = std::nearbyint(v * inv_grid) * grid;
+      ws.hi[t] = static_cast<T>(std::fabs(v) < range ? on_grid : v);
+      ws.lo[t] = static_cast<T>(v - static_cast<double>(ws.hi[t]));
+    } else {
+      ws.hi[t] = v;
+      ws.lo[t] = T(0);
+    }
+    ws.weight[t] = t < cnt ? T(1) : T(0);
+  }
 }
 
-/// Lower bound of the kernel-weight exponent −(C − x)²/λ2 (see soft_assign_tile).
-template <class T>
-inline constexpr T kernel_floor = sizeof(T) == sizeof(float) ? T(-87) : T(-708);  // ≥ −708
-
-/// The softmax can be shifted by the constant λ1 instead of each sample's maximum when
-/// w − λ1 ∈ [−λ1, 0] neither overflows nor underflows to 0 in T (w ∈ [0, λ1]).
-template <class T>
-inline bool constant_softmax_shift(double lambda1) noexcept {
-  constexpr double limit = sizeof(T) == sizeof(float) ? 80.0 : 700.0;
-  return lambda1 >= 0.0 && lambda1 <= limit;
-}
-
-/// ws.inv_sum[t] = 1/Σ_k e_kt in double (0 for padding, t ≥ cnt). Every histogram sum is
-/// formed as e_jt · (1/Σ_k e_kt) in double, so it carries no float rounding of p (b = 0 gives
-/// exactly uniform histograms), and the backward's g_j − Σ_k p_kt g_k, which cancels, is
-/// formed in double too.
-template <class T>
-SEDLOSS_ALWAYS_INLINE void normalisers(std::size_t cnt, tile_workspace<T>& ws) {
-  constexpr std::size_t N = tile_samples;
-  const std::size_t m = ws.m;
-  const T* e = ws.prob.data();
-  double* inv = ws.inv_sum;
-  for (std::size_t t = 0; t < N; ++t) inv[t] = static_cast<double>(e[t]);
-  for (std::size_t j = 1; j < m; ++j)
-    for (std::size_t t = 0; t < N; ++t) inv[t] += static_cast<double>(e[j * N + t]);
-  for (std::size_t t = 0; t < N; ++t) inv[t] = 1.0 / inv[t];
-  for (std::size_t t = cnt; t < N; ++t) inv[t] = 0.0;  // padding
-}
-
-/// Fills ws.x, ws.diff, ws.weight, ws.prob (= e) and ws.inv_sum for samples x[0, cnt),
-/// 0 < cnt ≤ tile_size.
-template <std::size_t Bytes, class T>
-SEDLOSS_ALWAYS_INLINE void soft_assign_tile(const double* x, std::size_t cnt, const double* centres,
-                                            double lambda1, double lambda2, tile_workspace<T>& ws) {
-  constexpr std::size_t N = tile_samples;
-  const std::size_t m = ws.m, size = m * N;
-  double* xs = ws.x;
-  for (std::size_t t = 0; t < cnt; ++t) xs[t] = x[t];
-  for (std::size_t t = cnt; t < N; ++t) xs[t] = x[0];
-  T* d = ws.diff.data();
-  T* w = ws.weight.data();
-  T* e = ws.prob.data();
-  T* g = ws.kernel.data();
-  // Everything per (sample, bin) is in T; only the distance C_j − x_t is formed in double and
-  // rounded once. For float this leaves ≈ 1e-6 relative error in p (the softmax multiplies the
-  // kernel weight's float rounding by λ1), well inside float32 autograd's own error of the same
-  // formula (≈ 1e-5); every sum over samples is still accumulated in double.
-  // Numeric guard: the exponent is floored at kernel_floor<T> (exp ≈ 1.6e-38 for float,
-  // 3e-308 for double, just above the smallest normal number): a smaller weight changes no
-  // output (it is added to e^0-sized terms), but would cost subnormal arithmetic.
-  const T neg_inv_lambda2 = static_cast<T>(-1.0 / lambda2);
-  const T floor = kernel_floor<T>;
+/// For one group of V vectors of samples starting at slot t: e_j (into ws.numerators, layout
+/// (j·V + v)·lanes), 2^{−u²}·u (into ws.slopes, backward only), Σ_j e_j and Σ_j e_j g_j
+/// (backward only) per vector.
+template <std::size_t Bytes, class T, bool Backward, bool ConstantShift>
+SEDLOSS_ALWAYS_INLINE void softmax_numerators(
+    const histogram_kernel<T>& kernel, const T* grad, T grad_sum, std::size_t t,
+    tile_workspace<T>& ws, typename simd<T, Bytes>::real (&sum)[group_vectors<Bytes>],
+    typename simd<T, Bytes>::real (&weighted)[group_vectors<Bytes>]) noexcept {
+  using S = simd<T, Bytes>;
+  using real = typename S::real;
+  constexpr std::size_t w = S::lanes, V = group_vectors<Bytes>;
+  constexpr bool split = sizeof(T) < sizeof(double);
+  const std::size_t m = kernel.m;
+  real hi[V], lo[V], shift[V];
+#pragma GCC unroll 8
+  for (std::size_t v = 0; v < V; ++v) {
+    load(hi[v], ws.hi + t + v * w);
+    load(lo[v], ws.lo + t + v * w);
+    sum[v] = weighted[v] = shift[v] = real{};
+  }
+  const real limit = real{} + distance_limit<T>;
+  const real limit2 = limit * limit;
+  const real scale = real{} + kernel.softmax_scale;
+  T* num = ws.numerators.data();
+  T* slopes = ws.slopes.data();
   for (std::size_t j = 0; j < m; ++j) {
-    const double c = centres[j];
-    T* dj = d + j * N;
-    T* gj = g + j * N;
-    for (std::size_t t = 0; t < N; ++t) {
-      const T dist = static_cast<T>(c - xs[t]);
-      dj[t] = dist;
-      const T arg = dist * dist * neg_inv_lambda2;
-      gj[t] = arg < floor ? floor : arg;
+    const T centre_hi = kernel.centre_hi[j], centre_lo = kernel.centre_lo[j];
+    const T g = Backward ? grad[j] : T(0);
+    real u[V], uu[V], k[V], e[V];
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      u[v] = centre_hi - hi[v];
+      if constexpr (split) u[v] += centre_lo - lo[v];
+      u[v] = u[v] > limit ? limit : u[v];
+      u[v] = u[v] < -limit ? -limit : u[v];
+      uu[v] = u[v] * u[v];
+      k[v] = -uu[v];
     }
-  }
-  vexp_nonpositive_for<Bytes>(g, g, size);
-  const T l1 = static_cast<T>(lambda1);
-  if (constant_softmax_shift<T>(lambda1)) {
-    // Shift by the constant λ1: every exponent λ1·g − λ1 lies in [−λ1, 0] ⊂ [−80, 0], so the
-    // range-restricted exp applies (the dominant bins, w ≈ λ1, get an exponent ≈ 0).
-    for (std::size_t i = 0; i < size; ++i) {
-      w[i] = g[i] * l1;
-      e[i] = g[i] * l1 - l1;
+    S::exp2(k);
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      // A sample at the clamp (≥ 20 kernel widths from the bin, or infinitely far) gets an
+      // exact zero slope: its true value is below 1e-36.
+      if constexpr (Backward)
+        store(slopes + (j * V + v) * w, uu[v] >= limit2 ? real{} : real(k[v] * u[v]));
+      e[v] = k[v] * scale;  // w_j in base-2 units
+      if constexpr (ConstantShift) e[v] -= scale;
     }
-    vexp_nonpositive_for<Bytes>(e, e, size);
-  } else {  // shift by each sample's maximum
-    T* mx = ws.row;
-    for (std::size_t i = 0; i < size; ++i) w[i] = g[i] * l1;
-    for (std::size_t t = 0; t < N; ++t) mx[t] = w[t];
-    for (std::size_t j = 1; j < m; ++j)
-      for (std::size_t t = 0; t < N; ++t) mx[t] = std::max(mx[t], w[j * N + t]);
-    for (std::size_t j = 0; j < m; ++j)
-      for (std::size_t t = 0; t < N; ++t) e[j * N + t] = w[j * N + t] - mx[t];
-    vexp_for<Bytes>(e, e, size);
+    if constexpr (ConstantShift) {
+      S::exp2(e);
+#pragma GCC unroll 8
+      for (std::size_t v = 0; v < V; ++v) {
+        const real excess = e[v] - kernel.base;
+        sum[v] += excess;
+        if constexpr (Backward) weighted[v] += excess * g;
+      }
+    } else {
+#pragma GCC unroll 8
+      for (std::size_t v = 0; v < V; ++v) shift[v] = j == 0 ? e[v] : (e[v] > shift[v] ? e[v] : shift[v]);
+    }
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) store(num + (j * V + v) * w, e[v]);
   }
-  normalisers(cnt, ws);
-}
-
-/// Forward body: hist[j] += Σ_t p_jt.
-template <std::size_t Bytes, class T>
-SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_impl(const double* x, std::size_t cnt,
-                                                    const double* centres, double lambda1,
-                                                    double lambda2, tile_workspace<T>& ws,
-                                                    double* hist) {
-  soft_assign_tile<Bytes>(x, cnt, centres, lambda1, lambda2, ws);
-  const T* e = ws.prob.data();
-  for (std::size_t j = 0; j < ws.m; ++j) hist[j] += dot_as_double(e + j * tile_samples, ws.inv_sum);
-}
-
-/// Backward, from g_j = ∂L/∂(Σ_t p_jt) (i.e. ∂L/∂H_j divided by n):
-///   ∂L/∂w_jt = p_jt (g_j − Σ_k p_kt g_k),  ∂w_jt/∂x_t = w_jt · 2(C_j − x_t)/λ2 = −∂w_jt/∂C_j.
-/// Writes grad_x[t] (cnt values) and adds into grad_centres[j] (m values).
-/// Guard: where the kernel exponent was floored (|w_jt| ≤ |λ1|·e^{kernel_floor}: the sample is
-/// ≥ 20 λ2-widths from the bin, or infinitely far, e.g. σ = e^{s} overflowed) the term is 0:
-/// its true value is below 1e-36 and 0·∞ is avoided.
-template <std::size_t Bytes, class T>
-SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(
-    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
-    const double* grad_hist, tile_workspace<T>& ws, double* grad_x, double* grad_centres) {
-  constexpr std::size_t N = tile_samples;
-  soft_assign_tile<Bytes>(x, cnt, centres, lambda1, lambda2, ws);
-  const std::size_t m = ws.m;
-  const T* d = ws.diff.data();
-  const T* w = ws.weight.data();
-  T* e = ws.prob.data();  // e_jt, overwritten by the terms
-  const double* inv = ws.inv_sum;
-  // With p_jt = e_jt·inv_t: ∂L/∂w_jt = e_jt · inv_t (g_j − Σ_k e_kt inv_t g_k), the factor
-  // inv_t (g_j − ...) in double (padding: inv_t = 0, so its terms are 0).
-  double* inner = ws.inner;
-  for (std::size_t t = 0; t < N; ++t) inner[t] = static_cast<double>(e[t]) * grad_hist[0];
-  for (std::size_t j = 1; j < m; ++j)
-    for (std::size_t t = 0; t < N; ++t)
-      inner[t] += static_cast<double>(e[j * N + t]) * grad_hist[j];
-  for (std::size_t t = 0; t < N; ++t) inner[t] *= inv[t];
-  T* centred = ws.row;
-  T* gx = ws.grad;
-  const T two_over_lambda2 = static_cast<T>(2.0 / lambda2);
-  T floor_kernel = kernel_floor<T>;
-  vexp_nonpositive_for<Bytes>(&floor_kernel, &floor_kernel, 1);
-  const T floor_weight = std::abs(floor_kernel * static_cast<T>(lambda1));
-  for (std::size_t t = 0; t < N; ++t) gx[t] = T(0);
+  if constexpr (ConstantShift) {
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      sum[v] += kernel.base_total;
+      if constexpr (Backward) weighted[v] += kernel.base * grad_sum;
+    }
+    return;
+  }
+  const real floor = real{} + exp2_floor<T>;
   for (std::size_t j = 0; j < m; ++j) {
-    const double gj = grad_hist[j];
-    for (std::size_t t = 0; t < N; ++t) centred[t] = static_cast<T>(inv[t] * (gj - inner[t]));
-    T* term = e + j * N;
-    const T* wj = w + j * N;
-    const T* dj = d + j * N;
-    for (std::size_t t = 0; t < N; ++t) {
-      const T value = term[t] * centred[t] * wj[t] * (dj[t] * two_over_lambda2);
-      term[t] = std::abs(wj[t]) <= floor_weight ? T(0) : value;
-      gx[t] += term[t];
+    const T g = Backward ? grad[j] : T(0);
+    real e[V];
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      load(e[v], num + (j * V + v) * w);
+      e[v] -= shift[v];
+      e[v] = e[v] < floor ? floor : e[v];  // the maximum's term is 1: this changes no sum
     }
-    grad_centres[j] -= sum_as_double(term);
+    S::exp2(e);
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      sum[v] += e[v];
+      if constexpr (Backward) weighted[v] += e[v] * g;
+      store(num + (j * V + v) * w, e[v]);
+    }
   }
-  for (std::size_t t = 0; t < cnt; ++t) grad_x[t] = static_cast<double>(gx[t]);
 }
 
-// The public tile kernels. On x86-64 builds without AVX-512 flags they are compiled three
-// times, like vexp (AVX-512, AVX2+FMA, baseline), and the widest one the CPU runs is called:
-// the arithmetic around the exponentials then vectorises as wide as the exponentials do.
-#if defined(SEDLOSS_VEXP_DISPATCH)
-template <class T>
-__attribute__((target("avx512f,fma"))) void soft_histogram_tile_avx512(
-    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
-    tile_workspace<T>& ws, double* hist) {
-  soft_histogram_tile_impl<64>(x, cnt, centres, lambda1, lambda2, ws, hist);
+/// Forward body: hist[j] += Σ_t p_jt over samples x[0, cnt).
+template <std::size_t Bytes, bool ConstantShift, class T>
+SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_impl(const histogram_kernel<T>& kernel,
+                                                    const double* x, std::size_t cnt,
+                                                    tile_workspace<T>& ws, double* hist) {
+  using S = simd<T, Bytes>;
+  using real = typename S::real;
+  constexpr std::size_t w = S::lanes, V = group_vectors<Bytes>;
+  const std::size_t m = kernel.m;
+  split_samples(kernel, x, cnt, ws);
+  const T* num = ws.numerators.data();
+  T* sums = ws.sums.data();
+  std::fill(sums, sums + m * w, T(0));
+  for (std::size_t t = 0; t < cnt; t += V * w) {
+    real sum[V], unused[V], inv[V];
+    softmax_numerators<Bytes, T, false, ConstantShift>(kernel, nullptr, T(0), t, ws, sum, unused);
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      load(inv[v], ws.weight + t + v * w);
+      inv[v] /= sum[v];
+    }
+    for (std::size_t j = 0; j < m; ++j) {
+      real acc;
+      load(acc, sums + j * w);
+#pragma GCC unroll 8
+      for (std::size_t v = 0; v < V; ++v) {
+        real e;
+        load(e, num + (j * V + v) * w);
+        acc += e * inv[v];
+      }
+      store(sums + j * w, acc);
+    }
+  }
+  for (std::size_t j = 0; j < m; ++j) hist[j] += sum_in_order(sums + j * w, w);
 }
-template <class T>
-__attribute__((target("avx2,fma"))) void soft_histogram_tile_avx2(const double* x, std::size_t cnt,
-                                                                  const double* centres,
-                                                                  double lambda1, double lambda2,
-                                                                  tile_workspace<T>& ws,
-                                                                  double* hist) {
-  soft_histogram_tile_impl<32>(x, cnt, centres, lambda1, lambda2, ws, hist);
+
+/// Backward body, from grad = centred ∂L/∂(Σ_t p_jt) (centred_gradient):
+///   ∂L/∂w_jt = p_jt (g_j − Σ_k p_kt g_k),  ∂w_jt/∂x_t = λ1·2(C_j − x_t)/λ2 · e^{−(C_j−x_t)²/λ2}
+///   = −∂w_jt/∂C_j. Writes grad_x[t] (cnt values) and adds into grad_centres[j] (m values).
+template <std::size_t Bytes, bool ConstantShift, class T>
+SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_kernel<T>& kernel,
+                                                             const T* grad, const double* x,
+                                                             std::size_t cnt,
+                                                             tile_workspace<T>& ws,
+                                                             double* grad_x,
+                                                             double* grad_centres) {
+  using S = simd<T, Bytes>;
+  using real = typename S::real;
+  constexpr std::size_t w = S::lanes, V = group_vectors<Bytes>;
+  const std::size_t m = kernel.m;
+  split_samples(kernel, x, cnt, ws);
+  const T* num = ws.numerators.data();
+  const T* slopes = ws.slopes.data();
+  T grad_sum = T(0);  // ≈ 0: g is centred
+  for (std::size_t j = 0; j < m; ++j) grad_sum += grad[j];
+  T* sums = ws.sums.data();
+  std::fill(sums, sums + m * w, T(0));
+  for (std::size_t t = 0; t < cnt; t += V * w) {
+    real sum[V], weighted[V], inner[V], factor[V], gx[V];
+    softmax_numerators<Bytes, T, true, ConstantShift>(kernel, grad, grad_sum, t, ws, sum,
+                                                      weighted);
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) {
+      real inv;
+      load(inv, ws.weight + t + v * w);
+      inv /= sum[v];
+      inner[v] = weighted[v] * inv;
+      factor[v] = inv * kernel.slope;
+      gx[v] = real{};
+    }
+    for (std::size_t j = 0; j < m; ++j) {
+      const T g = grad[j];
+      real acc;
+      load(acc, sums + j * w);
+#pragma GCC unroll 8
+      for (std::size_t v = 0; v < V; ++v) {
+        real e, slope;
+        load(e, num + (j * V + v) * w);
+        load(slope, slopes + (j * V + v) * w);
+        const real term = (e * slope) * ((g - inner[v]) * factor[v]);
+        gx[v] += term;
+        acc += term;
+      }
+      store(sums + j * w, acc);
+    }
+#pragma GCC unroll 8
+    for (std::size_t v = 0; v < V; ++v) store(ws.grad + t + v * w, gx[v]);
+  }
+  for (std::size_t t = 0; t < cnt; ++t) grad_x[t] = static_cast<double>(ws.grad[t]);
+  for (std::size_t j = 0; j < m; ++j) grad_centres[j] -= sum_in_order(sums + j * w, w);
 }
-template <class T>
-__attribute__((target("avx512f,fma"))) void soft_histogram_tile_backward_avx512(
-    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
-    const double* grad_hist, tile_workspace<T>& ws, double* grad_x, double* grad_centres) {
-  soft_histogram_tile_backward_impl<64>(x, cnt, centres, lambda1, lambda2, grad_hist, ws, grad_x,
-                                        grad_centres);
-}
-template <class T>
-__attribute__((target("avx2,fma"))) void soft_histogram_tile_backward_avx2(
-    const double* x, std::size_t cnt, const double* centres, double lambda1, double lambda2,
-    const double* grad_hist, tile_workspace<T>& ws, double* grad_x, double* grad_centres) {
-  soft_histogram_tile_backward_impl<32>(x, cnt, centres, lambda1, lambda2, grad_hist, ws, grad_x,
-                                        grad_centres);
-}
-#endif
+
+/// The two tile kernels for dispatch(), each with the softmax shift chosen once per tile.
+struct soft_histogram_forward_kernel {
+  template <std::size_t Bytes, class T>
+  SEDLOSS_ALWAYS_INLINE static void run(const histogram_kernel<T>& kernel, const double* x,
+                                        std::size_t cnt, tile_workspace<T>& ws, double* hist) {
+    if (kernel.constant_shift)
+      soft_histogram_tile_impl<Bytes, true>(kernel, x, cnt, ws, hist);
+    else
+      soft_histogram_tile_impl<Bytes, false>(kernel, x, cnt, ws, hist);
+  }
+};
+struct soft_histogram_backward_kernel {
+  template <std::size_t Bytes, class T>
+  SEDLOSS_ALWAYS_INLINE static void run(const histogram_kernel<T>& kernel, const T* grad,
+                                        const double* x, std::size_t cnt, tile_workspace<T>& ws,
+                                        double* grad_x, double* grad_centres) {
+    if (kernel.constant_shift)
+      soft_histogram_tile_backward_impl<Bytes, true>(kernel, grad, x, cnt, ws, grad_x,
+                                                     grad_centres);
+    else
+      soft_histogram_tile_backward_impl<Bytes, false>(kernel, grad, x, cnt, ws, grad_x,
+                                                      grad_centres);
+  }
+};
 
 /// Forward: hist[j] += Σ_t p_jt over samples x[0, cnt), 0 < cnt ≤ tile_size (unnormalised;
 /// the caller divides by n).
 template <class T>
-inline void soft_histogram_tile(const double* x, std::size_t cnt, const double* centres,
-                                double lambda1, double lambda2, tile_workspace<T>& ws,
-                                double* hist) {
-#if defined(SEDLOSS_VEXP_DISPATCH)
-  switch (vexp_kernel::level()) {
-    case 2:
-      return soft_histogram_tile_avx512(x, cnt, centres, lambda1, lambda2, ws, hist);
-    case 1:
-      return soft_histogram_tile_avx2(x, cnt, centres, lambda1, lambda2, ws, hist);
-    default:
-      break;
-  }
-#endif
-  soft_histogram_tile_impl<native_vector_bytes>(x, cnt, centres, lambda1, lambda2, ws, hist);
+inline void soft_histogram_tile(const histogram_kernel<T>& kernel, const double* x,
+                                std::size_t cnt, tile_workspace<T>& ws, double* hist) {
+  dispatch<soft_histogram_forward_kernel>(kernel, x, cnt, ws, hist);
 }
 
-/// Backward of soft_histogram_tile (see soft_histogram_tile_backward_impl).
+/// Backward of soft_histogram_tile (see soft_histogram_tile_backward_impl); `grad` from
+/// centred_gradient.
 template <class T>
-inline void soft_histogram_tile_backward(const double* x, std::size_t cnt, const double* centres,
-                                         double lambda1, double lambda2, const double* grad_hist,
-                                         tile_workspace<T>& ws, double* grad_x,
-                                         double* grad_centres) {
-#if defined(SEDLOSS_VEXP_DISPATCH)
-  switch (vexp_kernel::level()) {
-    case 2:
-      return soft_histogram_tile_backward_avx512(x, cnt, centres, lambda1, lambda2, grad_hist, ws,
-                                                 grad_x, grad_centres);
-    case 1:
-      return soft_histogram_tile_backward_avx2(x, cnt, centres, lambda1, lambda2, grad_hist, ws,
-                                               grad_x, grad_centres);
-    default:
-      break;
-  }
-#endif
-  soft_histogram_tile_backward_impl<native_vector_bytes>(x, cnt, centres, lambda1, lambda2,
-                                                         grad_hist, ws, grad_x, grad_centres);
+inline void soft_histogram_tile_backward(const histogram_kernel<T>& kernel, const T* grad,
+                                         const double* x, std::size_t cnt, tile_workspace<T>& ws,
+                                         double* grad_x, double* grad_centres) {
+  dispatch<soft_histogram_backward_kernel>(kernel, grad, x, cnt, ws, grad_x, grad_centres);
 }
 
 /// σ_t = exp(s_t) through vexp and 1/σ_t by a division, in double: s = ±100 gives finite

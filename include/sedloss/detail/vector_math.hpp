@@ -37,10 +37,14 @@
 #include <cstring>
 #include <limits>
 #include <type_traits>
+#include <utility>
 
 #if defined(SEDLOSS_HAS_EIGEN_SIMD)
 #include <Eigen/Core>
-#elif defined(__GNUC__) || defined(__clang__)
+#endif
+// The vector-extension kernels serve the soft-histogram kernels in any case, and vexp unless
+// the Eigen path is selected.
+#if defined(__GNUC__) || defined(__clang__)
 #define SEDLOSS_VEXP_VECTOR_EXTENSIONS 1
 #if defined(__x86_64__) && !defined(__AVX512F__)
 #define SEDLOSS_VEXP_DISPATCH 1
@@ -100,6 +104,36 @@ struct taylor_exp_coefficients {
     return c;
   }
   static constexpr std::array<T, Degree + 1> value = make();
+};
+
+/// Lowest argument of exp2_nonpositive_vector: 2^y is a normal number for y ≥ this.
+template <class T>
+inline constexpr T exp2_floor = sizeof(T) == sizeof(float) ? T(-125) : T(-1021);
+
+/// Coefficients of 2^f ≈ Σ_k c_k f^k on f ∈ [−½, ½]. Float: degree 6, minimax relative error
+/// with the coefficients rounded to float one at a time (3.0e-9 in exact arithmetic, no
+/// systematic error left that sums over millions of samples; scripts/fit_exp2_polynomial.py
+/// computes them); double: the Taylor series (ln 2)^k/k! to degree 12 (truncation < 2e-16).
+template <class T>
+struct exp2_polynomial;
+template <>
+struct exp2_polynomial<float> {
+  static constexpr std::array<float, 7> value = {
+      1.000000000e+00f, 6.931471825e-01f, 2.402264774e-01f, 5.550359935e-02f,
+      9.618505836e-03f, 1.339080743e-03f, 1.532647148e-04f};
+};
+constexpr std::array<double, 13> exp2_taylor_coefficients() {
+  std::array<double, 13> c{};
+  double term = 1.0;
+  for (std::size_t k = 0; k < c.size(); ++k) {
+    c[k] = term;
+    term *= 0.6931471805599453 / static_cast<double>(k + 1);
+  }
+  return c;
+}
+template <>
+struct exp2_polynomial<double> {
+  static constexpr std::array<double, 13> value = exp2_taylor_coefficients();
 };
 
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
@@ -190,44 +224,50 @@ __attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size
                                          __attribute__((always_inline)) { exp_vector<T, Bytes>(v); });
 }
 
-/// exp for arguments in [−708, 0] (double) or [−87, 0] (float) only (the kernel weights and
-/// the constant-shift softmax of the soft histogram): no special values, no subnormal results,
-/// a single 2^k factor, no clamping or NaN handling.
-/// Taylor degree of exp_nonpositive_vector: ≤ 1e-14 relative for double, ≈ 1 ulp for float.
-template <class T>
-inline constexpr int nonpositive_degree = sizeof(T) == sizeof(float) ? 7 : 11;
-
-template <class T, std::size_t Bytes>
-__attribute__((always_inline)) inline void exp_nonpositive_vector(
-    typename vector_types<T, Bytes>::real& v) {
+/// v = 2^v for v in [exp2_floor<T>, 0] only (the soft-histogram kernels guarantee it): no
+/// special values, no subnormal results, so no clamping or NaN handling. k = round(v) by a
+/// truncating conversion of ½ − v > 0 (robust under -ffast-math, unlike a magic-number add),
+/// f = v − k ∈ [−½, ½] exactly, 2^f by exp2_polynomial, and 2^k added to the exponent field.
+/// Float ≤ 2 ulp, double ≤ 1e-15 relative (tested). In place by reference (see exp_vector).
+/// The same on N vectors at once, one step of the algorithm for all N before the next: N
+/// independent dependency chains in program order, which the out-of-order core overlaps.
+template <class T, std::size_t Bytes, std::size_t N>
+__attribute__((always_inline)) inline void exp2_nonpositive_vectors(
+    typename vector_types<T, Bytes>::real (&v)[N]) {
   using C = exp_constants<T>;
   using types = vector_types<T, Bytes>;
   using real = typename types::real;
   using bits = typename types::bits;
   using index = typename types::index;
-  constexpr int degree = nonpositive_degree<T>;
-  const real x = v;
-  // k = round(x·log2e) = −floor(½ − x·log2e); the truncated number is ≥ ½.
-  const index neg_k = __builtin_convertvector(T(0.5) - x * C::log2e, index);
-  const real nk = __builtin_convertvector(neg_k, real);
-  const real r = (x + nk * C::ln2_hi) + nk * C::ln2_lo;
-  constexpr auto& coef = taylor_exp_coefficients<T, degree>::value;
-  real p = real{} + coef[degree];
+  index neg_k[N];
+  real f[N], p[N];
+  constexpr auto& coef = exp2_polynomial<T>::value;
+  constexpr int degree = static_cast<int>(coef.size()) - 1;
+#pragma GCC unroll 8
+  for (std::size_t i = 0; i < N; ++i) neg_k[i] = __builtin_convertvector(T(0.5) - v[i], index);
+#pragma GCC unroll 8
+  for (std::size_t i = 0; i < N; ++i) f[i] = v[i] + __builtin_convertvector(neg_k[i], real);
+#pragma GCC unroll 8
+  for (std::size_t i = 0; i < N; ++i) p[i] = f[i] * coef[degree] + coef[degree - 1];
 #pragma GCC unroll 16
-  for (int power = degree - 1; power >= 0; --power)
-    p = p * r + coef[static_cast<std::size_t>(power)];
-  bits b = __builtin_convertvector(C::exponent_bias - neg_k, bits) << C::mantissa_bits;
-  real scale;
-  std::memcpy(&scale, &b, sizeof scale);
-  v = p * scale;
+  for (int power = degree - 2; power >= 0; --power)
+#pragma GCC unroll 8
+    for (std::size_t i = 0; i < N; ++i) p[i] = p[i] * f[i] + coef[static_cast<std::size_t>(power)];
+#pragma GCC unroll 8
+  for (std::size_t i = 0; i < N; ++i) {
+    bits b;
+    std::memcpy(&b, &p[i], sizeof b);
+    b -= __builtin_convertvector(neg_k[i], bits) << C::mantissa_bits;
+    std::memcpy(&v[i], &b, sizeof b);
+  }
 }
 
 template <class T, std::size_t Bytes>
-__attribute__((always_inline)) inline void vexp_nonpositive_body(const T* x, T* y, std::size_t n) {
-  for_each_vector<T, Bytes>(x, y, n, [](typename vector_types<T, Bytes>::real& v)
-                                         __attribute__((always_inline)) {
-                                           exp_nonpositive_vector<T, Bytes>(v);
-                                         });
+__attribute__((always_inline)) inline void exp2_nonpositive_vector(
+    typename vector_types<T, Bytes>::real& v) {
+  typename vector_types<T, Bytes>::real one[1] = {v};
+  exp2_nonpositive_vectors<T, Bytes, 1>(one);
+  v = one[0];
 }
 
 #if defined(__AVX512F__)
@@ -262,7 +302,8 @@ inline int level() noexcept {
 #endif
 
 }  // namespace vexp_kernel
-#elif defined(SEDLOSS_HAS_EIGEN_SIMD)
+#endif
+#if defined(SEDLOSS_HAS_EIGEN_SIMD)
 namespace eigen_simd {
 
 template <class T>
@@ -334,7 +375,7 @@ inline void vexp(const T* x, T* y, std::size_t n);
 /// set (fused_kernels.hpp): inlined into them, so no second dispatch. Bytes = 0: vexp.
 template <std::size_t Bytes, class T>
 SEDLOSS_ALWAYS_INLINE void vexp_for(const T* x, T* y, std::size_t n) {
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS) && !defined(SEDLOSS_HAS_EIGEN_SIMD)
   if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
     vexp_kernel::vexp_body<T, Bytes>(x, y, n);
     return;
@@ -343,31 +384,82 @@ SEDLOSS_ALWAYS_INLINE void vexp_for(const T* x, T* y, std::size_t n) {
   vexp(x, y, n);
 }
 
-/// y[i] = exp(x[i]) for x[i] in [−708, 0] only (the caller guarantees it; see
-/// exp_nonpositive_vector), double, on `Bytes`-byte vectors like vexp_for. Relative error
-/// ≤ 1e-14 (tested); x == y allowed.
+/// y[i] = 2^x[i] for x[i] in [exp2_floor<T>, 0] only (see exp2_nonpositive_vector), on
+/// `Bytes`-byte vectors like vexp_for; the tail goes through a zero-padded vector. x == y
+/// allowed. The exponentials of the soft-histogram kernels (fused_kernels.hpp) are these.
 template <std::size_t Bytes, class T>
-SEDLOSS_ALWAYS_INLINE void vexp_nonpositive_for(const T* x, T* y, std::size_t n) {
+SEDLOSS_ALWAYS_INLINE void vexp2_nonpositive_for(const T* x, T* y, std::size_t n) {
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
   if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
-    vexp_kernel::vexp_nonpositive_body<T, Bytes>(x, y, n);
+    vexp_kernel::for_each_vector<T, Bytes>(
+        x, y, n, [](typename vexp_kernel::vector_types<T, Bytes>::real& v)
+                     __attribute__((always_inline)) { vexp_kernel::exp2_nonpositive_vector<T, Bytes>(v); });
     return;
   }
 #endif
-  vexp(x, y, n);
+  for (std::size_t i = 0; i < n; ++i) y[i] = std::exp2(x[i]);
+}
+
+/// Calls Kernel::template run<Bytes>(args...) with Bytes = the widest vectors the CPU runs
+/// (64 = AVX-512, 32 = AVX2 + FMA, else the compile-time baseline): on x86-64 builds without
+/// AVX-512 flags, Kernel::run (which must be SEDLOSS_ALWAYS_INLINE, with no lambdas inside,
+/// as those do not inherit a target) is compiled three times and the CPU picks one per process,
+/// so an ordinary -O2 build gets the wide vectors too.
+template <class Kernel, class... Args>
+SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args);
+
+#if defined(SEDLOSS_VEXP_DISPATCH)
+namespace vexp_kernel {
+template <class Kernel, class... Args>
+__attribute__((target("avx512f,fma"))) void run_avx512(Args&&... args) {
+  Kernel::template run<64>(std::forward<Args>(args)...);
+}
+template <class Kernel, class... Args>
+__attribute__((target("avx2,fma"))) void run_avx2(Args&&... args) {
+  Kernel::template run<32>(std::forward<Args>(args)...);
+}
+}  // namespace vexp_kernel
+#endif
+
+template <class Kernel, class... Args>
+SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args) {
+#if defined(SEDLOSS_VEXP_DISPATCH)
+  switch (vexp_kernel::level()) {
+    case 2:
+      return vexp_kernel::run_avx512<Kernel>(std::forward<Args>(args)...);
+    case 1:
+      return vexp_kernel::run_avx2<Kernel>(std::forward<Args>(args)...);
+    default:
+      break;
+  }
+#endif
+  Kernel::template run<native_vector_bytes>(std::forward<Args>(args)...);
+}
+
+/// vexp2_nonpositive_for on the widest vectors the CPU runs (the exponentials of the
+/// soft-histogram kernels, as one batch: BM_ExpFloor times these).
+struct vexp2_nonpositive_kernel {
+  template <std::size_t Bytes, class T>
+  SEDLOSS_ALWAYS_INLINE static void run(const T* x, T* y, std::size_t n) {
+    vexp2_nonpositive_for<Bytes>(x, y, n);
+  }
+};
+template <class T>
+inline void vexp2_nonpositive(const T* x, T* y, std::size_t n) {
+  dispatch<vexp2_nonpositive_kernel>(x, y, n);
 }
 
 /// Name of the vexp implementation this translation unit uses (printed by the benchmarks).
 inline const char* vexp_implementation() noexcept {
-#if defined(SEDLOSS_VEXP_DISPATCH)
+#if defined(SEDLOSS_HAS_EIGEN_SIMD)
+  return "eigen-packet (compile-time target)";
+#elif defined(SEDLOSS_VEXP_DISPATCH)
   static const char* const names[] = {"vector-extensions (run-time: baseline)",
                                       "vector-extensions (run-time: avx2+fma)",
                                       "vector-extensions (run-time: avx512f+fma)"};
   return names[vexp_kernel::level()];
 #elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
   return "vector-extensions (compile-time target)";
-#elif defined(SEDLOSS_HAS_EIGEN_SIMD)
-  return "eigen-packet (compile-time target)";
 #else
   return "scalar std::exp";
 #endif
@@ -386,18 +478,7 @@ inline const char* vexp_implementation() noexcept {
 template <class T>
 inline void vexp(const T* x, T* y, std::size_t n) {
   if constexpr (std::is_same_v<T, float> || std::is_same_v<T, double>) {
-#if defined(SEDLOSS_VEXP_DISPATCH)
-    switch (vexp_kernel::level()) {
-      case 2:
-        return vexp_kernel::vexp_avx512(x, y, n);
-      case 1:
-        return vexp_kernel::vexp_avx2(x, y, n);
-      default:
-        return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
-    }
-#elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
-    return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
-#elif defined(SEDLOSS_HAS_EIGEN_SIMD)
+#if defined(SEDLOSS_HAS_EIGEN_SIMD)
     namespace ei = Eigen::internal;
     using P = eigen_simd::packet<T>;
     constexpr std::size_t w = Eigen::internal::packet_traits<T>::size;
@@ -413,6 +494,17 @@ inline void vexp(const T* x, T* y, std::size_t n) {
       }
       return;
     }
+#elif defined(SEDLOSS_VEXP_DISPATCH)
+    switch (vexp_kernel::level()) {
+      case 2:
+        return vexp_kernel::vexp_avx512(x, y, n);
+      case 1:
+        return vexp_kernel::vexp_avx2(x, y, n);
+      default:
+        return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
+    }
+#elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+    return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
 #endif
   }
   for (std::size_t i = 0; i < n; ++i) y[i] = std::exp(x[i]);

@@ -54,6 +54,21 @@ inline void put(image<std::uint8_t>& img, std::size_t pixel, const rgb& c) {
   std::copy(c.begin(), c.end(), img.data.begin() + static_cast<std::ptrdiff_t>(pixel * 3));
 }
 
+/// One-channel map → RGB: color_of(v / max_value) at each pixel whose value v passes `drawn`,
+/// black elsewhere; max_value ≤ 0 picks the robust maximum (1 when the map has none).
+template <class Drawn, class ColorOf>
+image<std::uint8_t> colorize_map(const char* function, const image<float>& map, double max_value,
+                                 Drawn drawn, ColorOf color_of) {
+  SEDLOSS_CHECK(map.channels == 1,
+                function << ": the map has " << map.channels << " channels, need 1");
+  if (max_value <= 0.0) max_value = robust_max(map.data);
+  if (max_value <= 0.0) max_value = 1.0;
+  image<std::uint8_t> out = rgb_image(map.width, map.height);
+  for (std::size_t i = 0; i < map.data.size(); ++i)
+    if (drawn(map.data[i])) put(out, i, color_of(map.data[i] / max_value));
+  return out;
+}
+
 }  // namespace detail
 
 /// KITTI devkit disparity colour of t = d / max_disp ∈ [0, 1] (clamped).
@@ -110,15 +125,9 @@ inline rgb inferno_color(double t) {
 /// Disparity map → RGB (KITTI colours). Pixels ≤ 0 or not finite are black.
 /// \param max_disp  disparity of the brightest colour; ≤ 0: robust maximum of the map.
 inline image<std::uint8_t> colorize_disparity(const image<float>& disp, double max_disp = 0.0) {
-  SEDLOSS_CHECK(disp.channels == 1, "colorize_disparity: the map has " << disp.channels << " channels, need 1");
-  if (max_disp <= 0.0) max_disp = detail::robust_max(disp.data);
-  if (max_disp <= 0.0) max_disp = 1.0;
-  image<std::uint8_t> out = detail::rgb_image(disp.width, disp.height);
-  for (std::size_t i = 0; i < disp.data.size(); ++i) {
-    const float d = disp.data[i];
-    if (std::isfinite(d) && d > 0.0f) detail::put(out, i, disparity_color(d / max_disp));
-  }
-  return out;
+  return detail::colorize_map(
+      "colorize_disparity", disp, max_disp, [](float d) { return std::isfinite(d) && d > 0.0f; },
+      disparity_color);
 }
 
 /// Error map in the KITTI devkit colours from the prediction and the ground truth; pixels whose
@@ -142,15 +151,9 @@ inline image<std::uint8_t> colorize_error(const image<float>& disp, const image<
 
 /// σ map → RGB on the inferno ramp, linear in σ from 0 to max_sigma (≤ 0: robust maximum).
 inline image<std::uint8_t> colorize_uncertainty(const image<float>& sigma, double max_sigma = 0.0) {
-  SEDLOSS_CHECK(sigma.channels == 1, "colorize_uncertainty: the map has " << sigma.channels << " channels, need 1");
-  if (max_sigma <= 0.0) max_sigma = detail::robust_max(sigma.data);
-  if (max_sigma <= 0.0) max_sigma = 1.0;
-  image<std::uint8_t> out = detail::rgb_image(sigma.width, sigma.height);
-  for (std::size_t i = 0; i < sigma.data.size(); ++i) {
-    const float s = sigma.data[i];
-    if (std::isfinite(s)) detail::put(out, i, inferno_color(s / max_sigma));
-  }
-  return out;
+  return detail::colorize_map(
+      "colorize_uncertainty", sigma, max_sigma, [](float s) { return std::isfinite(s); },
+      inferno_color);
 }
 
 }  // namespace sedloss::io

@@ -4,6 +4,7 @@
 /// no gradient flows through it.
 
 #include <cmath>
+#include <cstddef>
 
 #include "sedloss/error.hpp"
 
@@ -38,5 +39,31 @@ inline bool is_inlier(const inlier_options& options, double error, double mean,
   }
   return true;
 }
+
+namespace detail {
+/// inlier[t] = is_inlier(error[t]) ? 1 : 0 for t < count, the rule chosen once (vectorises).
+inline void inlier_flags(const inlier_options& options, double mean, double std,
+                         const double* __restrict error, std::size_t count,
+                         double* __restrict inlier) noexcept {
+  const double k = options.k, band = options.k * std, upper = mean + options.k * std;
+  switch (options.rule) {
+    case inlier_rule::none:
+      for (std::size_t t = 0; t < count; ++t) inlier[t] = 1.0;
+      return;
+    case inlier_rule::fixed:
+      for (std::size_t t = 0; t < count; ++t) inlier[t] = error[t] < k ? 1.0 : 0.0;
+      return;
+    case inlier_rule::adaptive:
+      for (std::size_t t = 0; t < count; ++t) {
+        const double distance = std::fabs(error[t] - mean);
+        inlier[t] = distance < band ? 1.0 : 0.0;
+      }
+      return;
+    case inlier_rule::adaptive_one_sided:
+      for (std::size_t t = 0; t < count; ++t) inlier[t] = error[t] < upper ? 1.0 : 0.0;
+      return;
+  }
+}
+}  // namespace detail
 
 }  // namespace sedloss

@@ -13,7 +13,10 @@
 
 #include <cmath>
 #include <cstddef>
+#include <algorithm>
 #include <cstdint>
+#include <cstring>
+#include <limits>
 #include <vector>
 
 #include "sedloss/detail/blocks.hpp"
@@ -29,6 +32,153 @@
 #include "sedloss/view.hpp"
 
 namespace sedloss {
+
+namespace detail {
+
+// Per-pixel work of the loss: kernels for dispatch() (compiled for the widest vectors the CPU
+// runs), on raw pointers, branch-free so that they vectorise.
+
+/// The per-pixel inputs. A pixel is valid where mask ≠ 0, or (no mask) 0 < gt < max_disp,
+/// tested as gt < gt_bound, the smallest Scalar ≥ max_disp (the same for every Scalar gt).
+template <class Scalar>
+struct pixel_inputs {
+  pixel_inputs(const Scalar* p, const Scalar* g, const Scalar* s, const std::uint8_t* m,
+               double max_disp)
+      : pred(p), gt(g), log_sigma(s), mask(m) {
+    constexpr double largest = static_cast<double>(std::numeric_limits<Scalar>::max());
+    constexpr Scalar infinity = std::numeric_limits<Scalar>::infinity();
+    gt_bound = max_disp > largest ? infinity
+                                  : (max_disp < -largest ? -infinity : static_cast<Scalar>(max_disp));
+    if (static_cast<double>(gt_bound) < max_disp) gt_bound = std::nextafter(gt_bound, infinity);
+  }
+  const Scalar* pred;
+  const Scalar* gt;
+  const Scalar* log_sigma;  ///< null: not used (smooth-L1)
+  const std::uint8_t* mask;  ///< null: validity from gt
+  Scalar gt_bound = Scalar(0);
+};
+
+/// valid[t] (1 or 0) and error[t] = |pred − gt| in double for the pixels start + t, t < len ≤ N.
+template <class Scalar>
+SEDLOSS_ALWAYS_INLINE void valid_errors(const pixel_inputs<Scalar>& in, std::size_t start,
+                                        std::size_t len, double* __restrict valid,
+                                        double* __restrict error) noexcept {
+  const Scalar* __restrict pred = in.pred + start;
+  const Scalar* __restrict gt = in.gt + start;
+  if (in.mask != nullptr) {
+    const std::uint8_t* __restrict mask = in.mask + start;
+    for (std::size_t t = 0; t < len; ++t) valid[t] = mask[t] != 0 ? 1.0 : 0.0;
+  } else {
+    const Scalar bound = in.gt_bound;
+    for (std::size_t t = 0; t < len; ++t)
+      valid[t] = (gt[t] > Scalar(0)) & (gt[t] < bound) ? 1.0 : 0.0;
+  }
+  for (std::size_t t = 0; t < len; ++t)
+    error[t] = std::fabs(static_cast<double>(pred[t]) - static_cast<double>(gt[t]));
+}
+
+/// sums[0] += count of valid pixels, sums[1] += Σ (ε − shift)^power over [begin, end), power
+/// 1 or 2, one partial sum per chunk of tile_size pixels, in order.
+struct error_moments_kernel {
+  template <std::size_t Bytes, class Scalar>
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
+                                        std::size_t end, int power, double shift, double* sums) {
+    constexpr std::size_t N = tile_size;
+    double valid[N], error[N];
+    for (std::size_t start = begin; start < end; start += N) {
+      const std::size_t len = std::min(N, end - start);
+      valid_errors(in, start, len, valid, error);
+      double count = 0.0, sum = 0.0;
+      for (std::size_t t = 0; t < len; ++t) {  // ε and the shift are finite
+        const double d = error[t] - shift;
+        count += valid[t];
+        sum += valid[t] * (power == 1 ? d : d * d);
+      }
+      sums[0] += count;
+      sums[1] += sum;
+    }
+  }
+};
+
+/// A tile of valid pixels: a chunk of tile_size pixels that are all valid (first = its first
+/// index), or valid pixels compacted from several chunks (first = none, index = theirs).
+/// Compaction may run past tile_size by less than one chunk, hence the capacity 2·tile_size.
+struct pixel_tile {
+  static constexpr std::size_t none = static_cast<std::size_t>(-1);
+  std::size_t first = none;
+  std::size_t index[2 * tile_size];
+  double error[2 * tile_size];
+  double log_sigma[2 * tile_size];
+  double sigma[tile_size];
+  double inv_sigma[tile_size];
+  double inlier[tile_size];  ///< 1 or 0
+};
+
+/// Appends the valid pixels of [start, start + len) (len ≤ tile_size) to `tile` at `count`
+/// (< tile_size); a whole valid chunk on an empty tile is taken as it is (first = start).
+struct gather_kernel {
+  template <std::size_t Bytes, class Scalar>
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t start,
+                                        std::size_t len, pixel_tile& tile, std::size_t& count) {
+    constexpr std::size_t N = tile_size;
+    double valid[N], error[N], log_sigma[N];
+    valid_errors(in, start, len, valid, error);
+    if (in.log_sigma != nullptr) {
+      const Scalar* __restrict s = in.log_sigma + start;
+      for (std::size_t t = 0; t < len; ++t) log_sigma[t] = static_cast<double>(s[t]);
+    } else {
+      for (std::size_t t = 0; t < len; ++t) log_sigma[t] = 0.0;
+    }
+    double valid_count = 0.0;
+    for (std::size_t t = 0; t < len; ++t) valid_count += valid[t];
+    if (count == 0 && valid_count == static_cast<double>(N)) {
+      tile.first = start;
+      std::memcpy(tile.error, error, sizeof error);
+      std::memcpy(tile.log_sigma, log_sigma, sizeof log_sigma);
+      count = N;
+      return;
+    }
+    tile.first = pixel_tile::none;
+    std::size_t c = count;
+    for (std::size_t t = 0; t < len; ++t) {  // branch-free compaction
+      tile.index[c] = start + t;
+      tile.error[c] = error[t];
+      tile.log_sigma[c] = log_sigma[t];
+      c += valid[t] != 0.0 ? 1 : 0;
+    }
+    count = c;
+  }
+};
+
+/// The μ/b path and the sign of pred − gt on the valid pixels of [begin, end):
+/// grad = saturate(sign(pred − gt)·(grad + constant + slope·(|pred − gt| − mean))).
+struct pred_gradient_kernel {
+  template <std::size_t Bytes, class Scalar>
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
+                                        std::size_t end, double constant, double slope,
+                                        double mean, Scalar* grad_pred) {
+    constexpr std::size_t N = tile_size;
+    double valid[N], error[N];
+    for (std::size_t start = begin; start < end; start += N) {
+      const std::size_t len = std::min(N, end - start);
+      valid_errors(in, start, len, valid, error);
+      const Scalar* __restrict pred = in.pred + start;
+      const Scalar* __restrict gt = in.gt + start;
+      Scalar* __restrict grad = grad_pred + start;
+      double value[N];
+      for (std::size_t t = 0; t < len; ++t) {
+        // valid·(…) + 0 rather than a select (GCC with -ftrapping-math sinks the arithmetic
+        // into a branch and does not vectorise); invalid pixels keep an exact +0 (g is finite).
+        const double sign = (pred[t] > gt[t] ? 1.0 : 0.0) - (pred[t] < gt[t] ? 1.0 : 0.0);
+        const double g = static_cast<double>(grad[t]) + constant + slope * (error[t] - mean);
+        value[t] = valid[t] * (sign * g) + 0.0;
+      }
+      saturate_into(value, len, grad);
+    }
+  }
+};
+
+}  // namespace detail
 
 /// uc: SEDNet, mean_inliers(ℓ) + KL(H_ε ‖ H_σ) over all valid pixels (reference "UC");
 /// kg: mean_inliers(ℓ) alone (reference "KG", L_log); smooth_l1: mean_inliers smoothL1(d̂ − d),
@@ -107,14 +257,10 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const std::size_t m = static_cast<std::size_t>(options.bins.count);
   const bool has_sigma = uses_sigma && !log_sigma.empty();
   const double max_disp = options.max_disp;
-  auto is_valid = [&](std::size_t i) {
-    if (!mask.empty()) return mask[i] != 0;
-    const Scalar d = gt[i];
-    return d > Scalar(0) && static_cast<double>(d) < max_disp;
-  };
-  auto error_of = [&](std::size_t i) {
-    return std::fabs(static_cast<double>(pred[i]) - static_cast<double>(gt[i]));
-  };
+  constexpr std::size_t N = detail::tile_size;
+  const detail::pixel_inputs<Scalar> inputs(pred.data(), gt.data(),
+                                             has_sigma ? log_sigma.data() : nullptr,
+                                             mask.empty() ? nullptr : mask.data(), max_disp);
   auto all_reduce = [&](double* data, std::size_t count) {
     if (options.reduce != nullptr) options.reduce->all_reduce_sum(data, count);
   };
@@ -122,29 +268,29 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const int threads = options.threads;
   auto no_workspace = [] { return 0; };
 
-  // Pass 1: count, Σε, first non-finite index of each input.
+  // Pass 1: count, Σε, finiteness of each input (the first bad index is searched only on failure).
   std::vector<double> partials(2 * blocks.count);
-  std::vector<std::size_t> first_bad(3 * blocks.count, size);
+  std::vector<std::uint8_t> block_finite(blocks.count);
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
     const std::size_t begin = blocks.begin(b), end = blocks.end(b);
-    first_bad[3 * b] = detail::first_non_finite(pred.data(), begin, end);
-    first_bad[3 * b + 1] = detail::first_non_finite(gt.data(), begin, end);
-    if (has_sigma) first_bad[3 * b + 2] = detail::first_non_finite(log_sigma.data(), begin, end);
-    double count = 0.0, sum = 0.0;
-    for (std::size_t i = begin; i < end; ++i)
-      if (is_valid(i)) {
-        count += 1.0;
-        sum += error_of(i);
-      }
-    partials[2 * b] = count;
-    partials[2 * b + 1] = sum;
+    block_finite[b] = detail::all_finite(pred.data(), begin, end) &&
+                      detail::all_finite(gt.data(), begin, end) &&
+                      (!has_sigma || detail::all_finite(log_sigma.data(), begin, end));
+    partials[2 * b] = partials[2 * b + 1] = 0.0;
+    detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 1, 0.0,
+                                                   partials.data() + 2 * b);
   });
+  const span<const Scalar> arrays[3] = {pred, gt, log_sigma};
   const char* names[3] = {"pred", "gt", "log_sigma"};
-  for (std::size_t a = 0; a < 3; ++a)
-    for (std::size_t b = 0; b < blocks.count; ++b)
-      SEDLOSS_CHECK(first_bad[3 * b + a] == blocks.end(b) || first_bad[3 * b + a] == size,
-                    "sed_loss_scale: argument '" << names[a] << "' is not finite at index "
-                                                 << first_bad[3 * b + a]);
+  for (std::size_t b = 0; b < blocks.count; ++b) {
+    if (block_finite[b]) continue;
+    for (std::size_t a = 0; a < (has_sigma ? 3u : 2u); ++a) {
+      const std::size_t bad =
+          detail::first_non_finite(arrays[a].data(), blocks.begin(b), blocks.end(b));
+      SEDLOSS_CHECK(bad == blocks.end(b), "sed_loss_scale: argument '"
+                                              << names[a] << "' is not finite at index " << bad);
+    }
+  }
   double stage1[2];
   detail::sum_partials(partials, blocks.count, 2, stage1);
   all_reduce(stage1, 2);
@@ -162,13 +308,10 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
 
   // Pass 2: Σ(ε − μ)².
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
-    double sum = 0.0;
-    for (std::size_t i = blocks.begin(b); i < blocks.end(b); ++i)
-      if (is_valid(i)) {
-        const double d = error_of(i) - mean;
-        sum += d * d;
-      }
-    partials[b] = sum;
+    double sums[2] = {0.0, 0.0};
+    detail::dispatch<detail::error_moments_kernel>(inputs, blocks.begin(b), blocks.end(b), 2,
+                                                   mean, sums);
+    partials[b] = sums[1];
   });
   double squares;
   detail::sum_partials(partials, blocks.count, 1, &squares);
@@ -180,49 +323,60 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const std::vector<double> alpha = bin_coefficients(options.bins);
   std::vector<double> centres(m);
   bin_centres(alpha, mean, std_dev, centres, options.bins.float32_centres);
-  const double lambda1 = options.histogram.lambda1, lambda2 = options.histogram.lambda2;
+  const detail::histogram_kernel<Scalar> kernel(centres.data(), m, options.histogram.lambda1,
+                                                options.histogram.lambda2);
 
-  // Per-pixel terms on a tile of valid pixels: ε, s, σ, 1/σ, inlier flag.
-  struct tile_values {
-    std::size_t index[detail::tile_size];
-    double error[detail::tile_size];
-    double log_sigma[detail::tile_size];
-    double sigma[detail::tile_size];
-    double inv_sigma[detail::tile_size];
-    bool inlier[detail::tile_size];
-  };
+  // Tiles of valid pixels with their ε, s, σ, 1/σ and inlier flags; tile(cnt) is called
+  // for each, cnt ≤ N.
+  constexpr std::size_t none = detail::pixel_tile::none;
+  using tile_values = detail::pixel_tile;
   auto for_each_valid_tile = [&](std::size_t b, tile_values& tv, auto&& tile) {
-    std::size_t cnt = 0;
-    auto flush = [&] {
+    auto flush = [&](std::size_t cnt) {
       if (has_sigma) detail::sigma_tile(tv.log_sigma, cnt, tv.sigma, tv.inv_sigma);
+      detail::inlier_flags(options.inliers, mean, std_dev, tv.error, cnt, tv.inlier);
       tile(cnt);
-      cnt = 0;
     };
-    for (std::size_t i = blocks.begin(b); i < blocks.end(b); ++i) {
-      if (!is_valid(i)) continue;
-      const double e = error_of(i);
-      tv.index[cnt] = i;
-      tv.error[cnt] = e;
-      tv.log_sigma[cnt] = has_sigma ? static_cast<double>(log_sigma[i]) : 0.0;
-      tv.inlier[cnt] = is_inlier(options.inliers, e, mean, std_dev);
-      if (++cnt == detail::tile_size) flush();
+    std::size_t cnt = 0;
+    for (std::size_t start = blocks.begin(b); start < blocks.end(b); start += N) {
+      detail::dispatch<detail::gather_kernel>(inputs, start, std::min(N, blocks.end(b) - start),
+                                              tv, cnt);
+      if (cnt < N) continue;
+      flush(N);
+      cnt -= N;  // move the overflow of a compaction to the front
+      std::copy(tv.index + N, tv.index + N + cnt, tv.index);
+      std::copy(tv.error + N, tv.error + N + cnt, tv.error);
+      std::copy(tv.log_sigma + N, tv.log_sigma + N + cnt, tv.log_sigma);
+      tv.first = none;
     }
-    if (cnt > 0) flush();
+    if (cnt > 0) flush(cnt);
   };
-  // ℓ of one pixel (smooth-L1 of ε for the GwcNet baseline).
-  auto pixel_loss = [&](const tile_values& tv, std::size_t t) {
+  // ℓ of every pixel of a tile and its derivatives (smooth-L1 of ε for the GwcNet baseline).
+  auto pixel_losses = [&](const tile_values& tv, std::size_t cnt, double* value, double* d_error,
+                          double* d_log_sigma) {
     if (!uses_sigma) {
-      const double e = tv.error[t];
-      return e < 1.0 ? nll_value{0.5 * e * e, e, 0.0} : nll_value{e - 0.5, 1.0, 0.0};
+      for (std::size_t t = 0; t < cnt; ++t) {
+        const double e = tv.error[t], quadratic = 0.5 * e * e, linear = e - 0.5;
+        value[t] = e < 1.0 ? quadratic : linear;
+        d_error[t] = e < 1.0 ? e : 1.0;
+        d_log_sigma[t] = 0.0;
+      }
+      return;
     }
-    return detail::nll_from_inverse_sigma(options.nll, tv.error[t], tv.log_sigma[t],
-                                          tv.inv_sigma[t]);
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const nll_value v = detail::nll_from_inverse_sigma(options.nll, tv.error[t],
+                                                         tv.log_sigma[t], tv.inv_sigma[t]);
+      value[t] = v.value;
+      d_error[t] = v.d_error;
+      d_log_sigma[t] = v.d_log_sigma;
+    }
   };
   struct pass_workspace {
     detail::tile_workspace<Scalar> tile;
     tile_values values;
+    double value[N], d_error[N], d_log_sigma[N], grad_error[N], grad_sigma[N];
   };
-  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace<Scalar>(m), {}}; };
+  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}}; };
+  const bool histograms = is_uc && std_dev > 0.0;  // b = 0: uniform by definition (below)
 
   // Pass 3: histogram sums, likelihood sums, inlier count.
   const std::size_t width = 2 * m + 3;
@@ -231,22 +385,19 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     double* part = partials.data() + b * width;
     for_each_valid_tile(b, ws.values, [&](std::size_t cnt) {
       const tile_values& tv = ws.values;
+      pixel_losses(tv, cnt, ws.value, ws.d_error, ws.d_log_sigma);
       double inlier_sum = 0.0, valid_sum = 0.0, inlier_count = 0.0;
       for (std::size_t t = 0; t < cnt; ++t) {
-        const double value = pixel_loss(tv, t).value;
-        valid_sum += value;
-        if (tv.inlier[t]) {
-          inlier_sum += value;
-          inlier_count += 1.0;
-        }
+        valid_sum += ws.value[t];
+        inlier_sum += tv.inlier[t] != 0.0 ? ws.value[t] : 0.0;  // select: ℓ may be ∞
+        inlier_count += tv.inlier[t];
       }
       part[2 * m] += inlier_sum;
       part[2 * m + 1] += valid_sum;
       part[2 * m + 2] += inlier_count;
-      if (is_uc) {
-        detail::soft_histogram_tile(tv.error, cnt, centres.data(), lambda1, lambda2, ws.tile, part);
-        detail::soft_histogram_tile(tv.sigma, cnt, centres.data(), lambda1, lambda2, ws.tile,
-                                    part + m);
+      if (histograms) {
+        detail::soft_histogram_tile(kernel, tv.error, cnt, ws.tile, part);
+        detail::soft_histogram_tile(kernel, tv.sigma, cnt, ws.tile, part + m);
       }
     });
   });
@@ -265,9 +416,10 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   if (is_uc) {
     out.hist_error.resize(m);
     out.hist_sigma.resize(m);
+    // b = 0: every centre is μ, so every sample's softmax is exactly 1/m.
     for (std::size_t j = 0; j < m; ++j) {
-      out.hist_error[j] = stage3[j] / n;
-      out.hist_sigma[j] = stage3[m + j] / n;
+      out.hist_error[j] = histograms ? stage3[j] / n : 1.0 / static_cast<double>(m);
+      out.hist_sigma[j] = histograms ? stage3[m + j] / n : 1.0 / static_cast<double>(m);
     }
     if (kl_active)
       out.kl = kl_divergence(out.hist_error, out.hist_sigma, grad_hist_error, grad_hist_sigma);
@@ -284,42 +436,50 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     grad_hist_error[j] *= grad_scale / n;  // ∂L/∂(Σ_i p_ij)
     grad_hist_sigma[j] *= grad_scale / n;
   }
+  const std::vector<Scalar> centred_error = detail::centred_gradient<Scalar>(grad_hist_error.data(), m);
+  const std::vector<Scalar> centred_sigma = detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
-    for (std::size_t i = blocks.begin(b); i < blocks.end(b); ++i) {
-      if (want_pred) grad_pred[i] = Scalar(0);
-      if (want_sigma) grad_log_sigma[i] = Scalar(0);
-    }
+    if (want_pred)
+      std::fill(grad_pred.data() + blocks.begin(b), grad_pred.data() + blocks.end(b), Scalar(0));
+    if (want_sigma)
+      std::fill(grad_log_sigma.data() + blocks.begin(b), grad_log_sigma.data() + blocks.end(b),
+                Scalar(0));
     double* centre_part = partials.data() + b * m;
-    double grad_error[detail::tile_size], grad_sigma[detail::tile_size];
     for_each_valid_tile(b, ws.values, [&](std::size_t cnt) {
       const tile_values& tv = ws.values;
+      double* grad_error = ws.grad_error;
+      double* grad_sigma = ws.grad_sigma;
       for (std::size_t t = 0; t < cnt; ++t) grad_error[t] = grad_sigma[t] = 0.0;
       if (kl_active && (want_pred || centre_path))
-        detail::soft_histogram_tile_backward(tv.error, cnt, centres.data(), lambda1, lambda2,
-                                             grad_hist_error.data(), ws.tile, grad_error,
-                                             centre_part);
+        detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, cnt, ws.tile,
+                                             grad_error, centre_part);
       if (kl_active && (want_sigma || centre_path))
-        detail::soft_histogram_tile_backward(tv.sigma, cnt, centres.data(), lambda1, lambda2,
-                                             grad_hist_sigma.data(), ws.tile, grad_sigma,
-                                             centre_part);
+        detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, cnt, ws.tile,
+                                             grad_sigma, centre_part);
+      pixel_losses(tv, cnt, ws.value, ws.d_error, ws.d_log_sigma);
       for (std::size_t t = 0; t < cnt; ++t) {
-        double d_error = grad_error[t];
+        const bool in = no_inlier || tv.inlier[t] != 0.0;  // select: ∂ℓ may be ∞
+        const double d_error = nll_coef * ws.d_error[t], d_log_sigma = nll_coef * ws.d_log_sigma[t];
         // ∂L/∂s = ∂L/∂σ · σ; guard 0·∞ when σ overflowed.
-        double d_log_sigma = grad_sigma[t] == 0.0 ? 0.0 : grad_sigma[t] * tv.sigma[t];
-        if (no_inlier || tv.inlier[t]) {
-          const nll_value v = pixel_loss(tv, t);
-          d_error += nll_coef * v.d_error;
-          d_log_sigma += nll_coef * v.d_log_sigma;
+        const double through_sigma = grad_sigma[t] * tv.sigma[t];
+        grad_error[t] += in ? d_error : 0.0;
+        grad_sigma[t] = (grad_sigma[t] == 0.0 ? 0.0 : through_sigma) + (in ? d_log_sigma : 0.0);
+      }
+      if (tv.first != none) {  // a dense tile: contiguous stores
+        if (want_pred) detail::saturate_into(grad_error, cnt, grad_pred.data() + tv.first);
+        if (want_sigma) detail::saturate_into(grad_sigma, cnt, grad_log_sigma.data() + tv.first);
+      } else {
+        for (std::size_t t = 0; t < cnt; ++t) {
+          if (want_pred) grad_pred[tv.index[t]] = detail::saturate<Scalar>(grad_error[t]);
+          if (want_sigma) grad_log_sigma[tv.index[t]] = detail::saturate<Scalar>(grad_sigma[t]);
         }
-        if (want_pred) grad_pred[tv.index[t]] = detail::saturate<Scalar>(d_error);
-        if (want_sigma) grad_log_sigma[tv.index[t]] = detail::saturate<Scalar>(d_log_sigma);
       }
     });
   });
   if (!want_pred) return out;
 
-  // Pass 5: the μ/b path and the sign of pred − gt.
+  // Pass 5: the μ/b path and the sign of pred − gt (invalid pixels keep their 0).
   moments_vjp path;
   if (centre_path) {
     std::vector<double> grad_centres(m);
@@ -329,14 +489,9 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
   }
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
-    for (std::size_t i = blocks.begin(b); i < blocks.end(b); ++i) {
-      if (!is_valid(i)) continue;
-      const double d = static_cast<double>(pred[i]) - static_cast<double>(gt[i]);
-      const double sign = d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 0.0);
-      const double d_error = static_cast<double>(grad_pred[i]) + path.constant +
-                             path.slope * (std::fabs(d) - mean);
-      grad_pred[i] = detail::saturate<Scalar>(sign * d_error);
-    }
+    detail::dispatch<detail::pred_gradient_kernel>(inputs, blocks.begin(b), blocks.end(b),
+                                                   path.constant, path.slope, mean,
+                                                   grad_pred.data());
   });
   return out;
 }

@@ -84,15 +84,15 @@ void soft_histogram(span<const Scalar> x, span<const double> centres,
   const detail::block_partition blocks = detail::partition_blocks(x.size());
   const std::size_t width = m + 1;  // bins, then the sample count
   std::vector<double> partials(width * blocks.count);
+  const detail::histogram_kernel<Scalar> kernel(centres.data(), m, options.lambda1,
+                                                options.lambda2);
   detail::for_each_block(
       blocks, threads, [m] { return detail::tile_workspace<Scalar>(m); },
       [&](std::size_t b, detail::tile_workspace<Scalar>& ws) {
         double* out = partials.data() + b * width;
         detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
                               [&](const double* values, const std::size_t*, std::size_t cnt) {
-                                detail::soft_histogram_tile(values, cnt, centres.data(),
-                                                            options.lambda1, options.lambda2, ws,
-                                                            out);
+                                detail::soft_histogram_tile(kernel, values, cnt, ws, out);
                                 out[m] += static_cast<double>(cnt);
                               });
       });
@@ -134,6 +134,9 @@ void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
   for (std::size_t j = 0; j < m; ++j) g[j] = grad_hist[j] / static_cast<double>(n);
   const detail::block_partition blocks = detail::partition_blocks(x.size());
   std::vector<double> partials(m * blocks.count);
+  const detail::histogram_kernel<Scalar> kernel(centres.data(), m, options.lambda1,
+                                                options.lambda2);
+  const std::vector<Scalar> grad = detail::centred_gradient<Scalar>(g.data(), m);
   detail::for_each_block(
       blocks, threads, [m] { return detail::tile_workspace<Scalar>(m); },
       [&](std::size_t b, detail::tile_workspace<Scalar>& ws) {
@@ -141,9 +144,8 @@ void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
         double grad_tile[detail::tile_size];
         detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
                               [&](const double* values, const std::size_t* idx, std::size_t cnt) {
-                                detail::soft_histogram_tile_backward(
-                                    values, cnt, centres.data(), options.lambda1,
-                                    options.lambda2, g.data(), ws, grad_tile, out);
+                                detail::soft_histogram_tile_backward(kernel, grad.data(), values,
+                                                                     cnt, ws, grad_tile, out);
                                 if (!grad_x.empty())
                                   for (std::size_t t = 0; t < cnt; ++t)
                                     grad_x[idx[t]] = detail::saturate<Scalar>(grad_tile[t]);

@@ -93,6 +93,19 @@ inline bool all_finite(span<const double> x) {
   return true;
 }
 
+/// A result with μ_in, b_in and the bin centres filled in; histograms and value left to the caller.
+inline distribution_match with_centres(span<const double> error, span<const double> weight,
+                                       const distribution_match_options& options) {
+  distribution_match r;
+  const auto [mean, std] = inlier_centre_moments(error, weight, options.inlier_k);
+  r.mean = mean;
+  r.std = std;
+  const std::vector<double> alpha = bin_coefficients(options.bins);
+  r.centres.resize(alpha.size());
+  bin_centres(alpha, mean, std, r.centres, options.bins.float32_centres);
+  return r;
+}
+
 }  // namespace detail
 
 /// The score from weighted samples: (value, multiplicity) pairs of ε and of σ, as a histogram
@@ -102,14 +115,9 @@ inline distribution_match weighted_distribution_match(span<const double> error, 
                                                       const distribution_match_options& options = {}) {
   SEDLOSS_CHECK(error.size() == error_weight.size() && sigma.size() == sigma_weight.size(),
                 "weighted_distribution_match: values and weights differ in size");
-  distribution_match r;
-  if (error.empty() || sigma.empty() || !detail::all_finite(error) || !detail::all_finite(sigma)) return r;
-  const auto [mean, std] = detail::inlier_centre_moments(error, error_weight, options.inlier_k);
-  r.mean = mean;
-  r.std = std;
-  const std::vector<double> alpha = bin_coefficients(options.bins);
-  r.centres.resize(alpha.size());
-  bin_centres(alpha, mean, std, r.centres, options.bins.float32_centres);
+  if (error.empty() || sigma.empty() || !detail::all_finite(error) || !detail::all_finite(sigma))
+    return {};
+  distribution_match r = detail::with_centres(error, error_weight, options);
   r.hist_error = detail::weighted_soft_histogram(error, error_weight, r.centres, options.histogram);
   r.hist_sigma = detail::weighted_soft_histogram(sigma, sigma_weight, r.centres, options.histogram);
   r.value = kl_divergence(r.hist_error, r.hist_sigma);
@@ -121,17 +129,11 @@ inline distribution_match compute_distribution_match(span<const double> error, s
                                                      const distribution_match_options& options = {}) {
   SEDLOSS_CHECK(error.size() == sigma.size(), "compute_distribution_match: error has "
                                                   << error.size() << " elements, sigma has " << sigma.size());
-  distribution_match r;
-  if (error.empty() || !detail::all_finite(error) || !detail::all_finite(sigma)) return r;
+  if (error.empty() || !detail::all_finite(error) || !detail::all_finite(sigma)) return {};
   const std::vector<double> ones(error.size(), 1.0);
-  const auto [mean, std] = detail::inlier_centre_moments(error, ones, options.inlier_k);
-  r.mean = mean;
-  r.std = std;
-  const std::vector<double> alpha = bin_coefficients(options.bins);
-  r.centres.resize(alpha.size());
-  bin_centres(alpha, mean, std, r.centres, options.bins.float32_centres);
-  r.hist_error.resize(alpha.size());
-  r.hist_sigma.resize(alpha.size());
+  distribution_match r = detail::with_centres(error, ones, options);
+  r.hist_error.resize(r.centres.size());
+  r.hist_sigma.resize(r.centres.size());
   soft_histogram(error, r.centres, options.histogram, span<double>(r.hist_error));
   soft_histogram(sigma, r.centres, options.histogram, span<double>(r.hist_sigma));
   r.value = kl_divergence(r.hist_error, r.hist_sigma);
