@@ -184,11 +184,13 @@ SEDLOSS_ALWAYS_INLINE double sum_in_order(const T* p, std::size_t count) noexcep
   return sum;
 }
 
-/// ws.hi/lo/weight for samples x[0, cnt), 0 < cnt ≤ tile_size. The clamp keeps σ = e^s that
-/// overflowed T (or double) finite, so hi + lo never forms ∞ − ∞.
+/// ws.hi/lo/weight for samples x[0, cnt), 0 < cnt ≤ tile_size, with weight[t] ∈ {0, 1} (null:
+/// all 1). The clamp keeps σ = e^s that overflowed T (or double) finite, so hi + lo never
+/// forms ∞ − ∞.
 template <class T>
 SEDLOSS_ALWAYS_INLINE void split_samples(const histogram_kernel<T>& kernel, const double* x,
-                                         std::size_t cnt, tile_workspace<T>& ws) noexcept {
+                                         const double* weight, std::size_t cnt,
+                                         tile_workspace<T>& ws) noexcept {
   constexpr double big = 1e30;
   for (std::size_t t = 0; t < cnt; ++t) ws.x[t] = x[t];
   for (std::size_t t = cnt; t < tile_samples; ++t) ws.x[t] = x[0];
@@ -208,6 +210,8 @@ SEDLOSS_ALWAYS_INLINE void split_samples(const histogram_kernel<T>& kernel, cons
     }
     ws.weight[t] = t < cnt ? T(1) : T(0);
   }
+  if (weight != nullptr)
+    for (std::size_t t = 0; t < cnt; ++t) ws.weight[t] = static_cast<T>(weight[t]);
 }
 
 /// For one group of V vectors of samples starting at slot t: e_j (into ws.numerators, layout
@@ -301,16 +305,17 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
   }
 }
 
-/// Forward body: hist[j] += Σ_t p_jt over samples x[0, cnt).
+/// Forward body: hist[j] += Σ_t weight_t p_jt over samples x[0, cnt).
 template <std::size_t Bytes, bool ConstantShift, class T>
 SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_impl(const histogram_kernel<T>& kernel,
-                                                    const double* x, std::size_t cnt,
-                                                    tile_workspace<T>& ws, double* hist) {
+                                                    const double* x, const double* weight,
+                                                    std::size_t cnt, tile_workspace<T>& ws,
+                                                    double* hist) {
   using S = simd<T, Bytes>;
   using real = typename S::real;
   constexpr std::size_t w = S::lanes, V = group_vectors<Bytes>;
   const std::size_t m = kernel.m;
-  split_samples(kernel, x, cnt, ws);
+  split_samples(kernel, x, weight, cnt, ws);
   const T* num = ws.numerators.data();
   T* sums = ws.sums.data();
   std::fill(sums, sums + m * w, T(0));
@@ -339,10 +344,12 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_impl(const histogram_kernel<T>& k
 
 /// Backward body, from grad = centred ∂L/∂(Σ_t p_jt) (centred_gradient):
 ///   ∂L/∂w_jt = p_jt (g_j − Σ_k p_kt g_k),  ∂w_jt/∂x_t = λ1·2(C_j − x_t)/λ2 · e^{−(C_j−x_t)²/λ2}
-///   = −∂w_jt/∂C_j. Writes grad_x[t] (cnt values) and adds into grad_centres[j] (m values).
+///   = −∂w_jt/∂C_j, each sample weighted by weight_t. Writes grad_x[t] (cnt values; 0 where
+/// weight_t = 0) and adds into grad_centres[j] (m values).
 template <std::size_t Bytes, bool ConstantShift, class T>
 SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_kernel<T>& kernel,
                                                              const T* grad, const double* x,
+                                                             const double* weight,
                                                              std::size_t cnt,
                                                              tile_workspace<T>& ws,
                                                              double* grad_x,
@@ -351,7 +358,7 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_ker
   using real = typename S::real;
   constexpr std::size_t w = S::lanes, V = group_vectors<Bytes>;
   const std::size_t m = kernel.m;
-  split_samples(kernel, x, cnt, ws);
+  split_samples(kernel, x, weight, cnt, ws);
   const T* num = ws.numerators.data();
   const T* slopes = ws.slopes.data();
   T grad_sum = T(0);  // ≈ 0: g is centred
@@ -397,42 +404,47 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_ker
 struct soft_histogram_forward_kernel {
   template <std::size_t Bytes, class T>
   SEDLOSS_ALWAYS_INLINE static void run(const histogram_kernel<T>& kernel, const double* x,
-                                        std::size_t cnt, tile_workspace<T>& ws, double* hist) {
+                                        const double* weight, std::size_t cnt,
+                                        tile_workspace<T>& ws, double* hist) {
     if (kernel.constant_shift)
-      soft_histogram_tile_impl<Bytes, true>(kernel, x, cnt, ws, hist);
+      soft_histogram_tile_impl<Bytes, true>(kernel, x, weight, cnt, ws, hist);
     else
-      soft_histogram_tile_impl<Bytes, false>(kernel, x, cnt, ws, hist);
+      soft_histogram_tile_impl<Bytes, false>(kernel, x, weight, cnt, ws, hist);
   }
 };
 struct soft_histogram_backward_kernel {
   template <std::size_t Bytes, class T>
   SEDLOSS_ALWAYS_INLINE static void run(const histogram_kernel<T>& kernel, const T* grad,
-                                        const double* x, std::size_t cnt, tile_workspace<T>& ws,
-                                        double* grad_x, double* grad_centres) {
+                                        const double* x, const double* weight, std::size_t cnt,
+                                        tile_workspace<T>& ws, double* grad_x,
+                                        double* grad_centres) {
     if (kernel.constant_shift)
-      soft_histogram_tile_backward_impl<Bytes, true>(kernel, grad, x, cnt, ws, grad_x,
+      soft_histogram_tile_backward_impl<Bytes, true>(kernel, grad, x, weight, cnt, ws, grad_x,
                                                      grad_centres);
     else
-      soft_histogram_tile_backward_impl<Bytes, false>(kernel, grad, x, cnt, ws, grad_x,
+      soft_histogram_tile_backward_impl<Bytes, false>(kernel, grad, x, weight, cnt, ws, grad_x,
                                                       grad_centres);
   }
 };
 
-/// Forward: hist[j] += Σ_t p_jt over samples x[0, cnt), 0 < cnt ≤ tile_size (unnormalised;
-/// the caller divides by n).
+/// Forward: hist[j] += Σ_t weight_t p_jt over samples x[0, cnt), 0 < cnt ≤ tile_size, weight_t
+/// ∈ {0, 1} (null: all 1). Unnormalised: the caller divides by n.
 template <class T>
 inline void soft_histogram_tile(const histogram_kernel<T>& kernel, const double* x,
-                                std::size_t cnt, tile_workspace<T>& ws, double* hist) {
-  dispatch<soft_histogram_forward_kernel>(kernel, x, cnt, ws, hist);
+                                const double* weight, std::size_t cnt, tile_workspace<T>& ws,
+                                double* hist) {
+  dispatch<soft_histogram_forward_kernel>(kernel, x, weight, cnt, ws, hist);
 }
 
 /// Backward of soft_histogram_tile (see soft_histogram_tile_backward_impl); `grad` from
 /// centred_gradient.
 template <class T>
 inline void soft_histogram_tile_backward(const histogram_kernel<T>& kernel, const T* grad,
-                                         const double* x, std::size_t cnt, tile_workspace<T>& ws,
-                                         double* grad_x, double* grad_centres) {
-  dispatch<soft_histogram_backward_kernel>(kernel, grad, x, cnt, ws, grad_x, grad_centres);
+                                         const double* x, const double* weight, std::size_t cnt,
+                                         tile_workspace<T>& ws, double* grad_x,
+                                         double* grad_centres) {
+  dispatch<soft_histogram_backward_kernel>(kernel, grad, x, weight, cnt, ws, grad_x,
+                                           grad_centres);
 }
 
 /// σ_t = exp(s_t) through vexp and 1/σ_t by a division, in double: s = ±100 gives finite

@@ -100,22 +100,26 @@ struct error_moments_kernel {
   }
 };
 
-/// A tile of valid pixels: a chunk of tile_size pixels that are all valid (first = its first
-/// index), or valid pixels compacted from several chunks (first = none, index = theirs).
+/// A tile of pixels for the tile kernels, of one of two kinds:
+/// - dense (first = its first index): a chunk of consecutive pixels, at least half of them valid,
+///   weight 1 for the valid ones and 0 for the others (they add exact zeros everywhere);
+/// - compacted (first = none, index = theirs): valid pixels gathered from sparser chunks.
 /// Compaction may run past tile_size by less than one chunk, hence the capacity 2·tile_size.
 struct pixel_tile {
   static constexpr std::size_t none = static_cast<std::size_t>(-1);
   std::size_t first = none;
   std::size_t index[2 * tile_size];
+  double weight[2 * tile_size];  ///< 1 or 0
   double error[2 * tile_size];
   double log_sigma[2 * tile_size];
   double sigma[tile_size];
   double inv_sigma[tile_size];
-  double inlier[tile_size];  ///< 1 or 0
+  double inlier[tile_size];  ///< 1 or 0 (0 where weight is 0)
 };
 
-/// Appends the valid pixels of [start, start + len) (len ≤ tile_size) to `tile` at `count`
-/// (< tile_size); a whole valid chunk on an empty tile is taken as it is (first = start).
+/// Adds the chunk [start, start + len) (len ≤ tile_size) to `tile`, which holds `count`
+/// (< tile_size) compacted pixels: as a dense tile when the tile is empty and at least half of
+/// the chunk is valid, else by compaction.
 struct gather_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t start,
@@ -131,22 +135,106 @@ struct gather_kernel {
     }
     double valid_count = 0.0;
     for (std::size_t t = 0; t < len; ++t) valid_count += valid[t];
-    if (count == 0 && valid_count == static_cast<double>(N)) {
+    if (count == 0 && 2.0 * valid_count >= static_cast<double>(len)) {
       tile.first = start;
-      std::memcpy(tile.error, error, sizeof error);
-      std::memcpy(tile.log_sigma, log_sigma, sizeof log_sigma);
-      count = N;
+      std::memcpy(tile.weight, valid, len * sizeof(double));
+      std::memcpy(tile.error, error, len * sizeof(double));
+      std::memcpy(tile.log_sigma, log_sigma, len * sizeof(double));
+      count = len;
       return;
     }
     tile.first = pixel_tile::none;
     std::size_t c = count;
     for (std::size_t t = 0; t < len; ++t) {  // branch-free compaction
       tile.index[c] = start + t;
+      tile.weight[c] = 1.0;
       tile.error[c] = error[t];
       tile.log_sigma[c] = log_sigma[t];
       c += valid[t] != 0.0 ? 1 : 0;
     }
     count = c;
+  }
+};
+
+/// Per pixel of a tile: σ = e^s and 1/σ (in double: s = ±100 stays finite), the inlier flag,
+/// and ℓ with its derivatives (smooth-L1 of ε, β = 1, for the GwcNet baseline).
+struct tile_likelihood_kernel {
+  template <std::size_t Bytes>
+  SEDLOSS_ALWAYS_INLINE static void run(pixel_tile& tile, std::size_t cnt, bool smooth_l1,
+                                        bool has_sigma, likelihood kind,
+                                        const inlier_options& inliers, double mean, double std,
+                                        double* __restrict value, double* __restrict d_error,
+                                        double* __restrict d_log_sigma) {
+    if (has_sigma) {
+      vexp_for<Bytes>(tile.log_sigma, tile.sigma, cnt);
+      for (std::size_t t = 0; t < cnt; ++t) tile.inv_sigma[t] = 1.0 / tile.sigma[t];
+    }
+    inlier_flags(inliers, mean, std, tile.error, cnt, tile.inlier);
+    for (std::size_t t = 0; t < cnt; ++t) tile.inlier[t] *= tile.weight[t];
+    if (smooth_l1) {
+      for (std::size_t t = 0; t < cnt; ++t) {
+        const double e = tile.error[t], quadratic = 0.5 * e * e, linear = e - 0.5;
+        value[t] = e < 1.0 ? quadratic : linear;
+        d_error[t] = e < 1.0 ? e : 1.0;
+        d_log_sigma[t] = 0.0;
+      }
+    } else if (kind == likelihood::laplace) {
+      for (std::size_t t = 0; t < cnt; ++t) {
+        const nll_value v = nll_from_inverse_sigma(likelihood::laplace, tile.error[t],
+                                                   tile.log_sigma[t], tile.inv_sigma[t]);
+        value[t] = v.value;
+        d_error[t] = v.d_error;
+        d_log_sigma[t] = v.d_log_sigma;
+      }
+    } else {
+      for (std::size_t t = 0; t < cnt; ++t) {
+        const nll_value v = nll_from_inverse_sigma(likelihood::gaussian, tile.error[t],
+                                                   tile.log_sigma[t], tile.inv_sigma[t]);
+        value[t] = v.value;
+        d_error[t] = v.d_error;
+        d_log_sigma[t] = v.d_log_sigma;
+      }
+    }
+  }
+};
+
+/// Σ_t weight·ℓ, Σ_t inlier·ℓ and Σ_t inlier over a tile, added to sums[0..2] (selects: ℓ may
+/// be ∞ where the weight is 0).
+struct tile_nll_sums_kernel {
+  template <std::size_t Bytes>
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
+                                        const double* __restrict value, double* sums) {
+    double valid_sum = 0.0, inlier_sum = 0.0, inlier_count = 0.0;
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const double v = value[t];
+      valid_sum += tile.weight[t] != 0.0 ? v : 0.0;
+      inlier_sum += tile.inlier[t] != 0.0 ? v : 0.0;
+      inlier_count += tile.inlier[t];
+    }
+    sums[0] += valid_sum;
+    sums[1] += inlier_sum;
+    sums[2] += inlier_count;
+  }
+};
+
+/// The per-pixel gradients of a tile: grad_error += coef·∂ℓ/∂ε and grad_sigma (∂L/∂σ from the
+/// histogram) becomes ∂L/∂s = ∂L/∂σ·σ + coef·∂ℓ/∂s, where selected[t] ≠ 0 (the pixels that
+/// take part in ℓ); 0·∞ guarded where σ overflowed.
+struct tile_gradient_kernel {
+  template <std::size_t Bytes>
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
+                                        const double* __restrict selected, double coef,
+                                        const double* __restrict d_error,
+                                        const double* __restrict d_log_sigma,
+                                        double* __restrict grad_error,
+                                        double* __restrict grad_sigma) {
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const double e = coef * d_error[t], s = coef * d_log_sigma[t];
+      const double through_sigma = grad_sigma[t] * tile.sigma[t];
+      const bool in = selected[t] != 0.0;
+      grad_error[t] += in ? e : 0.0;
+      grad_sigma[t] = (grad_sigma[t] == 0.0 ? 0.0 : through_sigma) + (in ? s : 0.0);
+    }
   }
 };
 
@@ -326,56 +414,42 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const detail::histogram_kernel<Scalar> kernel(centres.data(), m, options.histogram.lambda1,
                                                 options.histogram.lambda2);
 
-  // Tiles of valid pixels with their ε, s, σ, 1/σ and inlier flags; tile(cnt) is called
-  // for each, cnt ≤ N.
+  // Tiles of pixels (see detail::pixel_tile) with their ε, s, σ, 1/σ, inlier flags and ℓ;
+  // tile(cnt) is called for each, cnt ≤ N.
   constexpr std::size_t none = detail::pixel_tile::none;
-  using tile_values = detail::pixel_tile;
-  auto for_each_valid_tile = [&](std::size_t b, tile_values& tv, auto&& tile) {
+  struct pass_workspace {
+    detail::tile_workspace<Scalar> tile;
+    detail::pixel_tile values;
+    double value[N], d_error[N], d_log_sigma[N], grad_error[N], grad_sigma[N];
+  };
+  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}}; };
+  auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile) {
+    detail::pixel_tile& tv = ws.values;
     auto flush = [&](std::size_t cnt) {
-      if (has_sigma) detail::sigma_tile(tv.log_sigma, cnt, tv.sigma, tv.inv_sigma);
-      detail::inlier_flags(options.inliers, mean, std_dev, tv.error, cnt, tv.inlier);
+      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma,
+                                                       options.nll, options.inliers, mean,
+                                                       std_dev, ws.value, ws.d_error,
+                                                       ws.d_log_sigma);
       tile(cnt);
     };
     std::size_t cnt = 0;
     for (std::size_t start = blocks.begin(b); start < blocks.end(b); start += N) {
       detail::dispatch<detail::gather_kernel>(inputs, start, std::min(N, blocks.end(b) - start),
                                               tv, cnt);
+      if (tv.first != none) {  // a dense tile
+        flush(cnt);
+        cnt = 0;
+        continue;
+      }
       if (cnt < N) continue;
       flush(N);
       cnt -= N;  // move the overflow of a compaction to the front
       std::copy(tv.index + N, tv.index + N + cnt, tv.index);
       std::copy(tv.error + N, tv.error + N + cnt, tv.error);
       std::copy(tv.log_sigma + N, tv.log_sigma + N + cnt, tv.log_sigma);
-      tv.first = none;
     }
     if (cnt > 0) flush(cnt);
   };
-  // ℓ of every pixel of a tile and its derivatives (smooth-L1 of ε for the GwcNet baseline).
-  auto pixel_losses = [&](const tile_values& tv, std::size_t cnt, double* value, double* d_error,
-                          double* d_log_sigma) {
-    if (!uses_sigma) {
-      for (std::size_t t = 0; t < cnt; ++t) {
-        const double e = tv.error[t], quadratic = 0.5 * e * e, linear = e - 0.5;
-        value[t] = e < 1.0 ? quadratic : linear;
-        d_error[t] = e < 1.0 ? e : 1.0;
-        d_log_sigma[t] = 0.0;
-      }
-      return;
-    }
-    for (std::size_t t = 0; t < cnt; ++t) {
-      const nll_value v = detail::nll_from_inverse_sigma(options.nll, tv.error[t],
-                                                         tv.log_sigma[t], tv.inv_sigma[t]);
-      value[t] = v.value;
-      d_error[t] = v.d_error;
-      d_log_sigma[t] = v.d_log_sigma;
-    }
-  };
-  struct pass_workspace {
-    detail::tile_workspace<Scalar> tile;
-    tile_values values;
-    double value[N], d_error[N], d_log_sigma[N], grad_error[N], grad_sigma[N];
-  };
-  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}}; };
   const bool histograms = is_uc && std_dev > 0.0;  // b = 0: uniform by definition (below)
 
   // Pass 3: histogram sums, likelihood sums, inlier count.
@@ -383,21 +457,12 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   partials.assign(width * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* part = partials.data() + b * width;
-    for_each_valid_tile(b, ws.values, [&](std::size_t cnt) {
-      const tile_values& tv = ws.values;
-      pixel_losses(tv, cnt, ws.value, ws.d_error, ws.d_log_sigma);
-      double inlier_sum = 0.0, valid_sum = 0.0, inlier_count = 0.0;
-      for (std::size_t t = 0; t < cnt; ++t) {
-        valid_sum += ws.value[t];
-        inlier_sum += tv.inlier[t] != 0.0 ? ws.value[t] : 0.0;  // select: ℓ may be ∞
-        inlier_count += tv.inlier[t];
-      }
-      part[2 * m] += inlier_sum;
-      part[2 * m + 1] += valid_sum;
-      part[2 * m + 2] += inlier_count;
+    for_each_tile(b, ws, [&](std::size_t cnt) {
+      const detail::pixel_tile& tv = ws.values;
+      detail::dispatch<detail::tile_nll_sums_kernel>(tv, cnt, ws.value, part + 2 * m);
       if (histograms) {
-        detail::soft_histogram_tile(kernel, tv.error, cnt, ws.tile, part);
-        detail::soft_histogram_tile(kernel, tv.sigma, cnt, ws.tile, part + m);
+        detail::soft_histogram_tile(kernel, tv.error, tv.weight, cnt, ws.tile, part);
+        detail::soft_histogram_tile(kernel, tv.sigma, tv.weight, cnt, ws.tile, part + m);
       }
     });
   });
@@ -409,7 +474,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   out.n_inliers = static_cast<std::size_t>(n_inliers);
   out.inlier_fraction = n_inliers / n;
   const bool no_inlier = out.n_inliers == 0;
-  out.nll = no_inlier ? stage3[2 * m + 1] / n : stage3[2 * m] / n_inliers;
+  out.nll = no_inlier ? stage3[2 * m] / n : stage3[2 * m + 1] / n_inliers;
   std::vector<double> grad_hist_error(m, 0.0), grad_hist_sigma(m, 0.0);
   // KL and its gradient vanish identically when b = 0 (uniform histograms); set them exactly.
   const bool kl_active = is_uc && !no_inlier && std_dev > 0.0;
@@ -446,27 +511,21 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       std::fill(grad_log_sigma.data() + blocks.begin(b), grad_log_sigma.data() + blocks.end(b),
                 Scalar(0));
     double* centre_part = partials.data() + b * m;
-    for_each_valid_tile(b, ws.values, [&](std::size_t cnt) {
-      const tile_values& tv = ws.values;
+    for_each_tile(b, ws, [&](std::size_t cnt) {
+      const detail::pixel_tile& tv = ws.values;
       double* grad_error = ws.grad_error;
       double* grad_sigma = ws.grad_sigma;
       for (std::size_t t = 0; t < cnt; ++t) grad_error[t] = grad_sigma[t] = 0.0;
       if (kl_active && (want_pred || centre_path))
-        detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, cnt, ws.tile,
-                                             grad_error, centre_part);
+        detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, tv.weight,
+                                             cnt, ws.tile, grad_error, centre_part);
       if (kl_active && (want_sigma || centre_path))
-        detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, cnt, ws.tile,
-                                             grad_sigma, centre_part);
-      pixel_losses(tv, cnt, ws.value, ws.d_error, ws.d_log_sigma);
-      for (std::size_t t = 0; t < cnt; ++t) {
-        const bool in = no_inlier || tv.inlier[t] != 0.0;  // select: ∂ℓ may be ∞
-        const double d_error = nll_coef * ws.d_error[t], d_log_sigma = nll_coef * ws.d_log_sigma[t];
-        // ∂L/∂s = ∂L/∂σ · σ; guard 0·∞ when σ overflowed.
-        const double through_sigma = grad_sigma[t] * tv.sigma[t];
-        grad_error[t] += in ? d_error : 0.0;
-        grad_sigma[t] = (grad_sigma[t] == 0.0 ? 0.0 : through_sigma) + (in ? d_log_sigma : 0.0);
-      }
-      if (tv.first != none) {  // a dense tile: contiguous stores
+        detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight,
+                                             cnt, ws.tile, grad_sigma, centre_part);
+      detail::dispatch<detail::tile_gradient_kernel>(tv, cnt, no_inlier ? tv.weight : tv.inlier,
+                                                     nll_coef, ws.d_error, ws.d_log_sigma,
+                                                     grad_error, grad_sigma);
+      if (tv.first != none) {  // a dense tile: contiguous stores (0 where invalid)
         if (want_pred) detail::saturate_into(grad_error, cnt, grad_pred.data() + tv.first);
         if (want_sigma) detail::saturate_into(grad_sigma, cnt, grad_log_sigma.data() + tv.first);
       } else {

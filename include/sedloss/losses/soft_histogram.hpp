@@ -92,7 +92,7 @@ void soft_histogram(span<const Scalar> x, span<const double> centres,
         double* out = partials.data() + b * width;
         detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
                               [&](const double* values, const std::size_t*, std::size_t cnt) {
-                                detail::soft_histogram_tile(kernel, values, cnt, ws, out);
+                                detail::soft_histogram_tile(kernel, values, nullptr, cnt, ws, out);
                                 out[m] += static_cast<double>(cnt);
                               });
       });
@@ -144,8 +144,8 @@ void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
         double grad_tile[detail::tile_size];
         detail::for_each_tile(x, mask, blocks.begin(b), blocks.end(b),
                               [&](const double* values, const std::size_t* idx, std::size_t cnt) {
-                                detail::soft_histogram_tile_backward(kernel, grad.data(), values,
-                                                                     cnt, ws, grad_tile, out);
+                                detail::soft_histogram_tile_backward(
+                                    kernel, grad.data(), values, nullptr, cnt, ws, grad_tile, out);
                                 if (!grad_x.empty())
                                   for (std::size_t t = 0; t < cnt; ++t)
                                     grad_x[idx[t]] = detail::saturate<Scalar>(grad_tile[t]);
