@@ -10,3 +10,11 @@ if(TARGET Eigen3::Eigen)
                    LIBS Eigen3::Eigen LABELS detail)
   target_compile_definitions(sedloss_test_detail_vector_math_eigen PRIVATE SEDLOSS_HAS_EIGEN_SIMD)
 endif()
+
+# Thread-count independence on every instruction set (see tests/losses/CMakeLists.txt).
+foreach(level 0 1)
+  add_test(NAME sedloss_test_detail_fused_determinism_level${level}
+           COMMAND sedloss_test_detail_fused_determinism)
+  set_tests_properties(sedloss_test_detail_fused_determinism_level${level} PROPERTIES
+                       ENVIRONMENT SEDLOSS_VECTOR_LEVEL=${level} LABELS detail)
+endforeach()

@@ -8,8 +8,9 @@
 ///   u_jt = (C_j − x_t)·q with q = √(log2 e / λ2):  exp(−(C_j − x_t)²/λ2) = 2^{−u²}
 ///   w_jt = λ1·2^{−u²},  e_jt = 2^{(w_jt − λ1)·log2 e} = exp(w_jt − λ1),  p_jt = e_jt / Σ_k e_kt.
 /// The softmax is shifted by the constant λ1 (exact: w ≤ λ1) whenever 0 ≤ λ1·log2 e ≤ −floor,
-/// else by each sample's maximum. u is clamped to ±√(−floor): beyond, 2^{−u²} would leave the
-/// normal range; the clamped value (< 1e-37 for float) changes no output.
+/// else by each sample's maximum. The exponent −u² is floored at exp2_floor (2^{−125} for
+/// float): below, 2^{−u²} would leave the normal range; the floored value (< 1e-37) changes no
+/// output.
 ///
 /// Precision: all per-(sample, bin) arithmetic is in T, the Scalar type of the inputs (float for
 /// float32 networks: the exponentials dominate and a float exp costs a quarter of a double
@@ -123,10 +124,6 @@ struct histogram_kernel {
   T base_total = T(0);
 };
 
-/// Lowest clamp of the scaled distance: 2^{−u²} stays normal for |u| ≤ √(−exp2_floor).
-template <class T>
-inline const T distance_limit = static_cast<T>(std::sqrt(-static_cast<double>(exp2_floor<T>)));
-
 /// g_j − mean_k g_k in T (see the file comment).
 template <class T>
 std::vector<T> centred_gradient(const double* grad_hist, std::size_t m) {
@@ -234,8 +231,8 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
     load(lo[v], ws.lo + t + v * w);
     sum[v] = weighted[v] = shift[v] = real{};
   }
-  const real limit = real{} + distance_limit<T>;
-  const real limit2 = limit * limit;
+  const real floor = real{} + exp2_floor<T>;
+  const real limit2 = -floor;  // u² beyond: the kernel weight is floored
   const real scale = real{} + kernel.softmax_scale;
   T* num = ws.numerators.data();
   T* slopes = ws.slopes.data();
@@ -247,16 +244,15 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
     for (std::size_t v = 0; v < V; ++v) {
       u[v] = centre_hi - hi[v];
       if constexpr (split) u[v] += centre_lo - lo[v];
-      u[v] = u[v] > limit ? limit : u[v];
-      u[v] = u[v] < -limit ? -limit : u[v];
-      uu[v] = u[v] * u[v];
+      uu[v] = u[v] * u[v];  // may be +∞ for samples clamped at ±1e30
       k[v] = -uu[v];
+      k[v] = k[v] < floor ? floor : k[v];
     }
     S::exp2(k);
 #pragma GCC unroll 8
     for (std::size_t v = 0; v < V; ++v) {
-      // A sample at the clamp (≥ 20 kernel widths from the bin, or infinitely far) gets an
-      // exact zero slope: its true value is below 1e-36.
+      // A sample where the weight is floored (≥ 20 kernel widths from the bin, or infinitely
+      // far) gets an exact zero slope: its true value is below 1e-36.
       if constexpr (Backward)
         store(slopes + (j * V + v) * w, uu[v] >= limit2 ? real{} : real(k[v] * u[v]));
       e[v] = k[v] * scale;  // w_j in base-2 units
@@ -285,7 +281,6 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
     }
     return;
   }
-  const real floor = real{} + exp2_floor<T>;
   for (std::size_t j = 0; j < m; ++j) {
     const T g = Backward ? grad[j] : T(0);
     real e[V];

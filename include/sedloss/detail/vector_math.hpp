@@ -30,10 +30,12 @@
 /// factors 2^⌊k/2⌋·2^(k−⌊k/2⌋), so that results near overflow and subnormal results are formed
 /// with a single rounding and no integer overflow.
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <type_traits>
@@ -289,13 +291,22 @@ __attribute__((target("avx2,fma"))) inline void vexp_avx2(const T* x, T* y, std:
   vexp_body<T, 32>(x, y, n);
 }
 
-/// 2 = AVX-512F, 1 = AVX2 + FMA, 0 = the compile-time baseline.
+/// 2 = AVX-512F, 1 = AVX2 + FMA, 0 = the compile-time baseline: the widest the CPU runs, or
+/// lower if the environment variable SEDLOSS_VECTOR_LEVEL (0, 1 or 2) says so (the tests run
+/// every level this way; it is read once per process).
 inline int level() noexcept {
   static const int value = [] {
     __builtin_cpu_init();
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) return 2;
-    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return 1;
-    return 0;
+    int cpu = 0;
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) {
+      cpu = 2;
+    } else if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+      cpu = 1;
+    }
+    const char* requested = std::getenv("SEDLOSS_VECTOR_LEVEL");
+    if (requested != nullptr && requested[0] >= '0' && requested[0] <= '2' && requested[1] == 0)
+      cpu = std::min(cpu, requested[0] - '0');
+    return cpu;
   }();
   return value;
 }
