@@ -3,7 +3,10 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "sedloss/metrics/accumulator.hpp"
@@ -210,4 +213,228 @@ TEST_CASE("accumulator: confidence and no uncertainty") {
   CHECK_THROWS_AS(hn.add<float>(im.pred, im.gt, im.sigma), sedloss::invalid_argument);
   accumulator empty;
   CHECK(std::isnan(empty.report().epe));
+}
+
+namespace {
+
+/// Pixels whose gt and ε sit on the float neighbours of max_disp and of every threshold, so that
+/// the float comparisons of histogram mode must equal the double ones of gather().
+template <class T>
+void boundary_image(std::mt19937& rng, std::size_t n, double max_disp, const std::vector<double>& thresholds,
+                    std::vector<T>& pred, std::vector<T>& gt, std::vector<T>& sigma) {
+  std::uniform_real_distribution<double> ud(1.0, 90.0), noise(-5.0, 5.0);
+  const auto neighbour = [&](double x) {  // x, or one of the floats just around it
+    auto f = static_cast<float>(x);
+    switch (rng() % 4) {
+      case 0: f = std::nextafter(f, -1e30f); break;
+      case 1: f = std::nextafter(f, 1e30f); break;
+      case 2: break;
+      default: return static_cast<T>(x);
+    }
+    return static_cast<T>(f);
+  };
+  pred.resize(n);
+  gt.resize(n);
+  sigma.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto kind = rng() % 6;
+    gt[i] = kind == 0 ? neighbour(max_disp) : kind == 1 ? T(0) : static_cast<T>(ud(rng));
+    const double t = thresholds[rng() % thresholds.size()];
+    pred[i] = kind == 2 ? static_cast<T>(gt[i] + noise(rng)) : static_cast<T>(gt[i] + neighbour(t));
+    sigma[i] = static_cast<T>(std::fabs(noise(rng)));
+  }
+}
+
+template <class T>
+void check_running_sums_equal_exact() {
+  std::mt19937 rng(21);
+  accumulator_options oh, oe;
+  oh.metrics.max_disp = oe.metrics.max_disp = 80.1;                        // not a float
+  oh.metrics.bad_thresholds = oe.metrics.bad_thresholds = {0.1, 1, 2, 3, 4.7};  // 0.1, 4.7: not floats
+  oe.mode = accumulator_mode::exact;
+  const std::size_t chunk = sedloss::metrics::detail::add_chunk;
+  for (std::size_t n : {std::size_t{1}, chunk - 1, chunk, chunk + 1, 3 * chunk + 7}) {
+    for (bool masked : {false, true}) {
+      CAPTURE(n);
+      CAPTURE(masked);
+      std::vector<T> pred, gt, sigma;
+      boundary_image(rng, n, oh.metrics.max_disp, oh.metrics.bad_thresholds, pred, gt, sigma);
+      std::vector<std::uint8_t> mask(masked ? n : 0);
+      for (auto& m : mask) m = rng() % 3 != 0;
+      accumulator h(oh), e(oe);
+      for (int rep = 0; rep < 2; ++rep) {
+        h.add<T>(pred, gt, sigma, mask);
+        e.add<T>(pred, gt, sigma, mask);
+      }
+      const metrics_report rh = h.report(), re = e.report();
+      REQUIRE(rh.n_pixels == re.n_pixels);
+      CHECK(rh.n_gt == re.n_gt);
+      if (re.n_pixels == 0) continue;
+      CHECK(rh.d1 == re.d1);
+      REQUIRE(rh.bad.size() == re.bad.size());
+      for (std::size_t k = 0; k < re.bad.size(); ++k) CHECK(rh.bad[k] == re.bad[k]);
+      CHECK(rh.epe == doctest::Approx(re.epe).epsilon(1e-12));
+      CHECK(rh.ape_mean == doctest::Approx(re.ape_mean).epsilon(1e-12));
+      if (re.n_pixels > 2) CHECK(rh.pearson == doctest::Approx(re.pearson).epsilon(1e-9));
+      CHECK(std::fabs(rh.auc_opt - re.auc_opt) <= rh.auc_opt_error_bound + 1e-9);
+      CHECK(std::fabs(rh.auc_est - re.auc_est) <= rh.auc_est_error_bound + 1e-9);
+      CHECK(std::fabs(rh.auc_d1_est - re.auc_d1_est) <= rh.auc_d1_est_error_bound + 1e-9);
+    }
+  }
+}
+
+}  // namespace
+
+TEST_CASE("accumulator: histogram running sums equal exact mode at chunk and comparison boundaries") {
+  SUBCASE("float") { check_running_sums_equal_exact<float>(); }
+  SUBCASE("double") { check_running_sums_equal_exact<double>(); }
+}
+
+TEST_CASE("accumulator: double input stays within its error bounds") {
+  std::mt19937 rng(31);
+  accumulator_options oe;
+  oe.mode = accumulator_mode::exact;
+  accumulator h, e(oe);
+  std::uniform_real_distribution<double> tiny(-1e-9, 1e-9);
+  for (int i = 0; i < 3; ++i) {
+    const image_data im = random_image(rng, 20000, i == 1);
+    // values between floats: buckets hold distinct doubles that round to one float
+    std::vector<double> pred(im.pred.size()), gt(im.gt.begin(), im.gt.end()), sigma(im.sigma.size());
+    for (std::size_t k = 0; k < pred.size(); ++k) {
+      pred[k] = im.pred[k] + tiny(rng);
+      sigma[k] = im.sigma[k] + (k % 3 == 0 ? 0.0 : std::fabs(tiny(rng)));
+    }
+    h.add<double>(pred, gt, sigma);
+    e.add<double>(pred, gt, sigma);
+  }
+  const metrics_report rh = h.report(), re = e.report();
+  CHECK(rh.n_pixels == re.n_pixels);
+  CHECK(rh.epe == doctest::Approx(re.epe).epsilon(1e-12));
+  CHECK(std::fabs(rh.auc_opt - re.auc_opt) <= rh.auc_opt_error_bound + 1e-9);
+  CHECK(std::fabs(rh.auc_est - re.auc_est) <= rh.auc_est_error_bound + 1e-9);
+  CHECK(std::fabs(rh.auc_d1_est - re.auc_d1_est) <= rh.auc_d1_est_error_bound + 1e-9);
+  CHECK(rh.auc_opt_error_bound < 0.01);
+}
+
+TEST_CASE("accumulator: NaN and negative sigma name the pixel and leave a consistent state") {
+  const std::size_t chunk = sedloss::metrics::detail::add_chunk, n = 3 * chunk;
+  std::vector<float> pred(n, 10.0f), gt(n, 12.0f), sigma(n, 1.0f);
+  for (std::size_t i = 0; i < n; i += 5) gt[i] = 0.0f;  // invalid: its NaN prediction is ignored
+  for (std::size_t i = 0; i < n; i += 5) pred[i] = std::numeric_limits<float>::quiet_NaN();
+  {
+    accumulator h;
+    h.add<float>(pred, gt, sigma);  // no valid NaN: no error
+    CHECK(h.pixel_count() == n - (n + 4) / 5);
+  }
+  const std::size_t bad = 2 * chunk + 3;  // in the third chunk
+  std::vector<float> p = pred;
+  p[bad] = std::numeric_limits<float>::quiet_NaN();
+  accumulator h;
+  CHECK_THROWS_WITH_AS(h.add<float>(p, gt, sigma), doctest::Contains(("pixel " + std::to_string(bad) + " is NaN").c_str()),
+                       sedloss::invalid_argument);
+  std::size_t before = 0;  // the first two chunks stay added
+  for (std::size_t i = 0; i < 2 * chunk; ++i) before += gt[i] > 0.0f ? 1 : 0;
+  CHECK(h.pixel_count() == before);
+  const accumulator back = accumulator::deserialize(h.serialize());  // consistent counts
+  CHECK(back.report().n_pixels == before);
+  std::vector<float> s = sigma;
+  s[7] = -0.5f;
+  accumulator h2;
+  CHECK_THROWS_WITH_AS(h2.add<float>(pred, gt, s), doctest::Contains("sigma at pixel 7 is negative"),
+                       sedloss::invalid_argument);
+  CHECK(h2.pixel_count() == 0);
+  s[7] = std::numeric_limits<float>::quiet_NaN();
+  CHECK_THROWS_WITH_AS(h2.add<float>(pred, gt, s), doctest::Contains("uncertainty at pixel 7 is NaN"),
+                       sedloss::invalid_argument);
+  s[7] = -0.0f;  // −0 is a valid σ
+  h2.add<float>(pred, gt, s);
+  CHECK(h2.pixel_count() == n - (n + 4) / 5);
+  // with a mask, a NaN ground truth at a masked-in pixel is an error, elsewhere not
+  std::vector<std::uint8_t> mask(n, 1);
+  std::vector<float> g = gt, q = pred;
+  for (std::size_t i = 0; i < n; ++i) q[i] = 10.0f;
+  g[chunk + 1] = std::numeric_limits<float>::quiet_NaN();
+  mask[chunk + 1] = 0;
+  accumulator h3;
+  h3.add<float>(q, g, sigma, mask);
+  CHECK(h3.pixel_count() == n - 1);
+  mask[chunk + 1] = 1;
+  CHECK_THROWS_WITH_AS(h3.add<float>(q, g, sigma, mask),
+                       doctest::Contains(("pixel " + std::to_string(chunk + 1) + " is NaN").c_str()), sedloss::invalid_argument);
+}
+
+TEST_CASE("accumulator: the same pixels in the same order give the same bytes; old versions are rejected") {
+  std::mt19937 rng(41);
+  std::vector<image_data> images;
+  for (int i = 0; i < 3; ++i) images.push_back(random_image(rng, 4000 + 777 * i, i == 1));
+  accumulator a, b;
+  for (const image_data& im : images) a.add<float>(im.pred, im.gt, im.sigma);
+  for (const image_data& im : images) b.add<float>(im.pred, im.gt, im.sigma);
+  const std::vector<std::uint8_t> bytes = a.serialize();
+  CHECK(bytes == b.serialize());
+  std::vector<std::uint8_t> v1 = bytes;
+  const std::uint32_t version = 1;  // the 56-byte buckets of the first format
+  std::memcpy(v1.data() + 8, &version, sizeof version);
+  CHECK_THROWS_WITH_AS(accumulator::deserialize(v1), doctest::Contains("unsupported version 1"), sedloss::io_error);
+}
+
+TEST_CASE("accumulator: distinct double keys that round to one float are no tie group") {
+  // keys 1 + k·1e-12: one float, four doubles; ε ranked by them is 10, 10, 0, 0
+  const std::vector<double> gt(4, 50.0), pred = {60.0, 60.0, 50.0, 50.0},
+                            sigma = {1.0, 1.0 + 1e-12, 1.0 + 2e-12, 1.0 + 3e-12};
+  accumulator_options oe;
+  oe.mode = accumulator_mode::exact;
+  accumulator h, e(oe);
+  h.add<double>(pred, gt, sigma);
+  e.add<double>(pred, gt, sigma);
+  const metrics_report rh = h.report(), re = e.report();
+  CHECK(std::fabs(rh.auc_est - re.auc_est) > 1.0);  // one bucket: the tie rule is far off here
+  CHECK(std::fabs(rh.auc_est - re.auc_est) <= rh.auc_est_error_bound + 1e-9);
+}
+
+TEST_CASE("accumulator: deserialize rejects a repeated bucket index") {
+  std::mt19937 rng(51);
+  const image_data im = random_image(rng, 1000, false);
+  accumulator a;
+  a.add<float>(im.pred, im.gt, im.sigma);
+  std::vector<std::uint8_t> bytes = a.serialize();
+  // the ε histogram starts where an empty accumulator's three zero counts start
+  const std::size_t at = accumulator().serialize().size() - 3 * sizeof(std::uint64_t);
+  std::uint64_t nonzero = 0;
+  std::memcpy(&nonzero, bytes.data() + at, sizeof nonzero);
+  REQUIRE(nonzero >= 2);
+  const std::size_t first = at + sizeof nonzero, record = sizeof(std::uint32_t) + 32;  // index + error bucket
+  std::memcpy(bytes.data() + first + record, bytes.data() + first, sizeof(std::uint32_t));  // second index := first
+  CHECK_THROWS_WITH_AS(accumulator::deserialize(bytes), doctest::Contains("invalid bucket"), sedloss::io_error);
+}
+
+TEST_CASE("accumulator: float bounds of doubles beyond the float range") {
+  using sedloss::metrics::detail::float_above;
+  using sedloss::metrics::detail::float_below;
+  const double inf = std::numeric_limits<double>::infinity(), big = 1e300;
+  const float finf = std::numeric_limits<float>::infinity(), fmax = std::numeric_limits<float>::max();
+  CHECK(float_below(inf) == finf);
+  CHECK(float_below(big) == fmax);
+  CHECK(float_above(big) == finf);
+  CHECK(float_below(-big) == -finf);
+  CHECK(float_above(-big) == -fmax);
+  CHECK(float_above(-inf) == -finf);
+  CHECK(std::isnan(float_below(std::numeric_limits<double>::quiet_NaN())));
+  CHECK(float_below(0.1) < 0.1);
+  CHECK(float_above(0.1) > 0.1);
+  CHECK(std::nextafter(float_below(0.1), 1.0f) == float_above(0.1));
+  CHECK(float_below(0.5) == 0.5f);
+  CHECK(float_above(0.5) == 0.5f);
+  // an infinite threshold and an infinite ε: never ε > threshold, as in double
+  accumulator_options o, oe;
+  o.metrics.bad_thresholds = oe.metrics.bad_thresholds = {inf, 1.0};
+  o.metrics.max_disp = oe.metrics.max_disp = inf;  // no upper limit
+  oe.mode = accumulator_mode::exact;
+  const std::vector<float> pred = {finf, 5.0f, 1e30f}, gt = {3.0f, 4.0f, 1e30f}, sigma = {1.0f, 1.0f, 1.0f};
+  accumulator h(o), e(oe);
+  h.add<float>(pred, gt, sigma);
+  e.add<float>(pred, gt, sigma);
+  CHECK(h.pixel_count() == 3);
+  CHECK(h.report().bad[0] == e.report().bad[0]);
+  CHECK(h.report().bad[1] == e.report().bad[1]);
 }

@@ -1,8 +1,13 @@
 #pragma once
 /// \file vector_math.hpp
-/// `vexp`: the one place every batch of exponentials of the losses goes through.
+/// The vector exponentials of the library and its run-time instruction-set dispatch:
+/// - `vexp`: exp over the whole range with IEEE edge cases (σ = e^s, and any caller);
+/// - `exp2_nonpositive_vectors` / `vexp2_nonpositive`: 2^v for v ∈ [exp2_floor, 0] only, the
+///   two exponentials of the soft-histogram kernels (a third fewer operations than vexp);
+/// - `dispatch<Kernel>(args...)`: runs a kernel compiled for AVX-512, AVX2 + FMA or the
+///   baseline, the widest the CPU runs (or SEDLOSS_VECTOR_LEVEL).
 ///
-/// Implementations, same contract (see vexp), chosen at compile time:
+/// Implementations of vexp, same contract (see vexp), chosen at compile time:
 /// - default with GCC/Clang: a branch-free exp written with the compilers' generic vector
 ///   extensions (`vector_size`; no intrinsics, so it is portable to every target they
 ///   support). On x86-64 it is compiled for AVX-512, AVX2+FMA and the baseline, and the widest

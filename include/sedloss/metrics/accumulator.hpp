@@ -5,14 +5,23 @@
 ///
 /// **Modes.**
 /// - `exact`: stores the valid pixels (32 bytes each); report() = evaluate() of all of them.
-/// - `histogram` (default): memory bounded independently of the pixel count (≈ 9.5 MB with the
+/// - `histogram` (default): memory bounded independently of the pixel count (≈ 7.2 MB with the
 ///   default 16 key bits). Exact running sums give n, EPE, D1, thres-k, APE mean and Pearson.
 ///   Two histograms keyed on the order-preserving bit pattern of the float key (the top
-///   `key_bits` bits; 2^16 buckets: 2^-7 relative width) hold per bucket the count, Σε, Σε²,
-///   the D1 outliers, Σkey, min/max key and min/max ε: one ranked by ε (Opt. curves, oracles, H_ε), one by
-///   the uncertainty key (Est. curves, sparsification, H_σ). Within a bucket, pixels are treated
-///   as tied (the tie rule of ranking.hpp), which is exact when a bucket holds one key value.
-///   A 2-D histogram of (ε, |ε−σ|) at 1/16-octave resolution on [2^-16, 2^16) gives the APE median.
+///   `key_bits` bits; 2^16 buckets: 2^-7 relative width) hold per bucket the count, the D1
+///   outliers, Σε and the min/max of ε: one ranked by ε (Opt. curves, oracles, H_ε; 32-byte
+///   buckets, ε is the key), one by the uncertainty key (Est. curves, sparsification, H_σ;
+///   48-byte buckets, with Σkey and the min/max key as well). Min/max are stored as floats
+///   rounded outwards: exact for float input, a slightly wider range for double input, so the
+///   bounds below hold for both. Within a bucket, pixels are treated as tied (the tie rule of
+///   ranking.hpp), which is exact when a bucket holds one key value. A 2-D histogram of
+///   (ε, |ε−σ|) at 1/16-octave resolution on [2^-16, 2^16) gives the APE median.
+///
+/// **Adding** (histogram mode) runs over chunks of 512 pixels in two passes: a branch-free one
+/// that vectorises (validity, ε, the D1 flag, the counts, the bucket indices, one NaN flag per
+/// chunk; on x86-64 compiled for AVX2 and AVX-512 as well and picked at run time, with the same
+/// bits), then the bucket updates and the double sums over the chunk's valid pixels, in pixel
+/// order. The result depends on the pixels and their order only.
 ///
 /// **Error bounds (histogram mode).** The only approximation in a density curve is the bucket
 /// that straddles a cut: taking r of its n_b pixels by their mean instead of the r with the
@@ -33,10 +42,23 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <memory>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "sedloss/metrics/report.hpp"
+
+// The first pass of add() is compiled for AVX2 and AVX-512 too on x86-64 with GCC/Clang (unless
+// the flags enable AVX-512 already) and runs so when the CPU has them; see first_pass().
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__) && !defined(__AVX512F__)
+#define SEDLOSS_ACCUMULATOR_DISPATCH 1
+#endif
+#if defined(__GNUC__) || defined(__clang__)
+#define SEDLOSS_ACCUMULATOR_INLINE __attribute__((always_inline)) inline
+#else
+#define SEDLOSS_ACCUMULATOR_INLINE inline
+#endif
 
 namespace sedloss::metrics {
 
@@ -60,6 +82,12 @@ inline std::uint32_t ordered_bits(float f) noexcept {
   std::memcpy(&b, &f, sizeof b);
   return (b & 0x80000000u) ? ~b : (b | 0x80000000u);
 }
+/// ordered_bits() of an f ≥ +0 (ε = |d̂ − d|): the sign bit set.
+inline std::uint32_t ordered_bits_of_magnitude(float f) noexcept {
+  std::uint32_t b;
+  std::memcpy(&b, &f, sizeof b);
+  return b | 0x80000000u;
+}
 inline float from_ordered_bits(std::uint32_t u) noexcept {
   const std::uint32_t b = (u & 0x80000000u) ? (u & 0x7fffffffu) : ~u;
   float f;
@@ -67,55 +95,108 @@ inline float from_ordered_bits(std::uint32_t u) noexcept {
   return f;
 }
 
-/// One histogram bucket (56 bytes).
-struct bucket {
+/// Float bounds of a value: the largest float ≤ x and the smallest float ≥ x (both x for a
+/// float; NaN for NaN). A float v compares with a double x as v > x ⇔ v > float_below(x) and
+/// v < x ⇔ v < float_above(x), and [float_below, float_above] of a double ε range contains it.
+inline float float_below(double x) noexcept {
+  constexpr double top = std::numeric_limits<float>::max(), inf = std::numeric_limits<double>::infinity();
+  if (x > top) return x == inf ? std::numeric_limits<float>::infinity() : std::numeric_limits<float>::max();
+  if (x < -top) return -std::numeric_limits<float>::infinity();
+  float f = static_cast<float>(x);
+  if (static_cast<double>(f) > x) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  return f;
+}
+inline float float_above(double x) noexcept { return -float_below(-x); }
+inline float float_below(float x) noexcept { return x; }
+inline float float_above(float x) noexcept { return x; }
+/// x as a bound in precision T: v > x ⇔ v > bound_below<T>(x), v < x ⇔ v < bound_above<T>(x).
+template <class T>
+T bound_below(double x) noexcept {
+  if constexpr (std::is_same_v<T, float>) return float_below(x);
+  else return x;
+}
+template <class T>
+T bound_above(double x) noexcept {
+  if constexpr (std::is_same_v<T, float>) return float_above(x);
+  else return x;
+}
+
+/// Pixels per chunk of accumulator::add(): its scratch (≈ 30 KiB for float) stays in L1.
+constexpr std::size_t add_chunk = 512;
+
+/// Per-pixel results of add()'s first pass over one chunk, laid out for the bucket updates:
+/// `range` and `value` are added to a bucket with one vector min / add each.
+template <class T>
+struct add_scratch {
+  float range[add_chunk][4];   ///< {ε, −ε, key, −key} as floats rounded outwards
+  double value[add_chunk][2];  ///< {ε, key}
+  std::uint32_t error_bin[add_chunk], key_bin[add_chunk], ape_cell[add_chunk];
+  std::uint32_t valid[add_chunk], outlier[add_chunk];
+  std::uint32_t selected[add_chunk];  ///< chunk positions of the valid pixels
+  T sigma[add_chunk];                 ///< exp(log σ) (kind log_sigma only)
+};
+
+/// Bucket of the ranking by ε (32 bytes). The ranked key is ε itself, so its key range is the ε
+/// range. `range` = {min ε, −max ε} as floats rounded outwards (exact for float input): one
+/// two-lane min updates both ends.
+struct error_bucket {
+  std::uint64_t count = 0;
+  std::uint64_t outliers = 0;
+  double sum_error = 0.0;
+  float range[2] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity()};
+
+  double error_range() const noexcept { return -static_cast<double>(range[1]) - range[0]; }
+  /// A bucket of one key value is an exact tie group: no approximation at all.
+  bool single_key() const noexcept { return range[0] == -range[1]; }
+  void merge(const error_bucket& o) noexcept {
+    count += o.count;
+    outliers += o.outliers;
+    sum_error += o.sum_error;
+    for (int k = 0; k < 2; ++k) range[k] = std::min(range[k], o.range[k]);
+  }
+  bool valid() const noexcept {  // for deserialize()
+    return count > 0 && outliers <= count && range[0] <= -range[1];
+  }
+};
+
+/// Bucket of the ranking by the uncertainty key (48 bytes). `range` = {min ε, −max ε, min key,
+/// −max key} as floats rounded outwards (exact for float input): one four-lane min.
+struct key_bucket {
   std::uint64_t count = 0;
   std::uint64_t outliers = 0;
   double sum_error = 0.0;
   double sum_key = 0.0;
-  double key_min = std::numeric_limits<double>::infinity();
-  double key_max = -std::numeric_limits<double>::infinity();
-  float error_min = std::numeric_limits<float>::infinity();
-  float error_max = -std::numeric_limits<float>::infinity();
+  float range[4] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
+                    std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity()};
 
-  void add(double e, bool outlier, double key) noexcept {
-    ++count;
-    outliers += outlier ? 1u : 0u;
-    sum_error += e;
-    sum_key += key;
-    key_min = std::min(key_min, key);
-    key_max = std::max(key_max, key);
-    const auto ef = static_cast<float>(e);
-    error_min = std::min(error_min, ef);
-    error_max = std::max(error_max, ef);
-  }
-  void merge(const bucket& o) noexcept {
+  double error_range() const noexcept { return -static_cast<double>(range[1]) - range[0]; }
+  bool single_key() const noexcept { return range[2] == -range[3]; }
+  void merge(const key_bucket& o) noexcept {
     count += o.count;
     outliers += o.outliers;
     sum_error += o.sum_error;
     sum_key += o.sum_key;
-    key_min = std::min(key_min, o.key_min);
-    key_max = std::max(key_max, o.key_max);
-    error_min = std::min(error_min, o.error_min);
-    error_max = std::max(error_max, o.error_max);
+    for (int k = 0; k < 4; ++k) range[k] = std::min(range[k], o.range[k]);
   }
-  /// A bucket of one key value is an exact tie group: no approximation at all.
-  bool single_key() const noexcept { return key_min == key_max; }
+  bool valid() const noexcept {
+    return count > 0 && outliers <= count && range[0] <= -range[1] && range[2] <= -range[3];
+  }
 };
+static_assert(sizeof(error_bucket) == 32 && sizeof(key_bucket) == 48, "buckets are serialised as bytes");
 
 /// Log-spaced bucket index of x ≥ 0 on [2^-16, 2^16) with 16 buckets per octave; 0 below,
 /// log_buckets − 1 above.
 constexpr int log_sub_bits = 4;
 constexpr std::uint32_t log_buckets = 32u * (1u << log_sub_bits) + 2u;
-inline std::uint32_t log_bucket(double x) noexcept {
-  const auto f = static_cast<float>(x);
-  if (!(f >= 1.52587890625e-05f)) return 0;  // < 2^-16 (and NaN)
-  if (f >= 65536.0f) return log_buckets - 1;
+inline std::uint32_t log_bucket(float f) noexcept {
   std::uint32_t b;
   std::memcpy(&b, &f, sizeof b);
   constexpr std::uint32_t base = (127u - 16u) << log_sub_bits;  // 2^-16
-  return (b >> (23 - log_sub_bits)) - base + 1u;
+  const std::uint32_t inside = (b >> (23 - log_sub_bits)) - base + 1u;
+  // selects, not branches: this runs in the vectorised pass of add()
+  return f >= 65536.0f ? log_buckets - 1 : f >= 1.52587890625e-05f ? inside : 0u;  // < 2^-16, NaN: 0
 }
+inline std::uint32_t log_bucket(double x) noexcept { return log_bucket(static_cast<float>(x)); }
 /// [lower, upper) value range of a log bucket.
 inline std::pair<double, double> log_bucket_range(std::uint32_t i) noexcept {
   if (i == 0) return {0.0, std::ldexp(1.0, -16)};
@@ -125,6 +206,118 @@ inline std::pair<double, double> log_bucket_range(std::uint32_t i) noexcept {
   const double sub = static_cast<double>(k & ((1u << log_sub_bits) - 1u));
   const double step = 1.0 / static_cast<double>(1u << log_sub_bits);
   return {std::ldexp(1.0 + sub * step, octave), std::ldexp(1.0 + (sub + 1.0) * step, octave)};
+}
+
+/// Constants of add()'s first pass, in the input precision T (see bound_below).
+template <class T>
+struct first_pass_settings {
+  T max_disp;       ///< the validity rule gt < max_disp
+  T thresholds[3];  ///< the first three thres-k (the usual 1, 2, 3 px), ∞ where there are fewer
+  int shift;        ///< 32 − key_bits
+};
+/// Counts of one chunk.
+struct first_pass_counts {
+  std::uint32_t n_gt = 0, outliers = 0, bad = 0, above[3] = {0, 0, 0};
+};
+
+/// add()'s first pass over one chunk: validity, ε, the D1 flag, the bucket indices and the
+/// vectors the buckets take, the counts, and one NaN / negative-σ flag for the whole chunk. No
+/// branch, no floating-point sum and no multiply-add (nothing to contract into an FMA), so it
+/// vectorises and gives the same bits at every vector width.
+template <class T, uncertainty_kind Kind, bool Masked>
+SEDLOSS_ACCUMULATOR_INLINE first_pass_counts first_pass(const first_pass_settings<T>& c, const T* p, const T* g,
+                                                        const T* u, const std::uint8_t* mask, std::size_t size,
+                                                        add_scratch<T>& s) {
+  constexpr bool with_key = Kind != uncertainty_kind::none;
+  constexpr bool with_sigma = Kind == uncertainty_kind::sigma || Kind == uncertainty_kind::log_sigma;
+  first_pass_counts r;
+  std::uint32_t n_gt = 0, outliers = 0, bad = 0, above0 = 0, above1 = 0, above2 = 0;
+  for (std::size_t i = 0; i < size; ++i) {
+    const T pi = p[i], gi = g[i];
+    const bool has_gt = gi > T(0);
+    bool valid;
+    if constexpr (Masked)
+      valid = mask[i] != 0;
+    else
+      valid = has_gt & (gi < c.max_disp);
+    const T e = std::fabs(pi - gi);
+    // is_d1_outlier(), in double as there
+    const bool outlier = valid & (e > T(3)) & (static_cast<double>(e) > 0.05 * std::fabs(static_cast<double>(gi)));
+    n_gt += has_gt;
+    bad |= valid & ((pi != pi) | (gi != gi));
+    outliers += outlier;
+    above0 += valid & (e > c.thresholds[0]);
+    above1 += valid & (e > c.thresholds[1]);
+    above2 += valid & (e > c.thresholds[2]);
+    s.valid[i] = valid;
+    s.outlier[i] = outlier;
+    s.error_bin[i] = ordered_bits_of_magnitude(static_cast<float>(e)) >> c.shift;
+    T key = T(0);
+    if constexpr (with_key) {
+      const T ui = u[i];
+      bad |= valid & ((ui != ui) | (Kind == uncertainty_kind::sigma && ui < T(0)));
+      key = Kind == uncertainty_kind::confidence ? -ui : ui;
+      // a σ is ≥ 0 or −0 here (or the pixel is invalid, or add() throws)
+      s.key_bin[i] = (Kind == uncertainty_kind::confidence ? ordered_bits(static_cast<float>(key))
+                                                           : ordered_bits_of_magnitude(static_cast<float>(key))) >>
+                     c.shift;
+      if constexpr (with_sigma) s.ape_cell[i] = log_bucket(e) * log_buckets + log_bucket(std::fabs(e - ui));
+    }
+    s.value[i][0] = static_cast<double>(e);
+    s.value[i][1] = static_cast<double>(key);
+    s.range[i][0] = float_below(e);
+    s.range[i][1] = -float_above(e);
+    s.range[i][2] = float_below(key);
+    s.range[i][3] = -float_above(key);
+  }
+  r.n_gt = n_gt;
+  r.outliers = outliers;
+  r.bad = bad;
+  r.above[0] = above0;
+  r.above[1] = above1;
+  r.above[2] = above2;
+  return r;
+}
+
+#if defined(SEDLOSS_ACCUMULATOR_DISPATCH)
+// The first pass compiled for AVX2 and AVX-512 as well; first_pass_level() picks one per
+// process. (The second pass gains nothing from them: its scattered bucket updates bound it.)
+template <class T, uncertainty_kind Kind, bool Masked>
+__attribute__((target("avx2"))) first_pass_counts first_pass_avx2(const first_pass_settings<T>& c, const T* p,
+                                                                   const T* g, const T* u, const std::uint8_t* mask,
+                                                                   std::size_t size, add_scratch<T>& s) {
+  return first_pass<T, Kind, Masked>(c, p, g, u, mask, size, s);
+}
+template <class T, uncertainty_kind Kind, bool Masked>
+__attribute__((target("avx512f,avx512bw,avx512dq,avx512vl"))) first_pass_counts first_pass_avx512(
+    const first_pass_settings<T>& c, const T* p, const T* g, const T* u, const std::uint8_t* mask, std::size_t size,
+    add_scratch<T>& s) {
+  return first_pass<T, Kind, Masked>(c, p, g, u, mask, size, s);
+}
+/// 2 = AVX-512 (F, BW, DQ, VL), 1 = AVX2, 0 = the compile-time baseline.
+inline int first_pass_level() noexcept {
+  static const int value = [] {
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+        __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl"))
+      return 2;
+    return __builtin_cpu_supports("avx2") ? 1 : 0;
+  }();
+  return value;
+}
+#endif
+
+template <class T, uncertainty_kind Kind, bool Masked>
+first_pass_counts first_pass_dispatch(const first_pass_settings<T>& c, const T* p, const T* g, const T* u,
+                                      const std::uint8_t* mask, std::size_t size, add_scratch<T>& s) {
+#if defined(SEDLOSS_ACCUMULATOR_DISPATCH)
+  switch (first_pass_level()) {
+    case 2: return first_pass_avx512<T, Kind, Masked>(c, p, g, u, mask, size, s);
+    case 1: return first_pass_avx2<T, Kind, Masked>(c, p, g, u, mask, size, s);
+    default: break;
+  }
+#endif
+  return first_pass<T, Kind, Masked>(c, p, g, u, mask, size, s);
 }
 
 /// Byte writer / bounds-checked reader for serialize()/deserialize().
@@ -182,9 +375,13 @@ class accumulator {
   const accumulator_options& options() const noexcept { return options_; }
   std::size_t pixel_count() const noexcept { return count_; }
 
-  /// Adds one image. `uncertainty` is σ, log σ or a confidence per options().kind (empty when
-  /// the kind is none); mask optional (nonzero = valid, else 0 < gt < max_disp).
-  /// \throws sedloss::invalid_argument as gather(): size mismatch, NaN, negative σ.
+  /// Adds one image (Scalar = float or double). `uncertainty` is σ, log σ or a confidence per
+  /// options().kind (empty when the kind is none); mask optional (nonzero = valid, else
+  /// 0 < gt < max_disp).
+  /// \throws sedloss::invalid_argument as gather(): size mismatch, NaN, negative σ (naming the
+  ///   first offending pixel). Sizes are checked before anything is added; for a NaN or a
+  ///   negative σ, exact mode adds nothing, histogram mode keeps the chunks of 512 pixels before
+  ///   the offending pixel's chunk (a consistent state, as if the image had ended there).
   template <class Scalar>
   void add(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty = {},
            mask_view mask = {}) {
@@ -238,6 +435,8 @@ class accumulator {
   template <class Scalar>
   void add_histogram(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty,
                      mask_view mask);
+  template <class T, uncertainty_kind Kind, bool Masked>
+  void add_chunks(const T* pred, const T* gt, const T* uncertainty, const std::uint8_t* mask, std::size_t n);
 
   accumulator_options options_;
   // exact running sums (both modes)
@@ -248,7 +447,8 @@ class accumulator {
   // exact mode
   sample_set exact_;
   // histogram mode
-  std::vector<detail::bucket> by_error_, by_key_;
+  std::vector<detail::error_bucket> by_error_;
+  std::vector<detail::key_bucket> by_key_;
   std::vector<std::uint64_t> ape_grid_;  // row = log bucket of ε, column = log bucket of |ε−σ|
 };
 
@@ -292,6 +492,8 @@ inline void accumulator::add_exact_sums(const sample_set& s) {
 template <class Scalar>
 void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
                                 span<const Scalar> uncertainty, mask_view mask) {
+  static_assert(std::is_same_v<Scalar, float> || std::is_same_v<Scalar, double>,
+                "accumulator::add: float or double input");
   const std::size_t n = gt.size();
   const uncertainty_kind kind = options_.kind;
   // the same argument checks as gather()
@@ -301,64 +503,128 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
   SEDLOSS_CHECK(kind == uncertainty_kind::none ? uncertainty.empty() : uncertainty.size() == n,
                 "accumulator::add: uncertainty has " << uncertainty.size() << " elements, expected "
                                                      << (kind == uncertainty_kind::none ? 0 : n));
-  const double max_disp = options_.metrics.max_disp;
-  const std::vector<double>& thresholds = options_.metrics.bad_thresholds;
-  // the usual 1, 2, 3 px thresholds in registers
-  const std::size_t n_fixed = std::min<std::size_t>(thresholds.size(), 4);
-  double t_fixed[4] = {INFINITY, INFINITY, INFINITY, INFINITY};
-  std::uint64_t above[4] = {0, 0, 0, 0};
-  for (std::size_t k = 0; k < n_fixed; ++k) t_fixed[k] = thresholds[k];
-  const int shift = 32 - options_.key_bits;
-  const bool with_key = kind != uncertainty_kind::none, with_sigma = has_sigma();
-  co_moments image;
-  double se = 0, ss = 0, see = 0, sss = 0, ses = 0, pe = 0, ps = 0;
-  bool first = true;
-  std::size_t valid = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double g = static_cast<double>(gt[i]);
-    n_gt_ += g > 0.0 ? 1 : 0;
-    if (!(mask.empty() ? is_valid_gt(g, max_disp) : mask[i] != 0)) continue;
-    SEDLOSS_CHECK(!std::isnan(static_cast<double>(pred[i])) && !std::isnan(g),
-                  "accumulator::add: prediction or ground truth at valid pixel " << i << " is NaN");
-    const double e = static_cast<double>(std::fabs(pred[i] - gt[i]));
-    const bool outlier = is_d1_outlier(e, g);
-    ++valid;
-    sum_error_ += e;
-    outliers_ += outlier ? 1 : 0;
-    for (std::size_t k = 0; k < 4; ++k) above[k] += e > t_fixed[k] ? 1 : 0;
-    for (std::size_t k = 4; k < thresholds.size(); ++k) bad_counts_[k] += e > thresholds[k] ? 1 : 0;
-    by_error_[detail::ordered_bits(static_cast<float>(e)) >> shift].add(e, outlier, e);
-    if (!with_key) continue;
-    const double u = detail::checked_uncertainty(uncertainty[i], kind, i);
-    const double key = kind == uncertainty_kind::confidence ? -u : u;
-    by_key_[detail::ordered_bits(static_cast<float>(key)) >> shift].add(e, outlier, key);
-    if (!with_sigma) continue;
-    const double ape = std::fabs(e - u);
-    sum_ape_ += ape;
-    ape_grid_[std::size_t{detail::log_bucket(e)} * detail::log_buckets + detail::log_bucket(ape)] += 1;
-    if (first) {
-      pe = e;
-      ps = u;
-      first = false;
-    }
-    const double de = e - pe, ds = u - ps;
-    se += de;
-    ss += ds;
-    see += de * de;
-    sss += ds * ds;
-    ses += de * ds;
+  // one instantiation per (kind, masked): no per-pixel branch on either
+  const auto run = [&](auto kind_c) {
+    constexpr uncertainty_kind k = decltype(kind_c)::value;
+    if (mask.empty())
+      add_chunks<Scalar, k, false>(pred.data(), gt.data(), uncertainty.data(), nullptr, n);
+    else
+      add_chunks<Scalar, k, true>(pred.data(), gt.data(), uncertainty.data(), mask.data(), n);
+  };
+  using K = uncertainty_kind;
+  switch (kind) {
+    case K::sigma: run(std::integral_constant<K, K::sigma>{}); break;
+    case K::log_sigma: run(std::integral_constant<K, K::log_sigma>{}); break;
+    case K::confidence: run(std::integral_constant<K, K::confidence>{}); break;
+    default: run(std::integral_constant<K, K::none>{}); break;
   }
-  count_ += valid;
-  for (std::size_t k = 0; k < n_fixed; ++k) bad_counts_[k] += above[k];
-  if (with_sigma && valid > 0) {
-    const double m = static_cast<double>(valid);
-    image.n = m;
-    image.mean_e = pe + se / m;
-    image.mean_s = ps + ss / m;
-    image.m2_e = std::max(0.0, see - se * se / m);
-    image.m2_s = std::max(0.0, sss - ss * ss / m);
-    image.c = ses - se * ss / m;
-    moments_.merge(image);
+}
+
+template <class T, uncertainty_kind Kind, bool Masked>
+void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty, const std::uint8_t* mask,
+                             std::size_t n) {
+  constexpr bool with_key = Kind != uncertainty_kind::none;
+  constexpr bool with_sigma = Kind == uncertainty_kind::sigma || Kind == uncertainty_kind::log_sigma;
+  constexpr std::size_t chunk = detail::add_chunk;
+  const std::vector<double>& thresholds = options_.metrics.bad_thresholds;
+  const std::size_t n_fixed = std::min<std::size_t>(thresholds.size(), 3);
+  detail::first_pass_settings<T> settings;
+  settings.max_disp = detail::bound_above<T>(options_.metrics.max_disp);
+  for (std::size_t k = 0; k < 3; ++k)
+    settings.thresholds[k] = k < n_fixed ? detail::bound_below<T>(thresholds[k]) : std::numeric_limits<T>::infinity();
+  settings.shift = 32 - options_.key_bits;
+  const std::unique_ptr<detail::add_scratch<T>> scratch(new detail::add_scratch<T>);  // uninitialised
+  detail::add_scratch<T>& s = *scratch;
+
+  for (std::size_t base = 0; base < n; base += chunk) {
+    const std::size_t size = std::min(chunk, n - base);
+    const T* const p = pred + base;
+    const T* const g = gt + base;
+    const T* u = with_key ? uncertainty + base : nullptr;  // σ, −confidence's input, or log σ
+    if constexpr (Kind == uncertainty_kind::log_sigma) {
+      for (std::size_t i = 0; i < size; ++i) s.sigma[i] = std::exp(u[i]);
+      u = s.sigma;
+    }
+    const detail::first_pass_counts counts =
+        detail::first_pass_dispatch<T, Kind, Masked>(settings, p, g, u, Masked ? mask + base : nullptr, size, s);
+    if (counts.bad) {  // rare: find the first offending pixel, with gather()'s message
+      for (std::size_t i = 0; i < size; ++i) {
+        if (!s.valid[i]) continue;
+        SEDLOSS_CHECK(!std::isnan(p[i]) && !std::isnan(g[i]),
+                      "accumulator::add: prediction or ground truth at valid pixel " << base + i << " is NaN");
+        if constexpr (with_key) (void)detail::checked_uncertainty(uncertainty[base + i], Kind, base + i);
+      }
+    }
+    std::size_t m = 0;  // the valid pixels, compacted without a branch
+    for (std::size_t i = 0; i < size; ++i) {
+      s.selected[m] = static_cast<std::uint32_t>(i);
+      m += s.valid[i];
+    }
+    n_gt_ += counts.n_gt;
+    if (m == 0) continue;
+
+    // Pass 2: the bucket updates and the running sums in double, over the valid pixels; ε and σ
+    // shifted by the chunk's first valid pixel for the co-moments.
+    const std::size_t first = s.selected[0];
+    const double pe = s.value[first][0], ps = s.value[first][1];
+    double sum_e = 0.0, sum_ape = 0.0, se = 0.0, ss = 0.0, see = 0.0, sss = 0.0, ses = 0.0;
+    detail::error_bucket* const by_error = by_error_.data();
+    detail::key_bucket* const by_key = by_key_.data();
+    std::uint64_t* const ape_grid = ape_grid_.data();
+    for (std::size_t k = 0; k < m; ++k) {
+      const std::size_t i = s.selected[k];
+      const double* const v = s.value[i];
+      const float* const r = s.range[i];
+      const std::uint64_t outlier = s.outlier[i];
+      detail::error_bucket& b = by_error[s.error_bin[i]];
+      b.count += 1;
+      b.outliers += outlier;
+      b.sum_error += v[0];
+      for (int l = 0; l < 2; ++l) b.range[l] = std::min(b.range[l], r[l]);
+      sum_e += v[0];
+      if constexpr (with_key) {
+        detail::key_bucket& kb = by_key[s.key_bin[i]];
+        kb.count += 1;
+        kb.outliers += outlier;
+        kb.sum_error += v[0];
+        kb.sum_key += v[1];
+        for (int l = 0; l < 4; ++l) kb.range[l] = std::min(kb.range[l], r[l]);
+        if constexpr (with_sigma) {
+          ape_grid[s.ape_cell[i]] += 1;
+          sum_ape += std::fabs(v[0] - v[1]);  // the key is σ
+          const double de = v[0] - pe, ds = v[1] - ps;
+          se += de;
+          ss += ds;
+          see += de * de;
+          sss += ds * ds;
+          ses += de * ds;
+        }
+      }
+    }
+
+    // Commit the chunk.
+    count_ += m;
+    outliers_ += counts.outliers;
+    for (std::size_t k = 0; k < n_fixed; ++k) bad_counts_[k] += counts.above[k];
+    for (std::size_t k = 3; k < thresholds.size(); ++k) {
+      const double t = thresholds[k];
+      std::uint32_t c = 0;
+      for (std::size_t i = 0; i < size; ++i) c += (s.valid[i] != 0) & (s.value[i][0] > t);
+      bad_counts_[k] += c;
+    }
+    sum_error_ += sum_e;
+    if constexpr (with_sigma) {
+      sum_ape_ += sum_ape;
+      const double mm = static_cast<double>(m);
+      co_moments c;
+      c.n = mm;
+      c.mean_e = pe + se / mm;
+      c.mean_s = ps + ss / mm;
+      c.m2_e = std::max(0.0, see - se * se / mm);
+      c.m2_s = std::max(0.0, sss - ss * ss / mm);
+      c.c = ses - se * ss / mm;
+      moments_.merge(c);
+    }
   }
 }
 
@@ -411,8 +677,8 @@ struct bucket_curve {
 };
 
 /// `value_of(bucket)` = (sum, range) of the ranked value: ε → (Σε, max−min), D1 → (outliers, 0/1).
-template <class ValueOf>
-bucket_curve density_from_buckets(const std::vector<bucket>& buckets, std::size_t n, int points,
+template <class Bucket, class ValueOf>
+bucket_curve density_from_buckets(const std::vector<Bucket>& buckets, std::size_t n, int points,
                                   ValueOf value_of) {
   bucket_curve r;
   const auto steps = static_cast<std::size_t>(points - 1);
@@ -429,7 +695,7 @@ bucket_curve density_from_buckets(const std::vector<bucket>& buckets, std::size_
       sum_below += value_of(buckets[b]).first;
       ++b;
     }
-    const bucket& cut = buckets[b];
+    const Bucket& cut = buckets[b];
     const auto [sum, range] = value_of(cut);
     const double r_in = static_cast<double>(c - below), nb = static_cast<double>(cut.count);
     r.curve[i] = (sum_below + r_in * sum / nb) / static_cast<double>(c);
@@ -441,8 +707,8 @@ bucket_curve density_from_buckets(const std::vector<bucket>& buckets, std::size_
 
 /// Tie-rule sums of the first c pixels in bucket order for every c of `counts` (ascending),
 /// in one pass over the buckets.
-template <class ValueOf>
-std::vector<double> prefixes_from_buckets(const std::vector<bucket>& buckets,
+template <class Bucket, class ValueOf>
+std::vector<double> prefixes_from_buckets(const std::vector<Bucket>& buckets,
                                           const std::vector<std::size_t>& counts, ValueOf value_of) {
   std::vector<double> sums(counts.size(), 0.0);
   std::size_t b = 0, below = 0;
@@ -491,11 +757,10 @@ inline metrics_report accumulator::report() const {
   r.d1 = static_cast<double>(outliers_) / n;
   for (std::size_t k = 0; k < bad_counts_.size(); ++k) r.bad[k] = static_cast<double>(bad_counts_[k]) / n;
 
-  const auto eps_value = [](const detail::bucket& b) {
-    return std::pair<double, double>{
-        b.sum_error, b.single_key() ? 0.0 : static_cast<double>(b.error_max) - b.error_min};
+  const auto eps_value = [](const auto& b) {
+    return std::pair<double, double>{b.sum_error, b.single_key() ? 0.0 : b.error_range()};
   };
-  const auto d1_value = [](const detail::bucket& b) {
+  const auto d1_value = [](const auto& b) {
     return std::pair<double, double>{static_cast<double>(b.outliers),
                                      !b.single_key() && b.outliers > 0 && b.outliers < b.count ? 1.0 : 0.0};
   };
@@ -527,7 +792,7 @@ inline metrics_report accumulator::report() const {
   std::vector<std::size_t> keeps(intervals);  // ascending: t = I−1 .. 0
   for (std::size_t t = 0; t < intervals; ++t)
     keeps[intervals - 1 - t] = detail::sparsification_keep(count_, t, intervals);
-  const auto curve_of = [&](const std::vector<detail::bucket>& buckets, auto value_of) {
+  const auto curve_of = [&](const auto& buckets, auto value_of) {
     const std::vector<double> sums = detail::prefixes_from_buckets(buckets, keeps, value_of);
     std::vector<double> c(intervals + 1, 0.0);
     for (std::size_t t = 0; t < intervals; ++t)
@@ -593,12 +858,12 @@ inline metrics_report accumulator::report() const {
   }
   {  // KL with bucket means as sample values
     std::vector<double> ev, ew, sv, sw;
-    for (const detail::bucket& b : by_error_)
+    for (const detail::error_bucket& b : by_error_)
       if (b.count) {
         ev.push_back(b.sum_error / static_cast<double>(b.count));
         ew.push_back(static_cast<double>(b.count));
       }
-    for (const detail::bucket& b : by_key_)
+    for (const detail::key_bucket& b : by_key_)
       if (b.count) {
         sv.push_back(b.sum_key / static_cast<double>(b.count));
         sw.push_back(static_cast<double>(b.count));
@@ -612,7 +877,7 @@ inline metrics_report accumulator::report() const {
 
 namespace detail {
 constexpr char accumulator_magic[8] = {'S', 'E', 'D', 'L', 'A', 'C', 'C', '1'};
-constexpr std::uint32_t accumulator_version = 1;
+constexpr std::uint32_t accumulator_version = 2;  // 2: compact buckets (error_bucket, key_bucket)
 }  // namespace detail
 
 inline std::vector<std::uint8_t> accumulator::serialize() const {
@@ -654,7 +919,7 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
     }
     return std::move(w.bytes);
   }
-  const auto put_buckets = [&](const std::vector<detail::bucket>& buckets) {
+  const auto put_buckets = [&](const auto& buckets) {
     std::uint64_t nonzero = 0;
     for (const auto& b : buckets) nonzero += b.count ? 1 : 0;
     w.put(nonzero);
@@ -745,14 +1010,16 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
         fail("NaN sample");
     }
   } else {
-    const auto get_buckets = [&](std::vector<detail::bucket>& buckets, const char* what) {
+    const auto get_buckets = [&](auto& buckets, const char* what) {
+      using bucket = typename std::decay_t<decltype(buckets)>::value_type;
       const auto nonzero = rd.get<std::uint64_t>(what);
-      rd.expect(nonzero, sizeof(std::uint32_t) + sizeof(detail::bucket), what);
+      rd.expect(nonzero, sizeof(std::uint32_t) + sizeof(bucket), what);
       std::uint64_t total = 0;
       for (std::uint64_t k = 0; k < nonzero; ++k) {
         const auto i = rd.get<std::uint32_t>("bucket index");
-        const auto b = rd.get<detail::bucket>("bucket");
-        if (i >= buckets.size() || b.count == 0 || b.outliers > b.count || !(b.key_min <= b.key_max))
+        const auto b = rd.get<bucket>("bucket");
+        // a repeated index would drop pixels (and report() would walk past the counts)
+        if (i >= buckets.size() || buckets[i].count != 0 || !b.valid())
           fail(std::string(what) + ": invalid bucket " + std::to_string(i));
         buckets[i] = b;
         total += b.count;
@@ -767,7 +1034,7 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
     for (std::uint64_t k = 0; k < nonzero; ++k) {
       const auto i = rd.get<std::uint32_t>("grid index");
       const auto v = rd.get<std::uint64_t>("grid count");
-      if (i >= a.ape_grid_.size()) fail("ape grid: invalid cell " + std::to_string(i));
+      if (i >= a.ape_grid_.size() || v == 0 || a.ape_grid_[i] != 0) fail("ape grid: invalid cell " + std::to_string(i));
       a.ape_grid_[i] = v;
       total += v;
     }
