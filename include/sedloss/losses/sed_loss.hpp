@@ -179,21 +179,23 @@ struct tile_likelihood_kernel {
         d_log_sigma[t] = 0.0;
       }
     } else if (kind == likelihood::laplace) {
-      for (std::size_t t = 0; t < cnt; ++t) {
-        const nll_value v = nll_from_inverse_sigma(likelihood::laplace, tile.error[t],
-                                                   tile.log_sigma[t], tile.inv_sigma[t]);
-        value[t] = v.value;
-        d_error[t] = v.d_error;
-        d_log_sigma[t] = v.d_log_sigma;
-      }
+      nll_values<likelihood::laplace>(tile, cnt, value, d_error, d_log_sigma);
     } else {
-      for (std::size_t t = 0; t < cnt; ++t) {
-        const nll_value v = nll_from_inverse_sigma(likelihood::gaussian, tile.error[t],
-                                                   tile.log_sigma[t], tile.inv_sigma[t]);
-        value[t] = v.value;
-        d_error[t] = v.d_error;
-        d_log_sigma[t] = v.d_log_sigma;
-      }
+      nll_values<likelihood::gaussian>(tile, cnt, value, d_error, d_log_sigma);
+    }
+  }
+  /// One loop per likelihood, so that each vectorises.
+  template <likelihood Kind>
+  SEDLOSS_ALWAYS_INLINE static void nll_values(const pixel_tile& tile, std::size_t cnt,
+                                               double* __restrict value,
+                                               double* __restrict d_error,
+                                               double* __restrict d_log_sigma) {
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const nll_value v =
+          nll_from_inverse_sigma(Kind, tile.error[t], tile.log_sigma[t], tile.inv_sigma[t]);
+      value[t] = v.value;
+      d_error[t] = v.d_error;
+      d_log_sigma[t] = v.d_log_sigma;
     }
   }
 };
