@@ -200,8 +200,8 @@ struct tile_likelihood_kernel {
   }
 };
 
-/// Σ_t weight·ℓ, Σ_t inlier·ℓ and Σ_t inlier over a tile, added to sums[0..2] (selects: ℓ may
-/// be ∞ where the weight is 0).
+/// Σ_t inlier·ℓ, Σ_t weight·ℓ and Σ_t inlier over a tile, added to sums[0..2] (the order of
+/// the reduced statistics, docs/design.md; selects: ℓ may be ∞ where the weight is 0).
 struct tile_nll_sums_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
@@ -213,8 +213,8 @@ struct tile_nll_sums_kernel {
       inlier_sum += tile.inlier[t] != 0.0 ? v : 0.0;
       inlier_count += tile.inlier[t];
     }
-    sums[0] += valid_sum;
-    sums[1] += inlier_sum;
+    sums[0] += inlier_sum;
+    sums[1] += valid_sum;
     sums[2] += inlier_count;
   }
 };
@@ -465,6 +465,10 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       if (histograms) {
         detail::soft_histogram_tile(kernel, tv.error, tv.weight, cnt, ws.tile, part);
         detail::soft_histogram_tile(kernel, tv.sigma, tv.weight, cnt, ws.tile, part + m);
+      } else if (is_uc) {  // b = 0: every softmax is 1/m (the same sums the ATen path reduces)
+        double valid = 0.0;
+        for (std::size_t t = 0; t < cnt; ++t) valid += tv.weight[t];
+        for (std::size_t j = 0; j < 2 * m; ++j) part[j] += valid / static_cast<double>(m);
       }
     });
   });
@@ -476,7 +480,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   out.n_inliers = static_cast<std::size_t>(n_inliers);
   out.inlier_fraction = n_inliers / n;
   const bool no_inlier = out.n_inliers == 0;
-  out.nll = no_inlier ? stage3[2 * m] / n : stage3[2 * m + 1] / n_inliers;
+  out.nll = no_inlier ? stage3[2 * m + 1] / n : stage3[2 * m] / n_inliers;
   std::vector<double> grad_hist_error(m, 0.0), grad_hist_sigma(m, 0.0);
   // KL and its gradient vanish identically when b = 0 (uniform histograms); set them exactly.
   const bool kl_active = is_uc && !no_inlier && std_dev > 0.0;
