@@ -68,10 +68,10 @@ reference exact_exp(T x) {
   constexpr int digits = std::numeric_limits<T>::digits;
   const long double smallest_normal = static_cast<long double>(std::numeric_limits<T>::min());
   // NaN and ∞ have no ulp (ilogb would return FP_ILOGBNAN = INT_MIN, and INT_MIN − 23 overflows).
-  const long double ulp =
-      !std::isfinite(e)     ? std::numeric_limits<long double>::quiet_NaN()
-      : e < smallest_normal ? static_cast<long double>(std::numeric_limits<T>::denorm_min())
-                            : std::ldexp(1.0L, std::ilogb(static_cast<T>(e)) - (digits - 1));
+  const long double ulp = !std::isfinite(e) ? std::numeric_limits<long double>::quiet_NaN()
+                          : e < smallest_normal
+                              ? static_cast<long double>(std::numeric_limits<T>::denorm_min())
+                              : std::ldexp(1.0L, std::ilogb(static_cast<T>(e)) - (digits - 1));
   return {e, ulp};
 }
 
@@ -328,9 +328,8 @@ double exp2_nonpositive_worst(const std::vector<T>& xs) {
   std::vector<T> in_place = xs;
   sedloss::detail::vexp2_nonpositive_for<sedloss::detail::native_vector_bytes>(
       in_place.data(), in_place.data(), in_place.size());
-  CHECK(std::equal(in_place.begin(), in_place.end(), ys.begin(), [](T a, T b) {
-    return std::memcmp(&a, &b, sizeof a) == 0;
-  }));
+  CHECK(std::equal(in_place.begin(), in_place.end(), ys.begin(),
+                   [](T a, T b) { return std::memcmp(&a, &b, sizeof a) == 0; }));
   return worst;
 }
 

@@ -3,11 +3,9 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
-#include <string>
-
 #include <nlohmann/json.hpp>
-
 #include <sedloss/error.hpp>
+#include <string>
 
 #include "sednet_test_util.hpp"
 #include "train.hpp"

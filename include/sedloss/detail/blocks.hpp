@@ -11,8 +11,8 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
-#include <type_traits>
 #include <limits>
+#include <type_traits>
 #include <vector>
 
 #ifdef _OPENMP
@@ -30,7 +30,9 @@ struct block_partition {
   std::size_t block_size = 1;
   std::size_t count = 0;
   std::size_t begin(std::size_t block) const noexcept { return block * block_size; }
-  std::size_t end(std::size_t block) const noexcept { return std::min(n, (block + 1) * block_size); }
+  std::size_t end(std::size_t block) const noexcept {
+    return std::min(n, (block + 1) * block_size);
+  }
 };
 
 /// At most 1024 blocks of at least 4096 pixels, sizes a multiple of the tile size.
@@ -107,7 +109,8 @@ template <class T>
 inline bool all_finite(const T* x, std::size_t begin, std::size_t end) noexcept {
   static_assert(sizeof(T) == 4 || sizeof(T) == 8, "float or double");
   using bits = std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>;
-  constexpr bits exponent = static_cast<bits>(sizeof(T) == 4 ? 0x7f800000ull : 0x7ff0000000000000ull);
+  constexpr bits exponent =
+      static_cast<bits>(sizeof(T) == 4 ? 0x7f800000ull : 0x7ff0000000000000ull);
   bits any = 0;
   for (std::size_t i = begin; i < end; ++i) {
     bits b;

@@ -107,16 +107,16 @@ struct histogram_kernel {
       lo = T(0);
     }
   }
-  double grid = 1.0;      ///< a power of two
+  double grid = 1.0;  ///< a power of two
   double inv_grid = 1.0;
   double grid_range = 0.0;
   std::size_t m;
-  double scale;               ///< q = √(log2 e / λ2)
-  std::vector<T> centre_hi;   ///< C_j·q rounded to T
-  std::vector<T> centre_lo;   ///< C_j·q − centre_hi (0 for double)
-  T softmax_scale;            ///< λ1·log2 e: w in base-2 units
-  bool constant_shift;        ///< softmax shifted by λ1 (else by each sample's maximum)
-  T slope;                    ///< 2λ1/(λ2 q): ∂w/∂x = slope · 2^{−u²} · u
+  double scale;              ///< q = √(log2 e / λ2)
+  std::vector<T> centre_hi;  ///< C_j·q rounded to T
+  std::vector<T> centre_lo;  ///< C_j·q − centre_hi (0 for double)
+  T softmax_scale;           ///< λ1·log2 e: w in base-2 units
+  bool constant_shift;       ///< softmax shifted by λ1 (else by each sample's maximum)
+  T slope;                   ///< 2λ1/(λ2 q): ∂w/∂x = slope · 2^{−u²} · u
   /// Constant shift: Σ_j e_j is summed as m·base + Σ_j (e_j − base) with base = e^{−λ1}, the
   /// value of every bin far from the sample. Summing the e_j themselves in T rounds the same
   /// way for every sample that is far from all bins but one, a bias of ≈ 5e-8 in every H_j.
@@ -160,8 +160,8 @@ struct tile_workspace {
   double x[tile_samples];     ///< the samples, padded
   T hi[tile_samples];         ///< x_t·q split into T parts (histogram_kernel::split)
   T lo[tile_samples];
-  T weight[tile_samples];     ///< 1, or 0 for padding
-  T grad[tile_samples];       ///< ∂L/∂x_t (backward)
+  T weight[tile_samples];  ///< 1, or 0 for padding
+  T grad[tile_samples];    ///< ∂L/∂x_t (backward)
 };
 
 template <class T, class V>
@@ -268,7 +268,8 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
       }
     } else {
 #pragma GCC unroll 8
-      for (std::size_t v = 0; v < V; ++v) shift[v] = j == 0 ? e[v] : (e[v] > shift[v] ? e[v] : shift[v]);
+      for (std::size_t v = 0; v < V; ++v)
+        shift[v] = j == 0 ? e[v] : (e[v] > shift[v] ? e[v] : shift[v]);
     }
 #pragma GCC unroll 8
     for (std::size_t v = 0; v < V; ++v) store(num + (j * V + v) * w, e[v]);
@@ -344,10 +345,8 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_impl(const histogram_kernel<T>& k
 template <std::size_t Bytes, bool ConstantShift, class T>
 SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_kernel<T>& kernel,
                                                              const T* grad, const double* x,
-                                                             const double* weight,
-                                                             std::size_t cnt,
-                                                             tile_workspace<T>& ws,
-                                                             double* grad_x,
+                                                             const double* weight, std::size_t cnt,
+                                                             tile_workspace<T>& ws, double* grad_x,
                                                              double* grad_centres) {
   using S = simd<T, Bytes>;
   using real = typename S::real;
@@ -362,8 +361,7 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_ker
   std::fill(sums, sums + m * w, T(0));
   for (std::size_t t = 0; t < cnt; t += V * w) {
     real sum[V], weighted[V], inner[V], factor[V], gx[V];
-    softmax_numerators<Bytes, T, true, ConstantShift>(kernel, grad, grad_sum, t, ws, sum,
-                                                      weighted);
+    softmax_numerators<Bytes, T, true, ConstantShift>(kernel, grad, grad_sum, t, ws, sum, weighted);
 #pragma GCC unroll 8
     for (std::size_t v = 0; v < V; ++v) {
       real inv;
@@ -438,8 +436,7 @@ inline void soft_histogram_tile_backward(const histogram_kernel<T>& kernel, cons
                                          const double* x, const double* weight, std::size_t cnt,
                                          tile_workspace<T>& ws, double* grad_x,
                                          double* grad_centres) {
-  dispatch<soft_histogram_backward_kernel>(kernel, grad, x, weight, cnt, ws, grad_x,
-                                           grad_centres);
+  dispatch<soft_histogram_backward_kernel>(kernel, grad, x, weight, cnt, ws, grad_x, grad_centres);
 }
 
 /// σ_t = exp(s_t) through vexp and 1/σ_t by a division, in double: s = ±100 gives finite

@@ -227,8 +227,10 @@ __attribute__((always_inline)) inline void for_each_vector(const T* x, T* y, std
 
 template <class T, std::size_t Bytes>
 __attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size_t n) {
-  for_each_vector<T, Bytes>(x, y, n, [](typename vector_types<T, Bytes>::real& v)
-                                         __attribute__((always_inline)) { exp_vector<T, Bytes>(v); });
+  for_each_vector<T, Bytes>(
+      x, y, n, [](typename vector_types<T, Bytes>::real & v) __attribute__((always_inline)) {
+        exp_vector<T, Bytes>(v);
+      });
 }
 
 /// v = 2^v for v in [exp2_floor<T>, 0] only (the soft-histogram kernels guarantee it): no
@@ -408,8 +410,9 @@ SEDLOSS_ALWAYS_INLINE void vexp2_nonpositive_for(const T* x, T* y, std::size_t n
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
   if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
     vexp_kernel::for_each_vector<T, Bytes>(
-        x, y, n, [](typename vexp_kernel::vector_types<T, Bytes>::real& v)
-                     __attribute__((always_inline)) { vexp_kernel::exp2_nonpositive_vector<T, Bytes>(v); });
+        x, y, n,
+        [](typename vexp_kernel::vector_types<T, Bytes>::real & v)
+            __attribute__((always_inline)) { vexp_kernel::exp2_nonpositive_vector<T, Bytes>(v); });
     return;
   }
 #endif

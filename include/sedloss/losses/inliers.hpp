@@ -32,10 +32,14 @@ inline void check_inlier_options(const inlier_options& options) {
 inline bool is_inlier(const inlier_options& options, double error, double mean,
                       double std) noexcept {
   switch (options.rule) {
-    case inlier_rule::none: return true;
-    case inlier_rule::fixed: return error < options.k;
-    case inlier_rule::adaptive: return std::fabs(error - mean) < options.k * std;
-    case inlier_rule::adaptive_one_sided: return error < mean + options.k * std;
+    case inlier_rule::none:
+      return true;
+    case inlier_rule::fixed:
+      return error < options.k;
+    case inlier_rule::adaptive:
+      return std::fabs(error - mean) < options.k * std;
+    case inlier_rule::adaptive_one_sided:
+      return error < mean + options.k * std;
   }
   return true;
 }

@@ -11,9 +11,9 @@
 ///   4. (gradients) per-pixel gradients, recomputing the histogram weights, and Σ_i ∂L/∂C_j;
 ///   5. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt).
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
-#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <limits>
@@ -47,13 +47,14 @@ struct pixel_inputs {
       : pred(p), gt(g), log_sigma(s), mask(m) {
     constexpr double largest = static_cast<double>(std::numeric_limits<Scalar>::max());
     constexpr Scalar infinity = std::numeric_limits<Scalar>::infinity();
-    gt_bound = max_disp > largest ? infinity
-                                  : (max_disp < -largest ? -infinity : static_cast<Scalar>(max_disp));
+    gt_bound = max_disp > largest
+                   ? infinity
+                   : (max_disp < -largest ? -infinity : static_cast<Scalar>(max_disp));
     if (static_cast<double>(gt_bound) < max_disp) gt_bound = std::nextafter(gt_bound, infinity);
   }
   const Scalar* pred;
   const Scalar* gt;
-  const Scalar* log_sigma;  ///< null: not used (smooth-L1)
+  const Scalar* log_sigma;   ///< null: not used (smooth-L1)
   const std::uint8_t* mask;  ///< null: validity from gt
   Scalar gt_bound = Scalar(0);
 };
@@ -187,8 +188,7 @@ struct tile_likelihood_kernel {
   /// One loop per likelihood, so that each vectorises.
   template <likelihood Kind>
   SEDLOSS_ALWAYS_INLINE static void nll_values(const pixel_tile& tile, std::size_t cnt,
-                                               double* __restrict value,
-                                               double* __restrict d_error,
+                                               double* __restrict value, double* __restrict d_error,
                                                double* __restrict d_log_sigma) {
     for (std::size_t t = 0; t < cnt; ++t) {
       const nll_value v =
@@ -245,8 +245,8 @@ struct tile_gradient_kernel {
 struct pred_gradient_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
-                                        std::size_t end, double constant, double slope,
-                                        double mean, Scalar* grad_pred) {
+                                        std::size_t end, double constant, double slope, double mean,
+                                        Scalar* grad_pred) {
     constexpr std::size_t N = tile_size;
     double valid[N], error[N];
     for (std::size_t start = begin; start < end; start += N) {
@@ -278,26 +278,26 @@ enum class loss_type { uc, kg, smooth_l1 };
 /// Defaults reproduce the reference implementation (SPEC).
 struct sed_loss_options {
   loss_type type = loss_type::uc;
-  bin_options bins;                   ///< log schedule, 11 bins, α_max = 5, double centres
-  soft_histogram_options histogram;   ///< λ1 = 10, λ2 = 5
-  inlier_options inliers;             ///< adaptive two-sided, k = 3
+  bin_options bins;                  ///< log schedule, 11 bins, α_max = 5, double centres
+  soft_histogram_options histogram;  ///< λ1 = 10, λ2 = 5
+  inlier_options inliers;            ///< adaptive two-sided, k = 3
   likelihood nll = likelihood::laplace;
-  double max_disp = 192.0;            ///< validity 0 < gt < max_disp when no mask is given
-  bool detach_centres = false;        ///< true: no gradient through μ and b into the centres
-  int threads = 0;                    ///< 0 = OpenMP default; results identical for any value
-  const reducer* reduce = nullptr;    ///< optional cross-process sum of the statistics
+  double max_disp = 192.0;          ///< validity 0 < gt < max_disp when no mask is given
+  bool detach_centres = false;      ///< true: no gradient through μ and b into the centres
+  int threads = 0;                  ///< 0 = OpenMP default; results identical for any value
+  const reducer* reduce = nullptr;  ///< optional cross-process sum of the statistics
 };
 
 /// What one scale contributed, for logging. Values are not multiplied by grad_scale.
 struct scale_breakdown {
-  double loss = 0.0;             ///< nll + kl
-  double nll = 0.0;              ///< likelihood (or smooth-L1) mean over inliers (or valid, see below)
-  double kl = 0.0;               ///< KL(H_ε ‖ H_σ); 0 unless type == uc and some inlier exists
-  double mean = 0.0;             ///< μ of ε over valid pixels
-  double std = 0.0;              ///< unbiased b of ε over valid pixels
+  double loss = 0.0;  ///< nll + kl
+  double nll = 0.0;   ///< likelihood (or smooth-L1) mean over inliers (or valid, see below)
+  double kl = 0.0;    ///< KL(H_ε ‖ H_σ); 0 unless type == uc and some inlier exists
+  double mean = 0.0;  ///< μ of ε over valid pixels
+  double std = 0.0;   ///< unbiased b of ε over valid pixels
   std::size_t n_valid = 0;
   std::size_t n_inliers = 0;
-  double inlier_fraction = 0.0;  ///< n_inliers / n_valid (0 when n_valid = 0)
+  double inlier_fraction = 0.0;    ///< n_inliers / n_valid (0 when n_valid = 0)
   std::vector<double> hist_error;  ///< H_ε (m values; type uc only)
   std::vector<double> hist_sigma;  ///< H_σ (m values; type uc only)
 };
@@ -333,14 +333,13 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   SEDLOSS_CHECK(grad_log_sigma.empty() || grad_log_sigma.size() == size,
                 "sed_loss_scale: argument 'grad_log_sigma' has "
                     << grad_log_sigma.size() << " elements, 'pred' has " << size);
-  SEDLOSS_CHECK(mask.empty() || mask.size() == size,
-                "sed_loss_scale: argument 'mask' has " << mask.size() << " elements, 'pred' has "
-                                                       << size);
+  SEDLOSS_CHECK(mask.empty() || mask.size() == size, "sed_loss_scale: argument 'mask' has "
+                                                         << mask.size() << " elements, 'pred' has "
+                                                         << size);
   check_bin_options(options.bins);
   check_soft_histogram_options(options.histogram);
   check_inlier_options(options.inliers);
-  SEDLOSS_CHECK(!std::isnan(options.max_disp),
-                "sed_loss_scale: option 'max_disp' is NaN");
+  SEDLOSS_CHECK(!std::isnan(options.max_disp), "sed_loss_scale: option 'max_disp' is NaN");
   SEDLOSS_CHECK(std::isfinite(grad_scale),
                 "sed_loss_scale: argument 'grad_scale' is " << grad_scale << ", need finite");
 
@@ -349,8 +348,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const double max_disp = options.max_disp;
   constexpr std::size_t N = detail::tile_size;
   const detail::pixel_inputs<Scalar> inputs(pred.data(), gt.data(),
-                                             has_sigma ? log_sigma.data() : nullptr,
-                                             mask.empty() ? nullptr : mask.data(), max_disp);
+                                            has_sigma ? log_sigma.data() : nullptr,
+                                            mask.empty() ? nullptr : mask.data(), max_disp);
   auto all_reduce = [&](double* data, std::size_t count) {
     if (options.reduce != nullptr) options.reduce->all_reduce_sum(data, count);
   };
@@ -377,8 +376,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     for (std::size_t a = 0; a < (has_sigma ? 3u : 2u); ++a) {
       const std::size_t bad =
           detail::first_non_finite(arrays[a].data(), blocks.begin(b), blocks.end(b));
-      SEDLOSS_CHECK(bad == blocks.end(b), "sed_loss_scale: argument '"
-                                              << names[a] << "' is not finite at index " << bad);
+      SEDLOSS_CHECK(bad == blocks.end(b),
+                    "sed_loss_scale: argument '" << names[a] << "' is not finite at index " << bad);
     }
   }
   double stage1[2];
@@ -399,8 +398,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   // Pass 2: Σ(ε − μ)².
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
     double sums[2] = {0.0, 0.0};
-    detail::dispatch<detail::error_moments_kernel>(inputs, blocks.begin(b), blocks.end(b), 2,
-                                                   mean, sums);
+    detail::dispatch<detail::error_moments_kernel>(inputs, blocks.begin(b), blocks.end(b), 2, mean,
+                                                   sums);
     partials[b] = sums[1];
   });
   double squares;
@@ -424,20 +423,21 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     detail::pixel_tile values;
     double value[N], d_error[N], d_log_sigma[N], grad_error[N], grad_sigma[N];
   };
-  auto make_workspace = [m] { return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}}; };
+  auto make_workspace = [m] {
+    return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}};
+  };
   auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile) {
     detail::pixel_tile& tv = ws.values;
     auto flush = [&](std::size_t cnt) {
-      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma,
-                                                       options.nll, options.inliers, mean,
-                                                       std_dev, ws.value, ws.d_error,
-                                                       ws.d_log_sigma);
+      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma, options.nll,
+                                                       options.inliers, mean, std_dev, ws.value,
+                                                       ws.d_error, ws.d_log_sigma);
       tile(cnt);
     };
     std::size_t cnt = 0;
     for (std::size_t start = blocks.begin(b); start < blocks.end(b); start += N) {
-      detail::dispatch<detail::gather_kernel>(inputs, start, std::min(N, blocks.end(b) - start),
-                                              tv, cnt);
+      detail::dispatch<detail::gather_kernel>(inputs, start, std::min(N, blocks.end(b) - start), tv,
+                                              cnt);
       if (tv.first != none) {  // a dense tile
         flush(cnt);
         cnt = 0;
@@ -507,8 +507,10 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     grad_hist_error[j] *= grad_scale / n;  // ∂L/∂(Σ_i p_ij)
     grad_hist_sigma[j] *= grad_scale / n;
   }
-  const std::vector<Scalar> centred_error = detail::centred_gradient<Scalar>(grad_hist_error.data(), m);
-  const std::vector<Scalar> centred_sigma = detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
+  const std::vector<Scalar> centred_error =
+      detail::centred_gradient<Scalar>(grad_hist_error.data(), m);
+  const std::vector<Scalar> centred_sigma =
+      detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     if (want_pred)
@@ -523,11 +525,11 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       double* grad_sigma = ws.grad_sigma;
       for (std::size_t t = 0; t < cnt; ++t) grad_error[t] = grad_sigma[t] = 0.0;
       if (kl_active && (want_pred || centre_path))
-        detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, tv.weight,
-                                             cnt, ws.tile, grad_error, centre_part);
+        detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, tv.weight, cnt,
+                                             ws.tile, grad_error, centre_part);
       if (kl_active && (want_sigma || centre_path))
-        detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight,
-                                             cnt, ws.tile, grad_sigma, centre_part);
+        detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight, cnt,
+                                             ws.tile, grad_sigma, centre_part);
       detail::dispatch<detail::tile_gradient_kernel>(tv, cnt, no_inlier ? tv.weight : tv.inlier,
                                                      nll_coef, ws.d_error, ws.d_log_sigma,
                                                      grad_error, grad_sigma);
@@ -554,9 +556,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
   }
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
-    detail::dispatch<detail::pred_gradient_kernel>(inputs, blocks.begin(b), blocks.end(b),
-                                                   path.constant, path.slope, mean,
-                                                   grad_pred.data());
+    detail::dispatch<detail::pred_gradient_kernel>(
+        inputs, blocks.begin(b), blocks.end(b), path.constant, path.slope, mean, grad_pred.data());
   });
   return out;
 }
@@ -575,31 +576,29 @@ struct multi_scale_breakdown {
 /// grad_preds / grad_log_sigmas: empty = skip, else K spans (each may be empty); scale k's
 /// gradients are multiplied by c_k. log_sigmas may be empty for smooth_l1.
 template <class Scalar>
-multi_scale_breakdown sed_loss_multi_scale(span<const span<const Scalar>> preds,
-                                           span<const Scalar> gt,
-                                           span<const span<const Scalar>> log_sigmas,
-                                           const sed_loss_options& options,
-                                           span<const double> weights = {},
-                                           span<const span<Scalar>> grad_preds = {},
-                                           span<const span<Scalar>> grad_log_sigmas = {},
-                                           mask_view mask = {}) {
+multi_scale_breakdown sed_loss_multi_scale(
+    span<const span<const Scalar>> preds, span<const Scalar> gt,
+    span<const span<const Scalar>> log_sigmas, const sed_loss_options& options,
+    span<const double> weights = {}, span<const span<Scalar>> grad_preds = {},
+    span<const span<Scalar>> grad_log_sigmas = {}, mask_view mask = {}) {
   const std::vector<double> defaults = default_scale_weights();
   const span<const double> c = weights.empty() ? span<const double>(defaults) : weights;
   const std::size_t k = preds.size();
   SEDLOSS_CHECK(c.size() == k, "sed_loss_multi_scale: argument 'weights' has "
                                    << c.size() << " elements, 'preds' has " << k << " scales");
-  SEDLOSS_CHECK(log_sigmas.size() == k || (log_sigmas.empty() && options.type == loss_type::smooth_l1),
-                "sed_loss_multi_scale: argument 'log_sigmas' has "
-                    << log_sigmas.size() << " scales, 'preds' has " << k);
+  SEDLOSS_CHECK(
+      log_sigmas.size() == k || (log_sigmas.empty() && options.type == loss_type::smooth_l1),
+      "sed_loss_multi_scale: argument 'log_sigmas' has " << log_sigmas.size()
+                                                         << " scales, 'preds' has " << k);
   SEDLOSS_CHECK(grad_preds.empty() || grad_preds.size() == k,
-                "sed_loss_multi_scale: argument 'grad_preds' has "
-                    << grad_preds.size() << " scales, 'preds' has " << k);
+                "sed_loss_multi_scale: argument 'grad_preds' has " << grad_preds.size()
+                                                                   << " scales, 'preds' has " << k);
   SEDLOSS_CHECK(grad_log_sigmas.empty() || grad_log_sigmas.size() == k,
                 "sed_loss_multi_scale: argument 'grad_log_sigmas' has "
                     << grad_log_sigmas.size() << " scales, 'preds' has " << k);
   for (std::size_t s = 0; s < k; ++s)
-    SEDLOSS_CHECK(std::isfinite(c[s]), "sed_loss_multi_scale: argument 'weights' is "
-                                           << c[s] << " at index " << s);
+    SEDLOSS_CHECK(std::isfinite(c[s]),
+                  "sed_loss_multi_scale: argument 'weights' is " << c[s] << " at index " << s);
   multi_scale_breakdown out;
   out.scales.reserve(k);
   for (std::size_t s = 0; s < k; ++s) {

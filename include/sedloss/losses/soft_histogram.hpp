@@ -25,9 +25,9 @@ struct soft_histogram_options {
 inline void check_soft_histogram_options(const soft_histogram_options& options) {
   SEDLOSS_CHECK(std::isfinite(options.lambda1),
                 "soft_histogram_options: 'lambda1' is " << options.lambda1 << ", need finite");
-  SEDLOSS_CHECK(std::isfinite(options.lambda2) && options.lambda2 > 0.0,
-                "soft_histogram_options: 'lambda2' is " << options.lambda2
-                                                        << ", need a finite value > 0");
+  SEDLOSS_CHECK(
+      std::isfinite(options.lambda2) && options.lambda2 > 0.0,
+      "soft_histogram_options: 'lambda2' is " << options.lambda2 << ", need a finite value > 0");
 }
 
 namespace detail {
@@ -42,9 +42,9 @@ void check_histogram_arguments(const char* function, span<const Scalar> x,
   const std::size_t bad_centre = first_non_finite(centres.data(), 0, centres.size());
   SEDLOSS_CHECK(bad_centre == centres.size(),
                 function << ": argument 'centres' is not finite at index " << bad_centre);
-  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(),
-                function << ": argument 'mask' has " << mask.size() << " elements, 'x' has "
-                         << x.size());
+  SEDLOSS_CHECK(
+      mask.empty() || mask.size() == x.size(),
+      function << ": argument 'mask' has " << mask.size() << " elements, 'x' has " << x.size());
   const std::size_t bad = first_non_finite(x.data(), 0, x.size());
   SEDLOSS_CHECK(bad == x.size(), function << ": argument 'x' is not finite at index " << bad);
 }
@@ -75,8 +75,8 @@ void for_each_tile(span<const Scalar> x, mask_view mask, std::size_t begin, std:
 /// \throws invalid_argument on size mismatch, m < 2, λ2 ≤ 0 or non-finite x / centres.
 template <class Scalar>
 void soft_histogram(span<const Scalar> x, span<const double> centres,
-                    const soft_histogram_options& options, span<double> hist,
-                    mask_view mask = {}, int threads = 0) {
+                    const soft_histogram_options& options, span<double> hist, mask_view mask = {},
+                    int threads = 0) {
   detail::check_histogram_arguments("soft_histogram", x, centres, options, mask);
   const std::size_t m = centres.size();
   SEDLOSS_CHECK(hist.size() == m, "soft_histogram: argument 'hist' has "
@@ -106,18 +106,16 @@ void soft_histogram(span<const Scalar> x, span<const double> centres,
 /// grad_x (n values, written; 0 where masked out) and grad_centres (m values, written).
 template <class Scalar>
 void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
-                             const soft_histogram_options& options,
-                             span<const double> grad_hist, span<Scalar> grad_x,
-                             span<double> grad_centres, mask_view mask = {}, int threads = 0) {
+                             const soft_histogram_options& options, span<const double> grad_hist,
+                             span<Scalar> grad_x, span<double> grad_centres, mask_view mask = {},
+                             int threads = 0) {
   detail::check_histogram_arguments("soft_histogram_backward", x, centres, options, mask);
   const std::size_t m = centres.size();
   SEDLOSS_CHECK(grad_hist.size() == m, "soft_histogram_backward: argument 'grad_hist' has "
-                                           << grad_hist.size() << " elements, 'centres' has "
-                                           << m);
+                                           << grad_hist.size() << " elements, 'centres' has " << m);
   SEDLOSS_CHECK(grad_x.empty() || grad_x.size() == x.size(),
-                "soft_histogram_backward: argument 'grad_x' has " << grad_x.size()
-                                                                  << " elements, 'x' has "
-                                                                  << x.size());
+                "soft_histogram_backward: argument 'grad_x' has "
+                    << grad_x.size() << " elements, 'x' has " << x.size());
   SEDLOSS_CHECK(grad_centres.empty() || grad_centres.size() == m,
                 "soft_histogram_backward: argument 'grad_centres' has "
                     << grad_centres.size() << " elements, 'centres' has " << m);
