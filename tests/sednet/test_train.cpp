@@ -93,7 +93,7 @@ TEST_CASE("a reduced SEDNet learns on synthetic stereo") {
   CHECK(epe_after < 0.6 * epe_before);
   // 50 steps teach the uncertainty head its ranking only partly: the untrained σ ranks worse
   // than chance; after training its AUC relative to a random uncertainty must have improved.
-  // (Better than chance takes longer: scripts/demo.sh, 600 steps, reaches 0.54 of random.)
+  // (Better than chance takes longer: scripts/demo.sh, 600 steps, reaches 0.57 of random.)
   const double rank_before = before["auc_est"].get<double>() / before["auc_random"].get<double>();
   const double rank_after = after["auc_est"].get<double>() / after["auc_random"].get<double>();
   MESSAGE("AUC est / AUC random: untrained " << rank_before << " -> trained " << rank_after);
