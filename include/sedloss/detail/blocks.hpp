@@ -97,12 +97,6 @@ inline void saturate_into(double* __restrict values, std::size_t len, T* __restr
   for (std::size_t t = 0; t < len; ++t) out[t] = static_cast<T>(values[t]);
 }
 
-/// out[t] = in[t] as double, t < len.
-template <class T>
-inline void convert(const T* __restrict in, std::size_t len, double* __restrict out) noexcept {
-  for (std::size_t t = 0; t < len; ++t) out[t] = static_cast<double>(in[t]);
-}
-
 /// Whether every element of x[begin, end) is finite: by the exponent bits (all ones for ±∞ and
 /// NaN), so that it vectorises and holds under -ffinite-math-only too.
 template <class T>

@@ -64,9 +64,8 @@ struct simd {
 template <class T>
 inline constexpr std::size_t max_lanes = 64 / sizeof(T);
 
-/// Every tile has N = tile_size sample slots; slots past the tile's count are padding: a copy
-/// of its first sample with weight 0, so they add exact zeros to every sum.
-inline constexpr std::size_t tile_samples = tile_size;
+// Every tile has tile_size sample slots; slots past the tile's count are padding: a copy of
+// its first sample with weight 0, so they add exact zeros to every sum.
 
 /// Per-call constants of the kernels (bin geometry, λ1, λ2), computed once from double inputs.
 template <class T>
@@ -97,10 +96,11 @@ struct histogram_kernel {
   /// 2^-24·grid. (Rounding both to nearest float instead leaves a bias of ≈ 4e-8 in H that
   /// sums over millions of samples.) Farther samples are far from every bin (|u| > |v|/2):
   /// nearest-float rounding is as good there.
-  void split(double v, T& hi, T& lo) const noexcept {
+  /// Branch-free (a select of precomputed values), so that loops over it vectorise.
+  SEDLOSS_ALWAYS_INLINE void split(double v, T& hi, T& lo) const noexcept {
     if constexpr (sizeof(T) < sizeof(double)) {
-      const double h = std::fabs(v) < grid_range ? std::nearbyint(v * inv_grid) * grid : v;
-      hi = static_cast<T>(h);
+      const double on_grid = std::nearbyint(v * inv_grid) * grid;
+      hi = static_cast<T>(std::fabs(v) < grid_range ? on_grid : v);
       lo = static_cast<T>(v - static_cast<double>(hi));
     } else {
       hi = v;
@@ -145,7 +145,7 @@ inline constexpr std::size_t group_vectors = Bytes >= 64 ? 8 : (Bytes > 0 ? 2 : 
 /// Most samples of one group for any dispatched instruction set: sizes the workspace.
 template <class T>
 inline constexpr std::size_t max_group_samples = 8 * max_lanes<T>;
-static_assert(tile_samples % max_group_samples<float> == 0, "tile size: a multiple of 128");
+static_assert(tile_size % max_group_samples<float> == 0, "tile size: a multiple of 128");
 
 /// Scratch of one thread: O(m) groups of vectors.
 template <class T = double>
@@ -157,11 +157,11 @@ struct tile_workspace {
   std::vector<T> numerators;  ///< e_j of one group of samples (w_j before the shift)
   std::vector<T> slopes;      ///< 2^{−u²}·u of one group of samples (backward)
   std::vector<T> sums;        ///< per-bin lane sums over the tile (Σ p or Σ ∂L/∂C)
-  double x[tile_samples];     ///< the samples, padded
-  T hi[tile_samples];         ///< x_t·q split into T parts (histogram_kernel::split)
-  T lo[tile_samples];
-  T weight[tile_samples];  ///< 1, or 0 for padding
-  T grad[tile_samples];    ///< ∂L/∂x_t (backward)
+  double x[tile_size];     ///< the samples, padded
+  T hi[tile_size];         ///< x_t·q split into T parts (histogram_kernel::split)
+  T lo[tile_size];
+  T weight[tile_size];  ///< 1, or 0 for padding
+  T grad[tile_size];    ///< ∂L/∂x_t (backward)
 };
 
 template <class T, class V>
@@ -190,21 +190,12 @@ SEDLOSS_ALWAYS_INLINE void split_samples(const histogram_kernel<T>& kernel, cons
                                          tile_workspace<T>& ws) noexcept {
   constexpr double big = 1e30;
   for (std::size_t t = 0; t < cnt; ++t) ws.x[t] = x[t];
-  for (std::size_t t = cnt; t < tile_samples; ++t) ws.x[t] = x[0];
-  const double scale = kernel.scale, grid = kernel.grid, inv_grid = kernel.inv_grid,
-               range = kernel.grid_range;
-  for (std::size_t t = 0; t < tile_samples; ++t) {  // branch-free: vectorises
-    double v = ws.x[t] * scale;
+  for (std::size_t t = cnt; t < tile_size; ++t) ws.x[t] = x[0];
+  for (std::size_t t = 0; t < tile_size; ++t) {  // branch-free: vectorises
+    double v = ws.x[t] * kernel.scale;
     v = v < -big ? -big : v;
     v = v > big ? big : v;
-    if constexpr (sizeof(T) < sizeof(double)) {
-      const double on_grid = std::nearbyint(v * inv_grid) * grid;
-      ws.hi[t] = static_cast<T>(std::fabs(v) < range ? on_grid : v);
-      ws.lo[t] = static_cast<T>(v - static_cast<double>(ws.hi[t]));
-    } else {
-      ws.hi[t] = v;
-      ws.lo[t] = T(0);
-    }
+    kernel.split(v, ws.hi[t], ws.lo[t]);
     ws.weight[t] = t < cnt ? T(1) : T(0);
   }
   if (weight != nullptr)
@@ -437,13 +428,6 @@ inline void soft_histogram_tile_backward(const histogram_kernel<T>& kernel, cons
                                          tile_workspace<T>& ws, double* grad_x,
                                          double* grad_centres) {
   dispatch<soft_histogram_backward_kernel>(kernel, grad, x, weight, cnt, ws, grad_x, grad_centres);
-}
-
-/// σ_t = exp(s_t) through vexp and 1/σ_t by a division, in double: s = ±100 gives finite
-/// values in both (their product is 1 to rounding).
-inline void sigma_tile(const double* log_sigma, std::size_t cnt, double* sigma, double* inv_sigma) {
-  vexp(log_sigma, sigma, cnt);
-  for (std::size_t t = 0; t < cnt; ++t) inv_sigma[t] = 1.0 / sigma[t];
 }
 
 }  // namespace sedloss::detail
