@@ -6,15 +6,13 @@
 
 #include <unistd.h>
 
+#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <exception>
 #include <iostream>
+#include <sedloss/error.hpp>
 #include <string>
 #include <vector>
-
-#include <CLI/CLI.hpp>
-
-#include <sedloss/error.hpp>
 
 #include "distributed.hpp"
 #include "train.hpp"
@@ -25,13 +23,15 @@ void add_model_flags(CLI::App& app, sednet::model_options& net) {
   app.add_option("--model", net.model, "network: gwcnet-g, gwcnet-gc or gwcnet-gcs (SEDNet)")
       ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}))
       ->capture_default_str();
-  app.add_option("--maxdisp", net.maxdisp, "maximum disparity (before --zoom)")->capture_default_str();
+  app.add_option("--maxdisp", net.maxdisp, "maximum disparity (before --zoom)")
+      ->capture_default_str();
   app.add_option("--width_divisor", net.width_divisor,
                  "divide every channel width by this (1 = published network, 4 = reduced)")
       ->check(CLI::IsMember({1, 2, 4, 8}))
       ->capture_default_str();
-  app.add_flag_callback("--reduced", [&net] { net.width_divisor = 4; },
-                        "the reduced-width CPU model (= --width_divisor 4)");
+  app.add_flag_callback(
+      "--reduced", [&net] { net.width_divisor = 4; },
+      "the reduced-width CPU model (= --width_divisor 4)");
   app.add_option("--dropout", net.dropout, "uncertainty decoder dropout")->capture_default_str();
 }
 
@@ -40,7 +40,10 @@ std::vector<std::string> arguments_without_launch(int argc, char** argv) {
   std::vector<std::string> out;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--launch") { ++i; continue; }
+    if (a == "--launch") {
+      ++i;
+      continue;
+    }
     if (a.rfind("--launch=", 0) == 0) continue;
     out.push_back(a);
   }
@@ -61,7 +64,8 @@ int main(int argc, char** argv) {
   train->add_option("--loss_type", t.loss_type, "smooth_l1 (GwcNet), KG (L_log) or UC (SEDNet)")
       ->check(CLI::IsMember({"smooth_l1", "KG", "UC"}))
       ->capture_default_str();
-  train->add_option("--inliers", t.inliers, "k of the inlier rule (std units for soft, px for hard)")
+  train
+      ->add_option("--inliers", t.inliers, "k of the inlier rule (std units for soft, px for hard)")
       ->capture_default_str();
   train->add_option("--mask", t.mask, "inlier rule: soft (|e - mean| < k std) or hard (e < k)")
       ->check(CLI::IsMember({"soft", "hard"}))
@@ -77,20 +81,30 @@ int main(int argc, char** argv) {
   train->add_option("--datapath", t.datapath, "data root of the split files");
   train->add_option("--trainlist", t.trainlist, "training split file");
   train->add_option("--testlist", t.testlist, "test split file (per-epoch evaluation)");
-  train->add_option("--zoom", t.zoom, "resize factor (0 = dataset default: 0.5 for sceneflow, else 1)")
+  train
+      ->add_option("--zoom", t.zoom,
+                   "resize factor (0 = dataset default: 0.5 for sceneflow, else 1)")
       ->capture_default_str();
-  train->add_option("--crop_w", t.crop_w, "training crop width (network input)")->capture_default_str();
-  train->add_option("--crop_h", t.crop_h, "training crop height (network input)")->capture_default_str();
-  train->add_option("--synthetic_train", t.synthetic_train, "synthetic: training pairs")->capture_default_str();
-  train->add_option("--synthetic_test", t.synthetic_test, "synthetic: test pairs")->capture_default_str();
+  train->add_option("--crop_w", t.crop_w, "training crop width (network input)")
+      ->capture_default_str();
+  train->add_option("--crop_h", t.crop_h, "training crop height (network input)")
+      ->capture_default_str();
+  train->add_option("--synthetic_train", t.synthetic_train, "synthetic: training pairs")
+      ->capture_default_str();
+  train->add_option("--synthetic_test", t.synthetic_test, "synthetic: test pairs")
+      ->capture_default_str();
   train->add_option("--test_w", t.synthetic_test_w, "synthetic: test image width (0 = crop_w)");
   train->add_option("--test_h", t.synthetic_test_h, "synthetic: test image height (0 = crop_h)");
   train->add_option("--workers", t.workers, "data loading threads")->capture_default_str();
   train->add_option("--batch_size", t.batch_size, "batch size per process")->capture_default_str();
-  train->add_option("--test_batch_size", t.test_batch_size, "test batch size")->capture_default_str();
+  train->add_option("--test_batch_size", t.test_batch_size, "test batch size")
+      ->capture_default_str();
   train->add_option("--epochs", t.epochs, "epochs")->capture_default_str();
-  train->add_option("--lr", t.lr, "base learning rate (Adam, betas 0.9, 0.999)")->capture_default_str();
-  train->add_option("--lrepochs", t.lrepochs, "epochs to divide the lr at, and by how much: 'e1,e2,...:d'")
+  train->add_option("--lr", t.lr, "base learning rate (Adam, betas 0.9, 0.999)")
+      ->capture_default_str();
+  train
+      ->add_option("--lrepochs", t.lrepochs,
+                   "epochs to divide the lr at, and by how much: 'e1,e2,...:d'")
       ->capture_default_str();
   train->add_option("--steps_per_epoch", t.steps_per_epoch, "cap the steps of an epoch (0 = all)");
   train->add_option("--max_steps", t.max_steps, "stop at this global step (0 = no limit)");
@@ -99,11 +113,15 @@ int main(int argc, char** argv) {
   train->add_flag("--bn_eval", t.bn_eval, "BatchNorm uses running statistics while training");
   train->add_flag("--float64", t.float64, "train in float64 (numerical checks)");
   train->add_option("--logdir", t.logdir, "logs, samples and checkpoints")->capture_default_str();
-  train->add_flag("--resume", t.resume, "continue from <logdir>/state.pt (or --loadckpt, a state file)");
+  train->add_flag("--resume", t.resume,
+                  "continue from <logdir>/state.pt (or --loadckpt, a state file)");
   train->add_option("--loadckpt", t.loadckpt, "initial weights (reference or sednet checkpoint)");
-  train->add_option("--summary_freq", t.summary_freq, "steps between scalar log lines")->capture_default_str();
-  train->add_option("--save_freq", t.save_freq, "epochs between checkpoint_XXXXXX.ckpt")->capture_default_str();
-  train->add_option("--save_steps", t.save_steps, "steps between resume-state saves (0 = epoch ends)");
+  train->add_option("--summary_freq", t.summary_freq, "steps between scalar log lines")
+      ->capture_default_str();
+  train->add_option("--save_freq", t.save_freq, "epochs between checkpoint_XXXXXX.ckpt")
+      ->capture_default_str();
+  train->add_option("--save_steps", t.save_steps,
+                    "steps between resume-state saves (0 = epoch ends)");
   train->add_option("--sample_images", t.sample_images, "test images written per evaluation")
       ->capture_default_str();
   train->add_option("--threads", t.threads, "intra-op threads per process (0 = cores / processes)");
@@ -112,22 +130,27 @@ int main(int argc, char** argv) {
   train->add_option("--world_size", t.world_size, "processes in the group")->capture_default_str();
   train->add_option("--rank", t.rank, "this process's rank")->capture_default_str();
   train->add_option("--dist_url", t.dist_url, "rendezvous: file:///path or tcp://127.0.0.1:port");
-  train->add_option("--launch", launch, "spawn this many local processes (sets world_size/rank/dist_url)");
-  train->add_option("--dump_step", t.dump_step, "testing: write the first step's loss and gradients here");
+  train->add_option("--launch", launch,
+                    "spawn this many local processes (sets world_size/rank/dist_url)");
+  train->add_option("--dump_step", t.dump_step,
+                    "testing: write the first step's loss and gradients here");
 
   // ------------------------------------------------------------ eval
   sednet::eval_options e;
   auto* eval = app.add_subcommand("eval", "evaluate a checkpoint on a test set");
   add_model_flags(*eval, e.net);
-  eval->add_option("--loadckpt", e.loadckpt, "checkpoint (omit: the untrained network, as a baseline)");
+  eval->add_option("--loadckpt", e.loadckpt,
+                   "checkpoint (omit: the untrained network, as a baseline)");
   eval->add_option("--dataset", e.dataset, "dataset")->capture_default_str();
   eval->add_option("--datapath", e.datapath, "data root");
   eval->add_option("--testlist", e.testlist, "test split file");
   eval->add_option("--zoom", e.zoom, "resize factor (0 = dataset default)");
-  eval->add_option("--synthetic_test", e.synthetic_test, "synthetic: test pairs")->capture_default_str();
+  eval->add_option("--synthetic_test", e.synthetic_test, "synthetic: test pairs")
+      ->capture_default_str();
   eval->add_option("--test_w", e.synthetic_w, "synthetic: image width")->capture_default_str();
   eval->add_option("--test_h", e.synthetic_h, "synthetic: image height")->capture_default_str();
-  eval->add_option("--seed", e.seed, "seed (synthetic: the test stream of train --seed)")->capture_default_str();
+  eval->add_option("--seed", e.seed, "seed (synthetic: the test stream of train --seed)")
+      ->capture_default_str();
   eval->add_option("--out", e.out, "output folder")->capture_default_str();
   eval->add_option("--sample_images", e.sample_images, "images to write")->capture_default_str();
   eval->add_option("--threads", e.threads, "intra-op threads (0 = all cores)");

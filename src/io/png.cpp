@@ -85,7 +85,8 @@ png_result read_png_file(const std::string& path, png_target target) {
   if (setjmp(png_jmpbuf(g.png))) {
     detail::fail(path, std::string("corrupt or truncated PNG: ") + state.message);
   }
-  png_set_user_limits(g.png, static_cast<png_uint_32>(max_image_side), static_cast<png_uint_32>(max_image_side));
+  png_set_user_limits(g.png, static_cast<png_uint_32>(max_image_side),
+                      static_cast<png_uint_32>(max_image_side));
   png_set_chunk_malloc_max(g.png, 64u << 20);
   png_init_io(g.png, f.get());
   png_set_sig_bytes(g.png, 8);
@@ -97,8 +98,10 @@ png_result read_png_file(const std::string& path, png_target target) {
   if (target == png_target::gray16) {
     if (color != PNG_COLOR_TYPE_GRAY || depth != 16) {
       problem = "expected a 16-bit grayscale PNG, found " + std::to_string(depth) + "-bit " +
-                (color == PNG_COLOR_TYPE_GRAY ? "gray" : color == PNG_COLOR_TYPE_RGB ? "RGB"
-                 : color == PNG_COLOR_TYPE_PALETTE ? "palette" : "gray/RGB with alpha");
+                (color == PNG_COLOR_TYPE_GRAY      ? "gray"
+                 : color == PNG_COLOR_TYPE_RGB     ? "RGB"
+                 : color == PNG_COLOR_TYPE_PALETTE ? "palette"
+                                                   : "gray/RGB with alpha");
     } else if (detail::host_is_little_endian()) {
       png_set_swap(g.png);
     }
@@ -119,7 +122,8 @@ png_result read_png_file(const std::string& path, png_target target) {
   const std::size_t values = detail::checked_value_count(path, width, height, r.channels);
   const std::size_t rowbytes = png_get_rowbytes(g.png, g.info);
   const std::size_t bytes_per_value = r.bit_depth == 16 ? 2 : 1;
-  if (rowbytes != static_cast<std::size_t>(width) * static_cast<std::size_t>(r.channels) * bytes_per_value)
+  if (rowbytes !=
+      static_cast<std::size_t>(width) * static_cast<std::size_t>(r.channels) * bytes_per_value)
     detail::fail(path, "unsupported PNG layout after conversion");
   r.bytes.resize(values * bytes_per_value);
   rows.resize(height);
@@ -131,20 +135,23 @@ png_result read_png_file(const std::string& path, png_target target) {
 
 void write_png_file(const std::string& path, int width, int height, int channels, int bit_depth,
                     const std::uint8_t* data) {
-  static const int color_of[5] = {0, PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_GRAY_ALPHA, PNG_COLOR_TYPE_RGB,
-                                  PNG_COLOR_TYPE_RGB_ALPHA};
+  static const int color_of[5] = {0, PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_GRAY_ALPHA,
+                                  PNG_COLOR_TYPE_RGB, PNG_COLOR_TYPE_RGB_ALPHA};
   file_ptr f(std::fopen(path.c_str(), "wb"));
   if (!f) detail::fail(path, std::string("cannot open for writing (") + std::strerror(errno) + ")");
   png_error_state state;
   png_structs<png_direction::write> g(path, state);
   std::vector<png_bytep> rows(static_cast<std::size_t>(height));
-  const std::size_t rowbytes =
-      static_cast<std::size_t>(width) * static_cast<std::size_t>(channels) * (bit_depth == 16 ? 2 : 1);
-  for (std::size_t y = 0; y < rows.size(); ++y) rows[y] = const_cast<png_bytep>(data + y * rowbytes);
-  if (setjmp(png_jmpbuf(g.png))) detail::fail(path, std::string("PNG write failed: ") + state.message);
+  const std::size_t rowbytes = static_cast<std::size_t>(width) *
+                               static_cast<std::size_t>(channels) * (bit_depth == 16 ? 2 : 1);
+  for (std::size_t y = 0; y < rows.size(); ++y)
+    rows[y] = const_cast<png_bytep>(data + y * rowbytes);
+  if (setjmp(png_jmpbuf(g.png)))
+    detail::fail(path, std::string("PNG write failed: ") + state.message);
   png_init_io(g.png, f.get());
-  png_set_IHDR(g.png, g.info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height), bit_depth,
-               color_of[channels], PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_set_IHDR(g.png, g.info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height),
+               bit_depth, color_of[channels], PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
+               PNG_FILTER_TYPE_DEFAULT);
   png_write_info(g.png, g.info);
   if (bit_depth == 16 && detail::host_is_little_endian()) png_set_swap(g.png);
   png_write_image(g.png, rows.data());
@@ -167,12 +174,15 @@ image<std::uint16_t> read_png16(const std::string& path) {
 }
 
 void write_png16(const std::string& path, const image<std::uint16_t>& img) {
-  if (img.channels != 1) detail::fail(path, "16-bit PNG output needs 1 channel, the image has " +
-                                                std::to_string(img.channels));
+  if (img.channels != 1)
+    detail::fail(
+        path, "16-bit PNG output needs 1 channel, the image has " + std::to_string(img.channels));
   const std::size_t values = detail::checked_value_count(path, img.width, img.height, 1);
-  if (img.data.size() != values) detail::fail(path, "image data has " + std::to_string(img.data.size()) +
-                                                        " values, expected " + std::to_string(values));
-  write_png_file(path, img.width, img.height, 1, 16, reinterpret_cast<const std::uint8_t*>(img.data.data()));
+  if (img.data.size() != values)
+    detail::fail(path, "image data has " + std::to_string(img.data.size()) + " values, expected " +
+                           std::to_string(values));
+  write_png_file(path, img.width, img.height, 1, 16,
+                 reinterpret_cast<const std::uint8_t*>(img.data.data()));
 }
 
 image<std::uint8_t> read_png8(const std::string& path) {
@@ -187,10 +197,12 @@ image<std::uint8_t> read_png8(const std::string& path) {
 
 void write_png8(const std::string& path, const image<std::uint8_t>& img) {
   if (img.channels < 1 || img.channels > 4)
-    detail::fail(path, "8-bit PNG output needs 1 to 4 channels, the image has " + std::to_string(img.channels));
+    detail::fail(path, "8-bit PNG output needs 1 to 4 channels, the image has " +
+                           std::to_string(img.channels));
   const std::size_t values = detail::checked_value_count(path, img.width, img.height, img.channels);
-  if (img.data.size() != values) detail::fail(path, "image data has " + std::to_string(img.data.size()) +
-                                                        " values, expected " + std::to_string(values));
+  if (img.data.size() != values)
+    detail::fail(path, "image data has " + std::to_string(img.data.size()) + " values, expected " +
+                           std::to_string(values));
   write_png_file(path, img.width, img.height, img.channels, 8, img.data.data());
 }
 

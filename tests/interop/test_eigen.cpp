@@ -46,8 +46,8 @@ TEST_CASE("Eigen: shape, storage order and contiguity errors") {
   CHECK_THROWS_WITH_AS(sedloss::eigen::sed_loss_scale(a, b, a), doctest::Contains("'gt' is 3x4"),
                        sedloss::invalid_argument);
   const Eigen::Array<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> r = a;
-  CHECK_THROWS_WITH_AS(sedloss::eigen::sed_loss_scale(a, r, a),
-                       doctest::Contains("storage order"), sedloss::invalid_argument);
+  CHECK_THROWS_WITH_AS(sedloss::eigen::sed_loss_scale(a, r, a), doctest::Contains("storage order"),
+                       sedloss::invalid_argument);
   Array wide(4, 6), g(4, 3);
   auto first_columns = wide.leftCols(3);  // contiguous in column-major storage
   CHECK_NOTHROW(sedloss::eigen::sed_loss_scale(a, a, a, {}, first_columns, g));

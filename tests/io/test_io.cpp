@@ -60,7 +60,8 @@ void expect_io_error(const std::string& path, F f, const std::string& also = "")
 TEST_CASE("PFM: round trips in both byte orders, 1 and 3 channels, rows bottom-up on disk") {
   for (int channels : {1, 3})
     for (bool little : {true, false}) {
-      const std::string p = temp("rt_" + std::to_string(channels) + (little ? "le" : "be") + ".pfm");
+      const std::string p =
+          temp("rt_" + std::to_string(channels) + (little ? "le" : "be") + ".pfm");
       const image<float> img = ramp(5, 3, channels);
       write_pfm(p, img, little);
       const image<float> back = read_pfm(p);
@@ -90,23 +91,32 @@ TEST_CASE("PFM: round trips in both byte orders, 1 and 3 channels, rows bottom-u
 TEST_CASE("PFM: corrupt, truncated and absurd files are rejected naming the file") {
   const std::string p = temp("bad.pfm");
   write_text(p, "P6\n2 2\n255\n");
-  expect_io_error(p, [&] { read_pfm(p); }, "not a PFM");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "not a PFM");
   write_text(p, "Pf\n2 2\n-1.0\n12345678");  // 8 of 16 bytes
-  expect_io_error(p, [&] { read_pfm(p); }, "truncated");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "truncated");
   write_text(p, "Pf\n100000 100000\n-1.0\n");
-  expect_io_error(p, [&] { read_pfm(p); }, "exceeds");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "exceeds");
   write_text(p, "Pf\n10000 10000\n-1.0\n");  // within the limits, but no data: no allocation
-  expect_io_error(p, [&] { read_pfm(p); }, "truncated");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "truncated");
   write_text(p, "Pf\n2 x\n-1.0\n");
-  expect_io_error(p, [&] { read_pfm(p); }, "height");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "height");
   write_text(p, "Pf\n2 2\n0\n1234567812345678");
-  expect_io_error(p, [&] { read_pfm(p); }, "scale");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "scale");
   write_text(p, "Pf\n2");
-  expect_io_error(p, [&] { read_pfm(p); }, "truncated");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "truncated");
   write_text(p, "");
   expect_io_error(p, [&] { read_pfm(p); });
-  expect_io_error(temp("missing.pfm"), [&] { read_pfm(temp("missing.pfm")); }, "cannot open");
-  expect_io_error(temp("x.pfm"), [&] { write_pfm(temp("x.pfm"), ramp(2, 2, 2)); }, "1 or 3 channels");
+  expect_io_error(
+      temp("missing.pfm"), [&] { read_pfm(temp("missing.pfm")); }, "cannot open");
+  expect_io_error(
+      temp("x.pfm"), [&] { write_pfm(temp("x.pfm"), ramp(2, 2, 2)); }, "1 or 3 channels");
 }
 
 TEST_CASE("NPY: round trips and the layouts numpy writes") {
@@ -123,12 +133,13 @@ TEST_CASE("NPY: round trips and the layouts numpy writes") {
     CHECK(back.data == img.data);
     const npy_array a = read_npy(p);
     CHECK(a.dtype == npy_dtype::float32);
-    CHECK(a.shape == (channels == 1 ? std::vector<std::size_t>{3, 4} : std::vector<std::size_t>{3, 4, 3}));
+    CHECK(a.shape ==
+          (channels == 1 ? std::vector<std::size_t>{3, 4} : std::vector<std::size_t>{3, 4, 3}));
   }
   // hand-made: big-endian float64, Fortran order, shape (1, 2, 3) (a batch of one image)
   const std::string dict = "{'descr': '>f8', 'fortran_order': True, 'shape': (1, 2, 3), }";
-  std::vector<std::uint8_t> b = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
-                                 static_cast<std::uint8_t>(dict.size() + 1), 0};
+  std::vector<std::uint8_t> b = {
+      0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, static_cast<std::uint8_t>(dict.size() + 1), 0};
   b.insert(b.end(), dict.begin(), dict.end());
   b.push_back('\n');
   // C-order values v[0][i][j] = 10 i + j; Fortran order stores the first index fastest
@@ -149,29 +160,37 @@ TEST_CASE("NPY: round trips and the layouts numpy writes") {
 TEST_CASE("NPY: corrupt, truncated and absurd files are rejected naming the file") {
   const std::string p = temp("bad.npy");
   const auto npy = [&](const std::string& dict, std::size_t data_bytes) {
-    std::vector<std::uint8_t> b = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0,
-                                   static_cast<std::uint8_t>(dict.size()), 0};
+    std::vector<std::uint8_t> b = {
+        0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, static_cast<std::uint8_t>(dict.size()), 0};
     b.insert(b.end(), dict.begin(), dict.end());
     b.resize(b.size() + data_bytes, 0);
     write_bytes(p, b);
   };
   write_text(p, "NUMPY");
-  expect_io_error(p, [&] { read_npy(p); }, "not an NPY");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "not an NPY");
   npy("{'descr': '<f4', 'fortran_order': False, 'shape': (4, 4), }\n", 10);
-  expect_io_error(p, [&] { read_npy(p); }, "truncated");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "truncated");
   npy("{'descr': '<f4', 'fortran_order': False, 'shape': (4000000000, 4000000000), }\n", 0);
-  expect_io_error(p, [&] { read_npy(p); }, "too large");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "too large");
   npy("{'descr': '<c8', 'fortran_order': False, 'shape': (2, 2), }\n", 32);
-  expect_io_error(p, [&] { read_npy(p); }, "dtype");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "dtype");
   npy("{'descr': '<f4', 'fortran_order': False, 'shape': (5,), }\n", 20);
-  expect_io_error(p, [&] { read_npy_image(p); }, "not an image");
+  expect_io_error(
+      p, [&] { read_npy_image(p); }, "not an image");
   npy("{'descr': '<f4', 'shape': (2, 2), }\n", 16);
-  expect_io_error(p, [&] { read_npy(p); }, "fortran_order");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "fortran_order");
   npy("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2}\n", 16);
   expect_io_error(p, [&] { read_npy(p); });
-  std::vector<std::uint8_t> big_header = {0x93, 'N', 'U', 'M', 'P', 'Y', 2, 0, 0xff, 0xff, 0xff, 0x7f};
+  std::vector<std::uint8_t> big_header = {0x93, 'N', 'U',  'M',  'P',  'Y',
+                                          2,    0,   0xff, 0xff, 0xff, 0x7f};
   write_bytes(p, big_header);
-  expect_io_error(p, [&] { read_npy(p); }, "header");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "header");
 }
 
 TEST_CASE("KITTI / DrivingStereo 16-bit PNG: value / 256, 0 stays invalid") {
@@ -227,20 +246,24 @@ TEST_CASE("PNG: corrupt and truncated files, wrong kinds") {
   write_kitti_disparity(good, image<float>{64, 64, 1, std::vector<float>(64 * 64, 7.5f)});
   const std::vector<std::uint8_t> b = bytes_of(good);
   const std::string p = temp("broken.png");
-  write_bytes(p, std::vector<std::uint8_t>(b.begin(), b.begin() + static_cast<std::ptrdiff_t>(b.size() / 2)));
+  write_bytes(p, std::vector<std::uint8_t>(b.begin(),
+                                           b.begin() + static_cast<std::ptrdiff_t>(b.size() / 2)));
   expect_io_error(p, [&] { read_kitti_disparity(p); });
   write_bytes(p, std::vector<std::uint8_t>(b.begin(), b.begin() + 30));
   expect_io_error(p, [&] { read_png8(p); });
   write_text(p, "not a png at all");
-  expect_io_error(p, [&] { read_kitti_disparity(p); }, "not a PNG");
+  expect_io_error(
+      p, [&] { read_kitti_disparity(p); }, "not a PNG");
   std::vector<std::uint8_t> flipped = b;
   for (std::size_t i = 40; i < flipped.size(); i += 7) flipped[i] ^= 0x5a;
   write_bytes(p, flipped);
   expect_io_error(p, [&] { read_kitti_disparity(p); });
   const std::string rgb = temp("rgb.png");
   write_png8(rgb, image<std::uint8_t>{2, 2, 3, std::vector<std::uint8_t>(12, 9)});
-  expect_io_error(rgb, [&] { read_kitti_disparity(rgb); }, "16-bit grayscale");
-  expect_io_error(temp("none.png"), [&] { read_png8(temp("none.png")); }, "cannot open");
+  expect_io_error(
+      rgb, [&] { read_kitti_disparity(rgb); }, "16-bit grayscale");
+  expect_io_error(
+      temp("none.png"), [&] { read_png8(temp("none.png")); }, "cannot open");
 }
 
 TEST_CASE("read_disparity: format by extension, one channel only") {
@@ -251,9 +274,11 @@ TEST_CASE("read_disparity: format by extension, one channel only") {
   CHECK(read_disparity(temp("d.npy")).data == img.data);
   CHECK(read_disparity(temp("d.npy"), parse_disparity_format("npy")).data == img.data);
   write_pfm(temp("rgb.pfm"), ramp(3, 2, 3));
-  expect_io_error(temp("rgb.pfm"), [&] { read_disparity(temp("rgb.pfm")); }, "1 channel");
+  expect_io_error(
+      temp("rgb.pfm"), [&] { read_disparity(temp("rgb.pfm")); }, "1 channel");
   write_text(temp("d.txt"), "1 2 3");
-  expect_io_error(temp("d.txt"), [&] { read_disparity(temp("d.txt")); }, "extension");
+  expect_io_error(
+      temp("d.txt"), [&] { read_disparity(temp("d.txt")); }, "extension");
   CHECK_THROWS_AS(parse_disparity_format("jpeg"), sedloss::invalid_argument);
 }
 
@@ -265,15 +290,16 @@ TEST_CASE("NPY and PFM agree with Debian's numpy (when /usr/bin/python3 has nump
   const image<float> img = ramp(7, 5, 1);
   write_npy(temp("ours.npy"), img);
   const std::string script = temp("check.py");
-  write_text(script,
-             "import numpy as np, sys\n"
-             "a = np.load(sys.argv[1])\n"
-             "assert a.dtype == np.float32 and a.shape == (5, 7), (a.dtype, a.shape)\n"
-             "assert float(a[4, 6]) == 0.25 * 34 - 3 and float(a[0, 1]) == 0.25 - 3\n"
-             "np.save(sys.argv[2], np.arange(12, dtype='>f8').reshape(3, 4).T)\n"  // (4,3) Fortran, BE
-             "np.save(sys.argv[3], np.arange(6, dtype=np.uint16).reshape(2, 3))\n");
-  const std::string cmd = "/usr/bin/python3 " + script + " " + temp("ours.npy") + " " + temp("theirs.npy") +
-                          " " + temp("theirs_u16.npy");
+  write_text(
+      script,
+      "import numpy as np, sys\n"
+      "a = np.load(sys.argv[1])\n"
+      "assert a.dtype == np.float32 and a.shape == (5, 7), (a.dtype, a.shape)\n"
+      "assert float(a[4, 6]) == 0.25 * 34 - 3 and float(a[0, 1]) == 0.25 - 3\n"
+      "np.save(sys.argv[2], np.arange(12, dtype='>f8').reshape(3, 4).T)\n"  // (4,3) Fortran, BE
+      "np.save(sys.argv[3], np.arange(6, dtype=np.uint16).reshape(2, 3))\n");
+  const std::string cmd = "/usr/bin/python3 " + script + " " + temp("ours.npy") + " " +
+                          temp("theirs.npy") + " " + temp("theirs_u16.npy");
   REQUIRE(std::system(cmd.c_str()) == 0);
   const image<float> t = read_npy_image(temp("theirs.npy"));
   CHECK(t.height == 4);

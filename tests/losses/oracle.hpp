@@ -38,8 +38,8 @@ inline std::vector<double> torch_float32_alphas(const sedloss::bin_options& b) {
   const float end = float(b.alpha_max), delta = end / float(m - 1);
   std::vector<float> v(static_cast<std::size_t>(m));
   for (int j = 0; j < m; ++j)
-    v[std::size_t(j)] = j < m / 2 ? std::fmaf(delta, float(j), 0.0f)
-                                  : std::fmaf(-delta, float(m - 1 - j), end);
+    v[std::size_t(j)] =
+        j < m / 2 ? std::fmaf(delta, float(j), 0.0f) : std::fmaf(-delta, float(m - 1 - j), end);
   for (int first = 0; first + 16 <= m; first += 16)
     for (int lane0 : {first, first + 8}) {
       const float start = v[std::size_t(lane0)];
@@ -58,8 +58,9 @@ inline std::vector<double> alphas(const sedloss::bin_options& b) {
   for (std::size_t j = 0; j < a.size(); ++j) {
     const double u = double(j) / double(a.size() - 1);
     // logspace(0, log10(1 + α_max)) − 1, written as an exponential of a natural log.
-    a[j] = b.schedule == sedloss::bin_schedule::log ? std::exp(u * std::log(1.0 + b.alpha_max)) - 1.0
-                                                    : u * b.alpha_max;
+    a[j] = b.schedule == sedloss::bin_schedule::log
+               ? std::exp(u * std::log(1.0 + b.alpha_max)) - 1.0
+               : u * b.alpha_max;
   }
   return a;
 }
@@ -93,7 +94,8 @@ inline void soft_assign_backward(const std::vector<double>& x, const std::vector
   for (std::size_t i = 0; i < n; ++i)
     for (std::size_t j = 0; j < m; ++j) {
       double dW = 0;
-      for (std::size_t k = 0; k < m; ++k) dW += dP[i][k] * P[i][k] * ((k == j ? 1.0 : 0.0) - P[i][j]);
+      for (std::size_t k = 0; k < m; ++k)
+        dW += dP[i][k] * P[i][k] * ((k == j ? 1.0 : 0.0) - P[i][j]);
       const double dWdx = W[i][j] * 2.0 * (c[j] - x[i]) / l2;
       dx[i] += dW * dWdx;
       dc[j] -= dW * dWdx;
@@ -133,10 +135,18 @@ inline result sed_loss(const std::vector<double>& pred, const std::vector<double
   std::vector<bool> in(n);
   for (std::size_t t = 0; t < n; ++t) {
     switch (o.inliers.rule) {
-      case sedloss::inlier_rule::none: in[t] = true; break;
-      case sedloss::inlier_rule::fixed: in[t] = e[t] < o.inliers.k; break;
-      case sedloss::inlier_rule::adaptive: in[t] = std::fabs(e[t] - mu) < o.inliers.k * b; break;
-      case sedloss::inlier_rule::adaptive_one_sided: in[t] = e[t] < mu + o.inliers.k * b; break;
+      case sedloss::inlier_rule::none:
+        in[t] = true;
+        break;
+      case sedloss::inlier_rule::fixed:
+        in[t] = e[t] < o.inliers.k;
+        break;
+      case sedloss::inlier_rule::adaptive:
+        in[t] = std::fabs(e[t] - mu) < o.inliers.k * b;
+        break;
+      case sedloss::inlier_rule::adaptive_one_sided:
+        in[t] = e[t] < mu + o.inliers.k * b;
+        break;
     }
     r.n_inliers += in[t];
   }

@@ -32,9 +32,9 @@ bool is_float(double x) { return static_cast<double>(static_cast<float>(x)) == x
 // (the reference's `bins = torch.logspace(0, mark, args.n_bins) - 1` / `torch.linspace(0, 5, n)`).
 TEST_CASE("float32 bin coefficients equal torch's float32 logspace / linspace bit for bit") {
   using sedloss::bin_schedule;
-  const std::vector<double> log11{
-      0x0.0p+0,  0x1.91e1b0p-3, 0x1.b94ff8p-2, 0x1.6c6d1cp-1, 0x1.0c3444p+0, 0x1.7311c4p+0,
-      0x1.ee1eb8p+0, 0x1.40a890p+1, 0x1.98b304p+1, 0x1.01021ap+2, 0x1.400002p+2};
+  const std::vector<double> log11{0x0.0p+0,      0x1.91e1b0p-3, 0x1.b94ff8p-2, 0x1.6c6d1cp-1,
+                                  0x1.0c3444p+0, 0x1.7311c4p+0, 0x1.ee1eb8p+0, 0x1.40a890p+1,
+                                  0x1.98b304p+1, 0x1.01021ap+2, 0x1.400002p+2};
   const std::vector<double> log50{
       0x0.0p+0,      0x1.3118c0p-5, 0x1.36c740p-4, 0x1.dae6c0p-4, 0x1.429180p-3, 0x1.9adb30p-3,
       0x1.f66ea0p-3, 0x1.2ab598p-2, 0x1.5bf8b0p-2, 0x1.8f1170p-2, 0x1.c41160p-2, 0x1.fb0aa0p-2,
@@ -86,13 +86,16 @@ TEST_CASE("float32 centres equal torch's `mu + bins * sigma` (float64 0-d, float
     std::vector<double> centres;
   };
   const std::vector<hand_case> cases{
-      {1.2345678901234, 0.87654321,
+      {1.2345678901234,
+       0.87654321,
        {0x1.3c0ca4p+0, 0x1.68152cp+0, 0x1.9cc1b8p+0, 0x1.dbc45cp+0, 0x1.13922ap+1, 0x1.40a764p+1,
         0x1.76955cp+1, 0x1.b7187ep+1, 0x1.022236p+2, 0x1.304a88p+2, 0x1.678198p+2}},
-      {37.1, 1e-3,
+      {37.1,
+       1e-3,
        {0x1.28ccccp+5, 0x1.28cd32p+5, 0x1.28cdaep+5, 0x1.28ce42p+5, 0x1.28cef2p+5, 0x1.28cfc4p+5,
         0x1.28d0c0p+5, 0x1.28d1eep+5, 0x1.28d356p+5, 0x1.28d506p+5, 0x1.28d70ap+5}},
-      {0.3, 12.75,
+      {0.3,
+       12.75,
        {0x1.333334p-2, 0x1.66a63ep+1, 0x1.72deeep+2, 0x1.2c008cp+3, 0x1.b50ce6p+3, 0x1.2c7ef4p+4,
         0x1.8e8d46p+4, 0x1.01ecbap+5, 0x1.48150ep+5, 0x1.9c01c0p+5, 0x1.003336p+6}},
   };

@@ -19,14 +19,21 @@ using test_data::rel_diff;
 namespace {
 
 // Per-type tolerance against the oracle (evaluated in double on the same, Scalar-rounded inputs).
-template <class T> struct tolerance;
-template <> struct tolerance<double> { static constexpr double value = 1e-12, grad = 1e-12; };
+template <class T>
+struct tolerance;
+template <>
+struct tolerance<double> {
+  static constexpr double value = 1e-12, grad = 1e-12;
+};
 // float32: the kernels compute per (pixel, bin) in float (sums over pixels in double). The
 // softmax multiplies a kernel weight's float rounding by λ1 = 10, which leaves ≈ 1.1e-6 in the
 // gradients relative to the largest one; 1e-5 is torch's own float32 autograd error of the same
 // formula against double (measured, issue 6), so the fused float path is no worse than the
 // reference's. Values and histograms are sums over pixels and keep 1e-6.
-template <> struct tolerance<float> { static constexpr double value = 1e-6, grad = 1e-5; };
+template <>
+struct tolerance<float> {
+  static constexpr double value = 1e-6, grad = 1e-5;
+};
 
 struct library_result {
   sedloss::scale_breakdown b;
@@ -62,8 +69,8 @@ void check_against_oracle(const test_data::sample& raw, const sedloss::sed_loss_
                           bool use_mask) {
   const test_data::sample s = rounded<T>(raw);
   const library_result lib = run<T>(s, o, use_mask);
-  const oracle::result ref =
-      oracle::sed_loss(s.pred, s.gt, s.log_sigma, o, use_mask ? s.mask : std::vector<std::uint8_t>{});
+  const oracle::result ref = oracle::sed_loss(s.pred, s.gt, s.log_sigma, o,
+                                              use_mask ? s.mask : std::vector<std::uint8_t>{});
   REQUIRE(lib.b.n_valid == ref.n_valid);
   REQUIRE(lib.b.n_inliers == ref.n_inliers);
   const double ev = std::max({rel_diff(lib.b.loss, ref.loss), rel_diff(lib.b.nll, ref.nll),
@@ -229,7 +236,8 @@ TEST_CASE("worked by hand: two pixels, m = 2") {
   const auto b = sed_loss_scale<double>(pred, gt, ls, o);
   const double c0 = 2.0, c1 = 2.0 + 5.0 * std::sqrt(2.0);
   auto p0 = [&](double x) {  // softmax weight of bin 0
-    const double w0 = 10 * std::exp(-(c0 - x) * (c0 - x) / 5), w1 = 10 * std::exp(-(c1 - x) * (c1 - x) / 5);
+    const double w0 = 10 * std::exp(-(c0 - x) * (c0 - x) / 5),
+                 w1 = 10 * std::exp(-(c1 - x) * (c1 - x) / 5);
     return 1.0 / (1.0 + std::exp(w1 - w0));
   };
   const double he0 = (p0(1) + p0(3)) / 2, hs0 = p0(1);
@@ -283,8 +291,10 @@ TEST_CASE_TEMPLATE("multi-scale total: default weights, custom K, gradients scal
     CHECK(total.scales[k].loss == one.loss);
     expected += c[k] * one.loss;
     for (std::size_t i = 0; i < 250; ++i) {
-      CHECK(static_cast<double>(gps[k][i]) == doctest::Approx(c[k] * static_cast<double>(g[i])).epsilon(1e-6));
-      CHECK(static_cast<double>(gss[k][i]) == doctest::Approx(c[k] * static_cast<double>(h[i])).epsilon(1e-6));
+      CHECK(static_cast<double>(gps[k][i]) ==
+            doctest::Approx(c[k] * static_cast<double>(g[i])).epsilon(1e-6));
+      CHECK(static_cast<double>(gss[k][i]) ==
+            doctest::Approx(c[k] * static_cast<double>(h[i])).epsilon(1e-6));
     }
   }
   CHECK(total.total == doctest::Approx(expected).epsilon(1e-15));

@@ -94,16 +94,20 @@ TEST_CASE("accumulator: serialisation round trip and rejection of corrupt bytes"
     const accumulator back = accumulator::deserialize(bytes);
     check_reports_equal(back.report(), a.report(), 1e-15);
     // truncated at any of a few points
-    for (std::size_t cut : {std::size_t{0}, std::size_t{5}, std::size_t{40}, bytes.size() / 2, bytes.size() - 1}) {
-      const std::vector<std::uint8_t> t(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(cut));
+    for (std::size_t cut :
+         {std::size_t{0}, std::size_t{5}, std::size_t{40}, bytes.size() / 2, bytes.size() - 1}) {
+      const std::vector<std::uint8_t> t(bytes.begin(),
+                                        bytes.begin() + static_cast<std::ptrdiff_t>(cut));
       CHECK_THROWS_AS(accumulator::deserialize(t), sedloss::io_error);
     }
     std::vector<std::uint8_t> bad = bytes;
     bad[0] = 'X';
-    CHECK_THROWS_WITH_AS(accumulator::deserialize(bad), doctest::Contains("magic"), sedloss::io_error);
+    CHECK_THROWS_WITH_AS(accumulator::deserialize(bad), doctest::Contains("magic"),
+                         sedloss::io_error);
     std::vector<std::uint8_t> longer = bytes;
     longer.push_back(0);
-    CHECK_THROWS_WITH_AS(accumulator::deserialize(longer), doctest::Contains("trailing"), sedloss::io_error);
+    CHECK_THROWS_WITH_AS(accumulator::deserialize(longer), doctest::Contains("trailing"),
+                         sedloss::io_error);
     // random corruption: an error or a valid accumulator, never a crash
     for (int k = 0; k < (mode == accumulator_mode::exact ? 200 : 30); ++k) {
       std::vector<std::uint8_t> f = bytes;
@@ -220,16 +224,23 @@ namespace {
 /// Pixels whose gt and ε sit on the float neighbours of max_disp and of every threshold, so that
 /// the float comparisons of histogram mode must equal the double ones of gather().
 template <class T>
-void boundary_image(std::mt19937& rng, std::size_t n, double max_disp, const std::vector<double>& thresholds,
-                    std::vector<T>& pred, std::vector<T>& gt, std::vector<T>& sigma) {
+void boundary_image(std::mt19937& rng, std::size_t n, double max_disp,
+                    const std::vector<double>& thresholds, std::vector<T>& pred, std::vector<T>& gt,
+                    std::vector<T>& sigma) {
   std::uniform_real_distribution<double> ud(1.0, 90.0), noise(-5.0, 5.0);
   const auto neighbour = [&](double x) {  // x, or one of the floats just around it
     auto f = static_cast<float>(x);
     switch (rng() % 4) {
-      case 0: f = std::nextafter(f, -1e30f); break;
-      case 1: f = std::nextafter(f, 1e30f); break;
-      case 2: break;
-      default: return static_cast<T>(x);
+      case 0:
+        f = std::nextafter(f, -1e30f);
+        break;
+      case 1:
+        f = std::nextafter(f, 1e30f);
+        break;
+      case 2:
+        break;
+      default:
+        return static_cast<T>(x);
     }
     return static_cast<T>(f);
   };
@@ -249,8 +260,9 @@ template <class T>
 void check_running_sums_equal_exact() {
   std::mt19937 rng(21);
   accumulator_options oh, oe;
-  oh.metrics.max_disp = oe.metrics.max_disp = 80.1;                        // not a float
-  oh.metrics.bad_thresholds = oe.metrics.bad_thresholds = {0.1, 1, 2, 3, 4.7};  // 0.1, 4.7: not floats
+  oh.metrics.max_disp = oe.metrics.max_disp = 80.1;  // not a float
+  oh.metrics.bad_thresholds =
+      oe.metrics.bad_thresholds = {0.1, 1, 2, 3, 4.7};  // 0.1, 4.7: not floats
   oe.mode = accumulator_mode::exact;
   const std::size_t chunk = sedloss::metrics::detail::add_chunk;
   for (std::size_t n : {std::size_t{1}, chunk - 1, chunk, chunk + 1, 3 * chunk + 7}) {
@@ -285,7 +297,8 @@ void check_running_sums_equal_exact() {
 
 }  // namespace
 
-TEST_CASE("accumulator: histogram running sums equal exact mode at chunk and comparison boundaries") {
+TEST_CASE(
+    "accumulator: histogram running sums equal exact mode at chunk and comparison boundaries") {
   SUBCASE("float") { check_running_sums_equal_exact<float>(); }
   SUBCASE("double") { check_running_sums_equal_exact<double>(); }
 }
@@ -299,7 +312,8 @@ TEST_CASE("accumulator: double input stays within its error bounds") {
   for (int i = 0; i < 3; ++i) {
     const image_data im = random_image(rng, 20000, i == 1);
     // values between floats: buckets hold distinct doubles that round to one float
-    std::vector<double> pred(im.pred.size()), gt(im.gt.begin(), im.gt.end()), sigma(im.sigma.size());
+    std::vector<double> pred(im.pred.size()), gt(im.gt.begin(), im.gt.end()),
+        sigma(im.sigma.size());
     for (std::size_t k = 0; k < pred.size(); ++k) {
       pred[k] = im.pred[k] + tiny(rng);
       sigma[k] = im.sigma[k] + (k % 3 == 0 ? 0.0 : std::fabs(tiny(rng)));
@@ -330,7 +344,8 @@ TEST_CASE("accumulator: NaN and negative sigma name the pixel and leave a consis
   std::vector<float> p = pred;
   p[bad] = std::numeric_limits<float>::quiet_NaN();
   accumulator h;
-  CHECK_THROWS_WITH_AS(h.add<float>(p, gt, sigma), doctest::Contains(("pixel " + std::to_string(bad) + " is NaN").c_str()),
+  CHECK_THROWS_WITH_AS(h.add<float>(p, gt, sigma),
+                       doctest::Contains(("pixel " + std::to_string(bad) + " is NaN").c_str()),
                        sedloss::invalid_argument);
   std::size_t before = 0;  // the first two chunks stay added
   for (std::size_t i = 0; i < 2 * chunk; ++i) before += gt[i] > 0.0f ? 1 : 0;
@@ -340,11 +355,13 @@ TEST_CASE("accumulator: NaN and negative sigma name the pixel and leave a consis
   std::vector<float> s = sigma;
   s[7] = -0.5f;
   accumulator h2;
-  CHECK_THROWS_WITH_AS(h2.add<float>(pred, gt, s), doctest::Contains("sigma at pixel 7 is negative"),
+  CHECK_THROWS_WITH_AS(h2.add<float>(pred, gt, s),
+                       doctest::Contains("sigma at pixel 7 is negative"),
                        sedloss::invalid_argument);
   CHECK(h2.pixel_count() == 0);
   s[7] = std::numeric_limits<float>::quiet_NaN();
-  CHECK_THROWS_WITH_AS(h2.add<float>(pred, gt, s), doctest::Contains("uncertainty at pixel 7 is NaN"),
+  CHECK_THROWS_WITH_AS(h2.add<float>(pred, gt, s),
+                       doctest::Contains("uncertainty at pixel 7 is NaN"),
                        sedloss::invalid_argument);
   s[7] = -0.0f;  // −0 is a valid σ
   h2.add<float>(pred, gt, s);
@@ -359,11 +376,15 @@ TEST_CASE("accumulator: NaN and negative sigma name the pixel and leave a consis
   h3.add<float>(q, g, sigma, mask);
   CHECK(h3.pixel_count() == n - 1);
   mask[chunk + 1] = 1;
-  CHECK_THROWS_WITH_AS(h3.add<float>(q, g, sigma, mask),
-                       doctest::Contains(("pixel " + std::to_string(chunk + 1) + " is NaN").c_str()), sedloss::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      h3.add<float>(q, g, sigma, mask),
+      doctest::Contains(("pixel " + std::to_string(chunk + 1) + " is NaN").c_str()),
+      sedloss::invalid_argument);
 }
 
-TEST_CASE("accumulator: the same pixels in the same order give the same bytes; old versions are rejected") {
+TEST_CASE(
+    "accumulator: the same pixels in the same order give the same bytes; old versions are "
+    "rejected") {
   std::mt19937 rng(41);
   std::vector<image_data> images;
   for (int i = 0; i < 3; ++i) images.push_back(random_image(rng, 4000 + 777 * i, i == 1));
@@ -375,13 +396,14 @@ TEST_CASE("accumulator: the same pixels in the same order give the same bytes; o
   std::vector<std::uint8_t> v1 = bytes;
   const std::uint32_t version = 1;  // the 56-byte buckets of the first format
   std::memcpy(v1.data() + 8, &version, sizeof version);
-  CHECK_THROWS_WITH_AS(accumulator::deserialize(v1), doctest::Contains("unsupported version 1"), sedloss::io_error);
+  CHECK_THROWS_WITH_AS(accumulator::deserialize(v1), doctest::Contains("unsupported version 1"),
+                       sedloss::io_error);
 }
 
 TEST_CASE("accumulator: distinct double keys that round to one float are no tie group") {
   // keys 1 + k·1e-12: one float, four doubles; ε ranked by them is 10, 10, 0, 0
   const std::vector<double> gt(4, 50.0), pred = {60.0, 60.0, 50.0, 50.0},
-                            sigma = {1.0, 1.0 + 1e-12, 1.0 + 2e-12, 1.0 + 3e-12};
+                                         sigma = {1.0, 1.0 + 1e-12, 1.0 + 2e-12, 1.0 + 3e-12};
   accumulator_options oe;
   oe.mode = accumulator_mode::exact;
   accumulator h, e(oe);
@@ -403,16 +425,20 @@ TEST_CASE("accumulator: deserialize rejects a repeated bucket index") {
   std::uint64_t nonzero = 0;
   std::memcpy(&nonzero, bytes.data() + at, sizeof nonzero);
   REQUIRE(nonzero >= 2);
-  const std::size_t first = at + sizeof nonzero, record = sizeof(std::uint32_t) + 32;  // index + error bucket
-  std::memcpy(bytes.data() + first + record, bytes.data() + first, sizeof(std::uint32_t));  // second index := first
-  CHECK_THROWS_WITH_AS(accumulator::deserialize(bytes), doctest::Contains("invalid bucket"), sedloss::io_error);
+  const std::size_t first = at + sizeof nonzero,
+                    record = sizeof(std::uint32_t) + 32;  // index + error bucket
+  std::memcpy(bytes.data() + first + record, bytes.data() + first,
+              sizeof(std::uint32_t));  // second index := first
+  CHECK_THROWS_WITH_AS(accumulator::deserialize(bytes), doctest::Contains("invalid bucket"),
+                       sedloss::io_error);
 }
 
 TEST_CASE("accumulator: float bounds of doubles beyond the float range") {
   using sedloss::metrics::detail::float_above;
   using sedloss::metrics::detail::float_below;
   const double inf = std::numeric_limits<double>::infinity(), big = 1e300;
-  const float finf = std::numeric_limits<float>::infinity(), fmax = std::numeric_limits<float>::max();
+  const float finf = std::numeric_limits<float>::infinity(),
+              fmax = std::numeric_limits<float>::max();
   CHECK(float_below(inf) == finf);
   CHECK(float_below(big) == fmax);
   CHECK(float_above(big) == finf);
@@ -430,7 +456,8 @@ TEST_CASE("accumulator: float bounds of doubles beyond the float range") {
   o.metrics.bad_thresholds = oe.metrics.bad_thresholds = {inf, 1.0};
   o.metrics.max_disp = oe.metrics.max_disp = inf;  // no upper limit
   oe.mode = accumulator_mode::exact;
-  const std::vector<float> pred = {finf, 5.0f, 1e30f}, gt = {3.0f, 4.0f, 1e30f}, sigma = {1.0f, 1.0f, 1.0f};
+  const std::vector<float> pred = {finf, 5.0f, 1e30f}, gt = {3.0f, 4.0f, 1e30f},
+                           sigma = {1.0f, 1.0f, 1.0f};
   accumulator h(o), e(oe);
   h.add<float>(pred, gt, sigma);
   e.add<float>(pred, gt, sigma);

@@ -11,7 +11,8 @@
 #include "sedloss/metrics/density_curve.hpp"
 
 namespace {
-std::vector<double> oracle_curve(const std::vector<double>& k, const std::vector<double>& v, int points) {
+std::vector<double> oracle_curve(const std::vector<double>& k, const std::vector<double>& v,
+                                 int points) {
   const std::size_t n = k.size();
   std::vector<double> sorted = k;
   std::sort(sorted.begin(), sorted.end());
@@ -23,10 +24,17 @@ std::vector<double> oracle_curve(const std::vector<double>& k, const std::vector
     double less = 0, equal = 0;
     std::size_t n_less = 0, n_equal = 0;
     for (std::size_t j = 0; j < n; ++j) {
-      if (k[j] < t) { less += v[j]; ++n_less; }
-      else if (k[j] == t) { equal += v[j]; ++n_equal; }
+      if (k[j] < t) {
+        less += v[j];
+        ++n_less;
+      } else if (k[j] == t) {
+        equal += v[j];
+        ++n_equal;
+      }
     }
-    c[static_cast<std::size_t>(i)] = (less + static_cast<double>(cut - n_less) * (equal / static_cast<double>(n_equal))) / static_cast<double>(cut);
+    c[static_cast<std::size_t>(i)] =
+        (less + static_cast<double>(cut - n_less) * (equal / static_cast<double>(n_equal))) /
+        static_cast<double>(cut);
   }
   return c;
 }
@@ -40,12 +48,24 @@ TEST_CASE("density curve: bucket selection equals a sort-based oracle on adversa
     std::vector<double> k(n), v(n);
     for (std::size_t i = 0; i < n; ++i) {
       switch (trial % 6) {
-        case 0: k[i] = g(rng); break;
-        case 1: k[i] = rng() % 5 == 0 ? 1.0 : (rng() % 2 ? 0.0 : -0.0); break;
-        case 2: k[i] = std::floor(g(rng) * 3); break;
-        case 3: k[i] = i == 0 ? 1e300 : 1.0 + 1e-12 * static_cast<double>(rng() % 1000); break;
-        case 4: k[i] = -std::exp(g(rng) * 5); break;
-        default: k[i] = 7.0; break;
+        case 0:
+          k[i] = g(rng);
+          break;
+        case 1:
+          k[i] = rng() % 5 == 0 ? 1.0 : (rng() % 2 ? 0.0 : -0.0);
+          break;
+        case 2:
+          k[i] = std::floor(g(rng) * 3);
+          break;
+        case 3:
+          k[i] = i == 0 ? 1e300 : 1.0 + 1e-12 * static_cast<double>(rng() % 1000);
+          break;
+        case 4:
+          k[i] = -std::exp(g(rng) * 5);
+          break;
+        default:
+          k[i] = 7.0;
+          break;
       }
       v[i] = std::fabs(g(rng)) * 3;
     }
@@ -53,6 +73,7 @@ TEST_CASE("density curve: bucket selection equals a sort-based oracle on adversa
     const auto fast = sedloss::metrics::density_curve(k, v, points);
     const auto slow = oracle_curve(k, v, points);
     for (int i = 0; i < points; ++i)
-      CHECK(fast[static_cast<std::size_t>(i)] == doctest::Approx(slow[static_cast<std::size_t>(i)]).epsilon(1e-10));
+      CHECK(fast[static_cast<std::size_t>(i)] ==
+            doctest::Approx(slow[static_cast<std::size_t>(i)]).epsilon(1e-10));
   }
 }

@@ -5,9 +5,8 @@
 
 #include <cmath>
 #include <cstdlib>
-#include <string>
-
 #include <sedloss/io/formats.hpp>
+#include <string>
 
 #include "sednet_test_util.hpp"
 
@@ -50,12 +49,14 @@ TEST_CASE("sednet infer: untrained SEDNet on the demo pair") {
   temp_dir dir("cli");
   const std::string cli = SEDNET_CLI;
   const std::string out = dir / "untrained";
-  REQUIRE(run_command(cli + " infer --reduced --maxdisp 64 --threads 2 --left " + demo + "/left.png --right " + demo +
-                          "/right.png --out " + out,
+  REQUIRE(run_command(cli + " infer --reduced --maxdisp 64 --threads 2 --left " + demo +
+                          "/left.png --right " + demo + "/right.png --out " + out,
                       dir / "log") == 0);
   const auto left = sedloss::io::read_png8(demo + "/left.png");
-  check_map(out + "/disp.npy", static_cast<std::size_t>(left.height), static_cast<std::size_t>(left.width));
-  check_map(out + "/log_sigma.npy", static_cast<std::size_t>(left.height), static_cast<std::size_t>(left.width));
+  check_map(out + "/disp.npy", static_cast<std::size_t>(left.height),
+            static_cast<std::size_t>(left.width));
+  check_map(out + "/log_sigma.npy", static_cast<std::size_t>(left.height),
+            static_cast<std::size_t>(left.width));
   CHECK(fs::exists(out + "/disp.png"));
   CHECK(fs::exists(out + "/uncertainty.png"));
   const auto png = sedloss::io::read_png8(out + "/disp.png");
@@ -80,15 +81,17 @@ TEST_CASE("sednet infer: a trained checkpoint, an image size that needs padding,
         for (int c = 0; c < full.channels; ++c) part.data.push_back(full.at(x + 3, y + 5, c));
     sedloss::io::write_png8(dir / (side + ".png"), part);
   }
-  REQUIRE(run_command(cli +
-                          " train --reduced --maxdisp 32 --crop_w 64 --crop_h 32 --synthetic_train 8"
-                          " --epochs 1 --max_steps 2 --no_eval --no_progress --threads 2 --logdir " +
-                          (dir / "run"),
-                      dir / "train.log") == 0);
+  REQUIRE(
+      run_command(cli +
+                      " train --reduced --maxdisp 32 --crop_w 64 --crop_h 32 --synthetic_train 8"
+                      " --epochs 1 --max_steps 2 --no_eval --no_progress --threads 2 --logdir " +
+                      (dir / "run"),
+                  dir / "train.log") == 0);
   REQUIRE(fs::exists(dir / "run/final.ckpt"));
   const std::string out = dir / "trained";
-  REQUIRE(run_command(cli + " infer --reduced --maxdisp 32 --threads 2 --loadckpt " + (dir / "run/final.ckpt") +
-                          " --left " + (dir / "left.png") + " --right " + (dir / "right.png") + " --out " + out,
+  REQUIRE(run_command(cli + " infer --reduced --maxdisp 32 --threads 2 --loadckpt " +
+                          (dir / "run/final.ckpt") + " --left " + (dir / "left.png") + " --right " +
+                          (dir / "right.png") + " --out " + out,
                       dir / "infer.log") == 0);
   check_map(out + "/disp.npy", 119, 250);
   check_map(out + "/log_sigma.npy", 119, 250);
@@ -102,16 +105,17 @@ TEST_CASE("sednet infer: a trained checkpoint, an image size that needs padding,
   CHECK_FALSE(fs::exists(gc + "/log_sigma.npy"));
 
   // A checkpoint of another width does not load silently.
-  CHECK(run_command(cli + " infer --maxdisp 32 --threads 2 --loadckpt " + (dir / "run/final.ckpt") + " --left " +
-                        (dir / "left.png") + " --right " + (dir / "right.png") + " --out " + (dir / "bad"),
+  CHECK(run_command(cli + " infer --maxdisp 32 --threads 2 --loadckpt " + (dir / "run/final.ckpt") +
+                        " --left " + (dir / "left.png") + " --right " + (dir / "right.png") +
+                        " --out " + (dir / "bad"),
                     dir / "bad.log") == 1);
 }
 
 TEST_CASE("sednet infer: a missing image is a clear error") {
   temp_dir dir("cli_err");
   const std::string cli = SEDNET_CLI;
-  CHECK(run_command(cli + " infer --reduced --left " + (dir / "nope.png") + " --right " + (dir / "nope.png") +
-                        " --out " + (dir / "o"),
+  CHECK(run_command(cli + " infer --reduced --left " + (dir / "nope.png") + " --right " +
+                        (dir / "nope.png") + " --out " + (dir / "o"),
                     dir / "log") == 1);
   CHECK(read_text(dir / "log").find("nope.png") != std::string::npos);
 }

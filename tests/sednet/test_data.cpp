@@ -1,6 +1,7 @@
 // Datasets of the trainer: split files, readers on files written here, the SceneFlow
 // resampling, crops / padding / normalisation, the distributed sampler and the loader.
 #include <doctest/doctest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -8,13 +9,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <sedloss/error.hpp>
 #include <set>
 #include <string>
 #include <vector>
-
-#include <unistd.h>
-
-#include <sedloss/error.hpp>
 
 #include "datasets.hpp"
 
@@ -69,7 +67,8 @@ float_image ramp(int w, int h, double ax, double ay, double c) {
 
 TEST_CASE("split files: two or three fields, comments and blank lines skipped, errors named") {
   temp_dir dir;
-  const auto three = dir.file("three.txt", "# header\na/l0.png a/r0.png a/d0.pfm\n\n  a/l1.png\ta/r1.png a/d1.pfm  \n");
+  const auto three = dir.file(
+      "three.txt", "# header\na/l0.png a/r0.png a/d0.pfm\n\n  a/l1.png\ta/r1.png a/d1.pfm  \n");
   const auto entries = read_split_file(three);
   REQUIRE(entries.size() == 2);
   CHECK(entries[1].left == "a/l1.png");
@@ -78,9 +77,12 @@ TEST_CASE("split files: two or three fields, comments and blank lines skipped, e
   const auto two = read_split_file(dir.file("two.txt", "l.png r.png\n"));
   REQUIRE(two.size() == 1);
   CHECK(two[0].disparity.empty());
-  CHECK_THROWS_AS(read_split_file(dir.file("bad.txt", "l.png r.png d.png extra\n")), sedloss::invalid_argument);
-  CHECK_THROWS_AS(read_split_file(dir.file("mixed.txt", "l r d\nl r\n")), sedloss::invalid_argument);
-  CHECK_THROWS_AS(read_split_file(dir.file("empty.txt", "\n# nothing\n")), sedloss::invalid_argument);
+  CHECK_THROWS_AS(read_split_file(dir.file("bad.txt", "l.png r.png d.png extra\n")),
+                  sedloss::invalid_argument);
+  CHECK_THROWS_AS(read_split_file(dir.file("mixed.txt", "l r d\nl r\n")),
+                  sedloss::invalid_argument);
+  CHECK_THROWS_AS(read_split_file(dir.file("empty.txt", "\n# nothing\n")),
+                  sedloss::invalid_argument);
   CHECK_THROWS_AS(read_split_file((dir.path / "missing.txt").string()), sedloss::io_error);
   try {
     read_split_file(dir.file("bad2.txt", "l r d\nonly\n"));
@@ -115,7 +117,8 @@ TEST_CASE("cubic-spline zoom: identity at zoom 1, exact on constants, the corner
   const float_image r = ramp(9, 7, 0.7, -0.3, 5.0);
   const float_image same = zoom_cubic_spline(r, 1.0);
   REQUIRE(same.width == 9);
-  for (std::size_t i = 0; i < r.data.size(); ++i) CHECK(same.data[i] == doctest::Approx(r.data[i]).epsilon(1e-5));
+  for (std::size_t i = 0; i < r.data.size(); ++i)
+    CHECK(same.data[i] == doctest::Approx(r.data[i]).epsilon(1e-5));
   const float_image flat = zoom_cubic_spline(ramp(20, 10, 0, 0, 3.25), 0.5);
   REQUIRE(flat.width == 10);
   REQUIRE(flat.height == 5);

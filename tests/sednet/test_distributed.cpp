@@ -55,11 +55,11 @@ void check_equal(const std::vector<double>& a, const std::vector<double>& b, std
     max_grad = std::max(max_grad, std::fabs(a[i]));
     max_diff = std::max(max_diff, std::fabs(a[i] - b[i]));
   }
-  MESSAGE("loss " << a[0] << " vs " << b[0] << ", max |grad| " << max_grad << ", max |diff| " << max_diff);
+  MESSAGE("loss " << a[0] << " vs " << b[0] << ", max |grad| " << max_grad << ", max |diff| "
+                  << max_diff);
   CHECK(max_grad > 0);
   CHECK(max_diff <= 1e-5 * std::max(1.0, max_grad));
 }
-
 
 struct two_runs {
   std::vector<double> one, two;
@@ -71,8 +71,8 @@ two_runs run_both(const temp_dir& dir, const std::string& extra) {
   REQUIRE(run_command(cli + common + extra + " --batch_size 2 --dump_step " + (dir / "one.bin") +
                           " --logdir " + (dir / "one"),
                       dir / "one.log") == 0);
-  REQUIRE(run_command(cli + common + extra + " --batch_size 1 --launch 2 --dump_step " + (dir / "two.bin") +
-                          " --logdir " + (dir / "two"),
+  REQUIRE(run_command(cli + common + extra + " --batch_size 1 --launch 2 --dump_step " +
+                          (dir / "two.bin") + " --logdir " + (dir / "two"),
                       dir / "two.log") == 0);
   INFO(read_text(dir / "two.log"));
   CHECK(fs::exists(dir / "two/final.ckpt"));  // rank 0 checkpoints
@@ -103,7 +103,8 @@ TEST_CASE("2 Gloo processes = 1 process with the global batch: UC loss and decod
   check_equal(r.one, r.two, r.one.size() - decoder_parameters);
 }
 
-TEST_CASE("2 Gloo processes = 1 process with the global batch: UC and KG, whole gradient, float64") {
+TEST_CASE(
+    "2 Gloo processes = 1 process with the global batch: UC and KG, whole gradient, float64") {
   for (const std::string loss : {"UC", "KG"}) {
     CAPTURE(loss);
     temp_dir dir("dist_f64_" + loss);
@@ -116,21 +117,23 @@ TEST_CASE("2 Gloo processes over a TCP store on loopback; per-rank statistics di
   temp_dir dir("dist_tcp");
   const std::string cli = SEDNET_CLI;
   const std::string url = "tcp://127.0.0.1:" + std::to_string(20000 + ::getpid() % 20000);
-  const std::string args = cli + common + " --batch_size 1 --world_size 2 --dist_url " + url + " --logdir " +
-                           (dir / "tcp") + " --dump_step " + (dir / "tcp.bin");
+  const std::string args = cli + common + " --batch_size 1 --world_size 2 --dist_url " + url +
+                           " --logdir " + (dir / "tcp") + " --dump_step " + (dir / "tcp.bin");
   const pid_t r0 = spawn(split(args + " --rank 0"), dir / "r0.log");
   const pid_t r1 = spawn(split(args + " --rank 1"), dir / "r1.log");
   const int s0 = wait_for(r0), s1 = wait_for(r1);
   INFO(read_text(dir / "r0.log") << read_text(dir / "r1.log"));
   REQUIRE(s0 == 0);
   REQUIRE(s1 == 0);
-  REQUIRE(run_command(cli + common + " --batch_size 2 --dump_step " + (dir / "one.bin") + " --logdir " +
-                          (dir / "one"),
+  REQUIRE(run_command(cli + common + " --batch_size 2 --dump_step " + (dir / "one.bin") +
+                          " --logdir " + (dir / "one"),
                       dir / "one.log") == 0);
-  check_equal(read_dump(dir / "one.bin"), read_dump(dir / "tcp.bin"), read_dump(dir / "one.bin").size() - decoder_parameters);
+  check_equal(read_dump(dir / "one.bin"), read_dump(dir / "tcp.bin"),
+              read_dump(dir / "one.bin").size() - decoder_parameters);
 
   // Per-rank statistics: each rank's loss is its own half's, so rank 0's loss differs.
-  REQUIRE(run_command(cli + common + " --batch_size 1 --launch 2 --per_rank_statistics --dump_step " +
+  REQUIRE(run_command(cli + common +
+                          " --batch_size 1 --launch 2 --per_rank_statistics --dump_step " +
                           (dir / "local.bin") + " --logdir " + (dir / "local"),
                       dir / "local.log") == 0);
   const auto local = read_dump(dir / "local.bin");
@@ -139,5 +142,7 @@ TEST_CASE("2 Gloo processes over a TCP store on loopback; per-rank statistics di
 }
 
 #else
-TEST_CASE("distributed tests need the sednet binary") { MESSAGE("SEDNET_CLI not defined: skipped"); }
+TEST_CASE("distributed tests need the sednet binary") {
+  MESSAGE("SEDNET_CLI not defined: skipped");
+}
 #endif

@@ -4,9 +4,8 @@
 
 #include <cmath>
 #include <cstdint>
-#include <vector>
-
 #include <sedloss/error.hpp>
+#include <vector>
 
 #include "synthetic.hpp"
 

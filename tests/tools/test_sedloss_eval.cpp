@@ -42,7 +42,8 @@ scene make_scene(int w, int h, unsigned seed) {
   scene s{{w, h, 1, {}}, {w, h, 1, {}}, {w, h, 1, {}}};
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) {
-      float g = 10.0f + 40.0f * static_cast<float>(x) / static_cast<float>(w) + 6.0f * std::sin(0.15f * static_cast<float>(y));
+      float g = 10.0f + 40.0f * static_cast<float>(x) / static_cast<float>(w) +
+                6.0f * std::sin(0.15f * static_cast<float>(y));
       g = std::round(g * 256.0f) / 256.0f;
       if (x < 8 && y < 20) g = 0.0f;  // no ground truth
       if (y > h - 4) g = 230.0f;      // beyond max_disp
@@ -53,7 +54,8 @@ scene make_scene(int w, int h, unsigned seed) {
       s.pred.data.push_back(std::max(0.0f, (g > 0 && g < 200 ? g : 30.0f) + lap));
       // + a global counter · 1e-5: no two pixels of any scene share a σ (no ties to rank)
       static int counter = 0;
-      s.sigma.data.push_back(sigma * std::exp(0.3f * u(rng)) + 1e-5f * static_cast<float>(counter++));
+      s.sigma.data.push_back(sigma * std::exp(0.3f * u(rng)) +
+                             1e-5f * static_cast<float>(counter++));
     }
   return s;
 }
@@ -73,8 +75,8 @@ json json_of(const std::string& path) { return json::parse(text_of(path)); }
 
 struct reference {
   std::size_t n = 0;
-  double epe = 0, d1 = 0, thres1 = 0, thres3 = 0, ape_mean = 0, ape_median = 0, auc_opt = 0, auc_est = 0,
-         auc_d1_opt = 0, pearson = 0;
+  double epe = 0, d1 = 0, thres1 = 0, thres3 = 0, ape_mean = 0, ape_median = 0, auc_opt = 0,
+         auc_est = 0, auc_d1_opt = 0, pearson = 0;
   std::vector<double> curve_opt, curve_est;
 };
 
@@ -117,7 +119,8 @@ reference compute_reference(const std::vector<scene>& scenes, double max_disp = 
   const auto curve = [&](const std::vector<double>& key) {
     std::vector<std::size_t> order(r.n);
     std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return key[a] < key[b]; });
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::size_t a, std::size_t b) { return key[a] < key[b]; });
     std::vector<double> c{0.0};
     for (int i = 1; i <= 20; ++i) {
       const std::size_t k = static_cast<std::size_t>(i) * r.n / 20;
@@ -140,9 +143,11 @@ reference compute_reference(const std::vector<scene>& scenes, double max_disp = 
   // APE median over the int(0.95 n) smallest errors
   std::vector<std::size_t> order(r.n);
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return e[a] < e[b]; });
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return e[a] < e[b]; });
   std::vector<double> m;
-  for (std::size_t j = 0; j < static_cast<std::size_t>(0.95 * n); ++j) m.push_back(std::fabs(e[order[j]] - s[order[j]]));
+  for (std::size_t j = 0; j < static_cast<std::size_t>(0.95 * n); ++j)
+    m.push_back(std::fabs(e[order[j]] - s[order[j]]));
   std::sort(m.begin(), m.end());
   r.ape_median = m.size() % 2 ? m[m.size() / 2] : 0.5 * (m[m.size() / 2 - 1] + m[m.size() / 2]);
   return r;
@@ -168,12 +173,15 @@ void check_against(const json& j, const reference& r) {
     CHECK(co[i] == doctest::Approx(r.curve_opt[i]).epsilon(1e-9));
     CHECK(ce[i] == doctest::Approx(r.curve_est[i]).epsilon(1e-9));
   }
-  for (const char* key : {"thres2", "auc_d1_est", "ause", "aurg", "kl"}) CHECK(j.at(key).is_number());
+  for (const char* key : {"thres2", "auc_d1_est", "ause", "aurg", "kl"})
+    CHECK(j.at(key).is_number());
 }
 
 }  // namespace
 
-TEST_CASE("sedloss-eval: one image from NPY, PFM and KITTI PNG ground truth gives the reference numbers") {
+TEST_CASE(
+    "sedloss-eval: one image from NPY, PFM and KITTI PNG ground truth gives the reference "
+    "numbers") {
   const scene s = make_scene(160, 96, 1);
   sedloss::io::write_npy(at("pred.npy"), s.pred);
   sedloss::io::write_npy(at("sigma.npy"), s.sigma);
@@ -183,8 +191,8 @@ TEST_CASE("sedloss-eval: one image from NPY, PFM and KITTI PNG ground truth give
   const reference r = compute_reference({s});
   for (const char* gt : {"gt.npy", "gt.pfm", "gt.png"}) {
     CAPTURE(gt);
-    REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at(gt) + " --uncert " + at("sigma.npy") + " --json " +
-                at("one.json")) == 0);
+    REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at(gt) + " --uncert " + at("sigma.npy") +
+                " --json " + at("one.json")) == 0);
     check_against(json_of(at("one.json")), r);
   }
   // the table on stdout
@@ -199,17 +207,18 @@ TEST_CASE("sedloss-eval: one image from NPY, PFM and KITTI PNG ground truth give
   }
   sedloss::io::write_npy(at("log_sigma.npy"), image<float>{160, 96, 1, log_sigma});
   sedloss::io::write_pfm(at("conf.pfm"), image<float>{160, 96, 1, conf});
-  REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at("gt.npy") + " --log-uncert " + at("log_sigma.npy") +
-              " --json " + at("log.json")) == 0);
-  CHECK(json_of(at("log.json")).at("auc_est").get<double>() == doctest::Approx(r.auc_est).epsilon(1e-6));
-  REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at("gt.npy") + " --conf " + at("conf.pfm") + " --json " +
-              at("conf.json")) == 0);
+  REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at("gt.npy") + " --log-uncert " +
+              at("log_sigma.npy") + " --json " + at("log.json")) == 0);
+  CHECK(json_of(at("log.json")).at("auc_est").get<double>() ==
+        doctest::Approx(r.auc_est).epsilon(1e-6));
+  REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at("gt.npy") + " --conf " + at("conf.pfm") +
+              " --json " + at("conf.json")) == 0);
   const json jc = json_of(at("conf.json"));
   CHECK(jc.at("auc_est").get<double>() == doctest::Approx(r.auc_est).epsilon(1e-6));
   CHECK(jc.at("ape_mean").is_null());  // no σ for a confidence
   // the histogram accumulator agrees within its reported bound
-  REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at("gt.npy") + " --uncert " + at("sigma.npy") +
-              " --accumulator histogram --json " + at("hist.json")) == 0);
+  REQUIRE(run("--disp " + at("pred.npy") + " --gt " + at("gt.npy") + " --uncert " +
+              at("sigma.npy") + " --accumulator histogram --json " + at("hist.json")) == 0);
   const json jh = json_of(at("hist.json"));
   CHECK(std::fabs(jh.at("auc_est").get<double>() - r.auc_est) <=
         jh.at("auc_error_bounds").at("auc_est").get<double>() + 1e-9);
@@ -234,7 +243,8 @@ TEST_CASE("sedloss-eval: directories, a list file, --per-image, CSV, --max-disp,
   list.close();
   const reference r = compute_reference(scenes);
   REQUIRE(run("--disp " + at("pred") + " --gt " + at("gt") + " --uncert " + at("unc") +
-              " --per-image --json " + at("dir.json") + " --csv " + at("dir.csv") + " --plots " + at("plots")) == 0);
+              " --per-image --json " + at("dir.json") + " --csv " + at("dir.csv") + " --plots " +
+              at("plots")) == 0);
   const json j = json_of(at("dir.json"));
   check_against(j, r);
   REQUIRE(j.at("images").size() == 3);
@@ -242,7 +252,8 @@ TEST_CASE("sedloss-eval: directories, a list file, --per-image, CSV, --max-disp,
   check_against(j.at("images")[2], compute_reference({scenes[2]}));
   CHECK(j.at("per_image_mean").at("n_images") == 3);
   const double mean_epe = (compute_reference({scenes[0]}).epe + compute_reference({scenes[1]}).epe +
-                           compute_reference({scenes[2]}).epe) / 3;
+                           compute_reference({scenes[2]}).epe) /
+                          3;
   CHECK(j.at("per_image_mean").at("epe").get<double>() == doctest::Approx(mean_epe).epsilon(1e-9));
   const std::string csv = text_of(at("dir.csv"));
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 5);  // header, 3 images, ALL
@@ -251,18 +262,21 @@ TEST_CASE("sedloss-eval: directories, a list file, --per-image, CSV, --max-disp,
                         "density.dat", "density_epe.gp", "distribution.gp", "sparsification.gp"})
     CHECK_MESSAGE(fs::exists(at(std::string("plots/") + f)), f);
   if (std::system("gnuplot --version > /dev/null 2>&1") == 0)
-    for (const char* f : {"density_epe.png", "density_d1.png", "distribution.png", "sparsification.png"})
+    for (const char* f :
+         {"density_epe.png", "density_d1.png", "distribution.png", "sparsification.png"})
       CHECK_MESSAGE(fs::exists(at(std::string("plots/") + f)), f);
   // the list file (paths relative to --root) gives the same pooled numbers
-  REQUIRE(run("--list " + at("list.txt") + " --root " + work_dir().string() + " --json " + at("list.json")) == 0);
+  REQUIRE(run("--list " + at("list.txt") + " --root " + work_dir().string() + " --json " +
+              at("list.json")) == 0);
   check_against(json_of(at("list.json")), r);
   // --max-disp moves the validity rule
-  REQUIRE(run("--list " + at("list.txt") + " --root " + work_dir().string() + " --max-disp 40 --json " +
-              at("md.json")) == 0);
-  CHECK(json_of(at("md.json")).at("n_pixels").get<std::size_t>() == compute_reference(scenes, 40).n);
+  REQUIRE(run("--list " + at("list.txt") + " --root " + work_dir().string() +
+              " --max-disp 40 --json " + at("md.json")) == 0);
+  CHECK(json_of(at("md.json")).at("n_pixels").get<std::size_t>() ==
+        compute_reference(scenes, 40).n);
   // --crop W,H keeps the bottom-left window of the prediction (and of a same-size ground truth)
-  REQUIRE(run("--disp " + at("pred/img0.npy") + " --gt " + at("gt/img0.png") + " --crop 100,50 --json " +
-              at("crop.json")) == 0);
+  REQUIRE(run("--disp " + at("pred/img0.npy") + " --gt " + at("gt/img0.png") +
+              " --crop 100,50 --json " + at("crop.json")) == 0);
   scene c{{100, 50, 1, {}}, {100, 50, 1, {}}, {100, 50, 1, {}}};
   for (int y = 14; y < 64; ++y)
     for (int x = 0; x < 100; ++x) {
@@ -295,10 +309,12 @@ TEST_CASE("sedloss-eval: unreadable or mismatched input -> non-zero exit naming 
   fails_naming("--disp " + at("p.npy") + " --gt " + at("missing.png"), "missing.png");
   fails_naming("--disp " + at("p.npy") + " --gt " + at("other.npy"), "other.npy");
   fails_naming("--disp " + at("p.npy") + " --gt " + at("corrupt.pfm"), "corrupt.pfm");
-  fails_naming("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --uncert " + at("other.npy"), "other.npy");
+  fails_naming("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --uncert " + at("other.npy"),
+               "other.npy");
   fails_naming("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --gt-format kitti", "g.npy");
   CHECK(run("--disp " + at("p.npy"), "err.log") != 0);
-  CHECK(run("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --uncert a --conf b", "err.log") != 0);
+  CHECK(run("--disp " + at("p.npy") + " --gt " + at("g.npy") + " --uncert a --conf b", "err.log") !=
+        0);
 }
 
 TEST_CASE("sedloss-eval agrees with a numpy/torch re-statement of the reference evaluation") {
@@ -314,9 +330,10 @@ TEST_CASE("sedloss-eval agrees with a numpy/torch re-statement of the reference 
   sedloss::io::write_npy(at("ref_log_sigma.npy"), image<float>{200, 120, 1, log_sigma});
   REQUIRE(run("--disp " + at("ref_pred.npy") + " --gt " + at("ref_gt.npy") + " --log-uncert " +
               at("ref_log_sigma.npy") + " --json " + at("ref.json")) == 0);
-  const std::string cmd = std::string("/usr/bin/python3 ") + SEDLOSS_REFERENCE_EVAL + " " + at("ref_pred.npy") +
-                          " " + at("ref_gt.npy") + " " + at("ref_log_sigma.npy") + " " + at("ref.json") +
-                          " 1e-5 > " + at("ref.log") + " 2>&1";
+  const std::string cmd = std::string("/usr/bin/python3 ") + SEDLOSS_REFERENCE_EVAL + " " +
+                          at("ref_pred.npy") + " " + at("ref_gt.npy") + " " +
+                          at("ref_log_sigma.npy") + " " + at("ref.json") + " 1e-5 > " +
+                          at("ref.log") + " 2>&1";
   const int status = std::system(cmd.c_str());
   CHECK_MESSAGE(status == 0, text_of(at("ref.log")));
 }

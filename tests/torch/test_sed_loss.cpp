@@ -1,6 +1,8 @@
 // Tests of the LibTorch adapter against torch autograd of the straightforward formula
 // (oracle.hpp), between its two implementations, by finite differences, and in training.
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <condition_variable>
 #include <cstdlib>
@@ -10,8 +12,6 @@
 #include <mutex>
 #include <sstream>
 #include <thread>
-
-#include <unistd.h>
 
 #include "oracle.hpp"
 #include "sedloss/losses/bins.hpp"
@@ -155,9 +155,8 @@ TEST_CASE("default float32 centres vs autograd of the reference's literal float3
         worst_grad = std::max(worst_grad, e);
       }
     }
-  MESSAGE("vs the reference's float32 autograd: total rel " << worst_total
-                                                            << ", gradients max-norm rel "
-                                                            << worst_grad);
+  MESSAGE("vs the reference's float32 autograd: total rel "
+          << worst_total << ", gradients max-norm rel " << worst_grad);
 }
 
 TEST_CASE("core float32 bin coefficients equal torch's float32 logspace / linspace, m = 2..64") {
@@ -175,12 +174,11 @@ TEST_CASE("core float32 bin coefficients equal torch's float32 logspace / linspa
         b.alpha_max = alpha_max;
         b.float32_centres = true;
         const Tensor ours = torch::tensor(sedloss::bin_coefficients(b), torch::kDouble);
-        const Tensor theirs =
-            schedule == sedloss::bin_schedule::log
-                ? torch::logspace(0.0, std::log(1.0 + alpha_max) / std::log(10.0), m, 10.0,
-                                  torch::kFloat32) -
-                      1.0
-                : torch::linspace(0.0, alpha_max, m, torch::kFloat32);
+        const Tensor theirs = schedule == sedloss::bin_schedule::log
+                                  ? torch::logspace(0.0, std::log(1.0 + alpha_max) / std::log(10.0),
+                                                    m, 10.0, torch::kFloat32) -
+                                        1.0
+                                  : torch::linspace(0.0, alpha_max, m, torch::kFloat32);
         CHECK(torch::equal(ours, theirs.to(torch::kDouble)));
       }
 }
@@ -389,9 +387,9 @@ TEST_CASE("Python torch (if present): the reference formula agrees best with flo
     MESSAGE("skipped: /usr/bin/python3 with torch and numpy not found");
     return;
   }
-  const std::string folder = (std::filesystem::temp_directory_path() /
-                              ("sedloss_reference_" + std::to_string(::getpid())))
-                                 .string();
+  const std::string folder =
+      (std::filesystem::temp_directory_path() / ("sedloss_reference_" + std::to_string(::getpid())))
+          .string();
   std::filesystem::create_directories(folder);
   {
     std::ofstream script(folder + "/reference.py");
@@ -431,8 +429,8 @@ TEST_CASE("Python torch (if present): the reference formula agrees best with flo
           CHECK(loss_error <= 1e-12);
           CHECK(grad_error <= 1e-6);
         }
-        MESSAGE(scale << " m=" << bins << " float32_centres=" << f32 << ": loss rel "
-                      << loss_error << ", gradients max-norm rel " << grad_error
+        MESSAGE(scale << " m=" << bins << " float32_centres=" << f32 << ": loss rel " << loss_error
+                      << ", gradients max-norm rel " << grad_error
                       << ", worst grad_pred element rel " << element_error[f32 ? 0 : 1]);
       }
       CHECK(element_error[0] < element_error[1]);
@@ -710,11 +708,12 @@ TEST_CASE("no gradient requested: forward only, no error; module clones and prin
   CHECK(text.str().find("loss_type=UC") != std::string::npos);
 }
 
-TEST_CASE("no mask through the ModuleHolder, loss(d, s, gt): validity 0 < gt < max_disp, both paths") {
+TEST_CASE(
+    "no mask through the ModuleHolder, loss(d, s, gt): validity 0 < gt < max_disp, both paths") {
   oracle::scales d = oracle::make_data(4, {2, 6, 5}, 404);
   {
     torch::NoGradGuard no_grad;
-    d.gt.view(-1).slice(0, 0, 7).zero_();   // gt = 0: invalid
+    d.gt.view(-1).slice(0, 0, 7).zero_();      // gt = 0: invalid
     d.gt.view(-1).slice(0, 7, 9).fill_(-3.0);  // negative: invalid
   }
   // gt spans [0.5, 60.5]: max_disp 40 makes about a third of the rest invalid too.
@@ -732,7 +731,8 @@ TEST_CASE("no mask through the ModuleHolder, loss(d, s, gt): validity 0 < gt < m
       const grads g = gradients_of(loss(d.preds, sigmas, d.gt).total, d, sigmas);
       // The oracle with the rule as an explicit mask; invalid pixels get no gradient.
       check_close(g, oracle_grads(d, o, rule), 1e-9);
-      for (const Tensor& gp : g.pred) CHECK(gp.masked_select(rule.logical_not()).abs().max().item<double>() == 0.0);
+      for (const Tensor& gp : g.pred)
+        CHECK(gp.masked_select(rule.logical_not()).abs().max().item<double>() == 0.0);
     }
   }
 }

@@ -19,10 +19,14 @@ namespace {
 
 const char* kind_name(uncertainty_kind k) {
   switch (k) {
-    case uncertainty_kind::none: return "none";
-    case uncertainty_kind::sigma: return "sigma";
-    case uncertainty_kind::log_sigma: return "log_sigma";
-    case uncertainty_kind::confidence: return "confidence";
+    case uncertainty_kind::none:
+      return "none";
+    case uncertainty_kind::sigma:
+      return "sigma";
+    case uncertainty_kind::log_sigma:
+      return "log_sigma";
+    case uncertainty_kind::confidence:
+      return "confidence";
   }
   return "none";
 }
@@ -61,13 +65,15 @@ crop_window parse_crop(const std::string& text) {
   return c;
 }
 
-io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop, const std::string& what) {
+io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop,
+                            const std::string& what) {
   if (!crop.enabled()) return img;
   const int x0 = crop.x, y0 = crop.bottom_left ? img.height - crop.height : crop.y;
   if (x0 < 0 || y0 < 0 || x0 + crop.width > img.width || y0 + crop.height > img.height)
-    ::sedloss::detail::throw_io_error(what + ": the crop " + std::to_string(crop.width) + "x" + std::to_string(crop.height) + " at (" +
-            std::to_string(x0) + ", " + std::to_string(y0) + ") does not fit the " + std::to_string(img.width) +
-            "x" + std::to_string(img.height) + " map");
+    ::sedloss::detail::throw_io_error(
+        what + ": the crop " + std::to_string(crop.width) + "x" + std::to_string(crop.height) +
+        " at (" + std::to_string(x0) + ", " + std::to_string(y0) + ") does not fit the " +
+        std::to_string(img.width) + "x" + std::to_string(img.height) + " map");
   io::image<float> out{crop.width, crop.height, img.channels, {}};
   out.data.reserve(out.pixel_count() * static_cast<std::size_t>(img.channels));
   for (int y = 0; y < crop.height; ++y)
@@ -84,15 +90,19 @@ int log_histogram::bin_of(double v) {
   const int b = 1 + static_cast<int>(std::floor(std::log10(v / lo) / std::log10(hi / lo) * bins));
   return std::clamp(b, 1, bins);
 }
-double log_histogram::edge(int i) { return lo * std::pow(hi / lo, static_cast<double>(i - 1) / bins); }
+double log_histogram::edge(int i) {
+  return lo * std::pow(hi / lo, static_cast<double>(i - 1) / bins);
+}
 
 // ------------------------------------------------------------------------------ evaluator
 
-evaluator::evaluator(evaluation_options options) : options_(std::move(options)), pooled_(options_.accumulator) {}
+evaluator::evaluator(evaluation_options options)
+    : options_(std::move(options)), pooled_(options_.accumulator) {}
 
 const metrics_report& evaluator::add(const std::string& name, io::image<float> disparity,
                                      io::image<float> ground_truth, io::image<float> uncertainty,
-                                     const std::string& source_prediction, const std::string& source_ground_truth,
+                                     const std::string& source_prediction,
+                                     const std::string& source_ground_truth,
                                      const std::string& source_uncertainty) {
   const uncertainty_kind kind = options_.accumulator.kind;
   const std::string pname = source_prediction.empty() ? name : source_prediction;
@@ -101,24 +111,33 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
   if (options_.crop.enabled()) {
     const int w = disparity.width, h = disparity.height;
     disparity = apply_crop(disparity, options_.crop, pname);
-    if (ground_truth.width == w && ground_truth.height == h) ground_truth = apply_crop(ground_truth, options_.crop, gname);
-    if (uncertainty.width == w && uncertainty.height == h) uncertainty = apply_crop(uncertainty, options_.crop, uname);
+    if (ground_truth.width == w && ground_truth.height == h)
+      ground_truth = apply_crop(ground_truth, options_.crop, gname);
+    if (uncertainty.width == w && uncertainty.height == h)
+      uncertainty = apply_crop(uncertainty, options_.crop, uname);
   }
-  if (disparity.channels != 1 || ground_truth.channels != 1 || (uncertainty.width > 0 && uncertainty.channels != 1))
-    ::sedloss::detail::throw_io_error(name + ": disparity, ground truth and uncertainty maps must have one channel");
+  if (disparity.channels != 1 || ground_truth.channels != 1 ||
+      (uncertainty.width > 0 && uncertainty.channels != 1))
+    ::sedloss::detail::throw_io_error(
+        name + ": disparity, ground truth and uncertainty maps must have one channel");
   if (disparity.width != ground_truth.width || disparity.height != ground_truth.height)
-    ::sedloss::detail::throw_io_error(name + ": prediction " + pname + " is " + std::to_string(disparity.width) + "x" +
-            std::to_string(disparity.height) + " but ground truth " + gname + " is " +
-            std::to_string(ground_truth.width) + "x" + std::to_string(ground_truth.height));
+    ::sedloss::detail::throw_io_error(
+        name + ": prediction " + pname + " is " + std::to_string(disparity.width) + "x" +
+        std::to_string(disparity.height) + " but ground truth " + gname + " is " +
+        std::to_string(ground_truth.width) + "x" + std::to_string(ground_truth.height));
   const bool has_uncertainty = uncertainty.width > 0;
   if (has_uncertainty != (kind != uncertainty_kind::none))
-    ::sedloss::detail::throw_io_error(name + (has_uncertainty ? ": an uncertainty map was given but no uncertainty kind"
-                                    : ": no uncertainty map for this image (" + pname + ")"));
-  if (has_uncertainty && (uncertainty.width != disparity.width || uncertainty.height != disparity.height))
-    ::sedloss::detail::throw_io_error(name + ": uncertainty " + uname + " is " + std::to_string(uncertainty.width) + "x" +
-            std::to_string(uncertainty.height) + " but prediction " + pname + " is " +
-            std::to_string(disparity.width) + "x" + std::to_string(disparity.height));
-  const span<const float> u = has_uncertainty ? span<const float>(uncertainty.data) : span<const float>();
+    ::sedloss::detail::throw_io_error(
+        name + (has_uncertainty ? ": an uncertainty map was given but no uncertainty kind"
+                                : ": no uncertainty map for this image (" + pname + ")"));
+  if (has_uncertainty &&
+      (uncertainty.width != disparity.width || uncertainty.height != disparity.height))
+    ::sedloss::detail::throw_io_error(
+        name + ": uncertainty " + uname + " is " + std::to_string(uncertainty.width) + "x" +
+        std::to_string(uncertainty.height) + " but prediction " + pname + " is " +
+        std::to_string(disparity.width) + "x" + std::to_string(disparity.height));
+  const span<const float> u =
+      has_uncertainty ? span<const float>(uncertainty.data) : span<const float>();
   image_result result;
   result.name = name;
   result.prediction = source_prediction;
@@ -130,7 +149,8 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
     pooled_.add<float>(disparity.data, ground_truth.data, u);
     for (std::size_t i = 0; i < s.size(); ++i) {
       distribution_.error[static_cast<std::size_t>(log_histogram::bin_of(s.error[i]))] += 1.0;
-      if (s.has_sigma) distribution_.sigma[static_cast<std::size_t>(log_histogram::bin_of(s.sigma[i]))] += 1.0;
+      if (s.has_sigma)
+        distribution_.sigma[static_cast<std::size_t>(log_histogram::bin_of(s.sigma[i]))] += 1.0;
     }
     result.report = metrics::evaluate(s, options_.accumulator.metrics);
   } catch (const sedloss::invalid_argument& e) {
@@ -144,7 +164,8 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
 }
 
 const metrics_report& evaluator::add_files(const std::string& name, const std::string& prediction,
-                                           const std::string& ground_truth, const std::string& uncertainty,
+                                           const std::string& ground_truth,
+                                           const std::string& uncertainty,
                                            io::disparity_format gt_format) {
   io::image<float> d = io::read_disparity(prediction);
   io::image<float> g = io::read_disparity(ground_truth, gt_format);
@@ -161,7 +182,8 @@ evaluation_report evaluator::report() const {
   r.pooled = pooled_.report();
   std::vector<metrics_report> reports;
   for (const auto& im : images_) reports.push_back(im.report);
-  r.per_image_mean = metrics::average_over_images(reports, options_.accumulator.metrics.min_valid_fraction);
+  r.per_image_mean =
+      metrics::average_over_images(reports, options_.accumulator.metrics.min_valid_fraction);
   r.images = images_;
   r.distribution = distribution_;
   return r;
@@ -210,12 +232,17 @@ json metrics_json(const metrics_report& m) {
   j["ause_d1"] = m.sparsification_d1.ause;
   j["aurg_d1"] = m.sparsification_d1.aurg;
   if (m.has_uncertainty) {
-    j["sparsification_epe"] = {{"curve", m.sparsification_epe.curve}, {"oracle", m.sparsification_epe.oracle}};
-    j["sparsification_d1"] = {{"curve", m.sparsification_d1.curve}, {"oracle", m.sparsification_d1.oracle}};
+    j["sparsification_epe"] = {{"curve", m.sparsification_epe.curve},
+                               {"oracle", m.sparsification_epe.oracle}};
+    j["sparsification_d1"] = {{"curve", m.sparsification_d1.curve},
+                              {"oracle", m.sparsification_d1.oracle}};
   }
   if (m.has_sigma)
-    j["kl_histograms"] = {{"centres", m.kl.centres}, {"error", m.kl.hist_error}, {"sigma", m.kl.hist_sigma},
-                          {"inlier_mean", m.kl.mean}, {"inlier_std", m.kl.std}};
+    j["kl_histograms"] = {{"centres", m.kl.centres},
+                          {"error", m.kl.hist_error},
+                          {"sigma", m.kl.hist_sigma},
+                          {"inlier_mean", m.kl.mean},
+                          {"inlier_std", m.kl.std}};
   j["auc_error_bounds"] = {{"auc_opt", m.auc_opt_error_bound},
                            {"auc_est", m.auc_est_error_bound},
                            {"auc_d1_est", m.auc_d1_est_error_bound}};
@@ -238,7 +265,8 @@ std::string to_json(const evaluation_report& r, bool per_image) {
   meta["uncertainty"] = kind_name(r.kind);
   meta["accumulator"] = r.mode == metrics::accumulator_mode::exact ? "exact" : "histogram";
   meta["max_disp"] = r.max_disp;
-  meta["units"] = "epe, ape in px; d1, thres* as fractions; auc_* x100 (density in [0,1], as the reference)";
+  meta["units"] =
+      "epe, ape in px; d1, thres* as fractions; auc_* x100 (density in [0,1], as the reference)";
   j["meta"] = meta;
   json avg = metrics_json(r.per_image_mean.mean);
   avg["n_images"] = r.per_image_mean.n_images;
@@ -271,7 +299,8 @@ void write_json(const std::string& path, const evaluation_report& r, bool per_im
 void write_csv(const std::string& path, const evaluation_report& r) {
   std::ofstream f(path);
   if (!f) ::sedloss::detail::throw_io_error(path + ": cannot open for writing");
-  f << "name,n_pixels,epe,d1,thres1,thres2,thres3,ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,auc_d1_est,"
+  f << "name,n_pixels,epe,d1,thres1,thres2,thres3,ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,"
+       "auc_d1_est,"
        "ause,aurg,pearson,kl\n";
   const auto row = [&](const std::string& name, const metrics_report& m) {
     std::string quoted = name;
@@ -281,9 +310,9 @@ void write_csv(const std::string& path, const evaluation_report& r) {
       quoted = q + "\"";
     }
     f << quoted << "," << m.n_pixels;
-    for (double v : {m.epe, m.d1, bad_at(m, 1), bad_at(m, 2), bad_at(m, 3), m.ape_mean, m.ape_median, m.auc_opt,
-                     m.auc_est, m.auc_d1_opt, m.auc_d1_est, m.sparsification_epe.ause, m.sparsification_epe.aurg,
-                     m.pearson, m.kl.value}) {
+    for (double v : {m.epe, m.d1, bad_at(m, 1), bad_at(m, 2), bad_at(m, 3), m.ape_mean,
+                     m.ape_median, m.auc_opt, m.auc_est, m.auc_d1_opt, m.auc_d1_est,
+                     m.sparsification_epe.ause, m.sparsification_epe.aurg, m.pearson, m.kl.value}) {
       f << ",";
       if (!std::isnan(v)) f << fmt(v, 8);
     }
@@ -300,8 +329,10 @@ std::string format_table(const evaluation_report& r) {
   std::ostringstream o;
   const bool averaged = r.images.size() > 1;
   char line[256];
-  std::snprintf(line, sizeof line, "sedloss-eval: %zu image%s, %zu valid pixels (0 < gt < %g), uncertainty: %s%s\n",
-                r.images.size(), r.images.size() == 1 ? "" : "s", p.n_pixels, r.max_disp, kind_name(r.kind),
+  std::snprintf(line, sizeof line,
+                "sedloss-eval: %zu image%s, %zu valid pixels (0 < gt < %g), uncertainty: %s%s\n",
+                r.images.size(), r.images.size() == 1 ? "" : "s", p.n_pixels, r.max_disp,
+                kind_name(r.kind),
                 r.mode == metrics::accumulator_mode::histogram ? " (histogram accumulator)" : "");
   o << line;
   const auto row = [&](const char* name, double pooled, double mean, int digits, const char* unit) {
@@ -340,7 +371,8 @@ std::string format_table(const evaluation_report& r) {
     o << "  (histogram bounds: |AUC opt. err| <= " << fmt(p.auc_opt_error_bound, 5)
       << ", |AUC est. err| <= " << fmt(p.auc_est_error_bound, 5) << ")\n";
   if (averaged && r.per_image_mean.n_skipped)
-    o << "  (image mean skips " << r.per_image_mean.n_skipped << " image(s) with < 10 % valid pixels)\n";
+    o << "  (image mean skips " << r.per_image_mean.n_skipped
+      << " image(s) with < 10 % valid pixels)\n";
   return o.str();
 }
 
@@ -352,7 +384,9 @@ std::vector<fs::path> regular_files(const fs::path& dir) {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir, ec))
     if (e.is_regular_file()) files.push_back(e.path());
-  if (ec) ::sedloss::detail::throw_io_error(dir.string() + ": cannot list the directory (" + ec.message() + ")");
+  if (ec)
+    ::sedloss::detail::throw_io_error(dir.string() + ": cannot list the directory (" +
+                                      ec.message() + ")");
   std::sort(files.begin(), files.end());
   return files;
 }
@@ -363,26 +397,36 @@ fs::path counterpart(const fs::path& dir, const std::vector<fs::path>& files, co
   fs::path found;
   for (const auto& f : files)
     if (f.stem() == p.stem()) {
-      if (!found.empty()) ::sedloss::detail::throw_io_error(dir.string() + ": two files match " + p.filename().string());
+      if (!found.empty())
+        ::sedloss::detail::throw_io_error(dir.string() + ": two files match " +
+                                          p.filename().string());
       found = f;
     }
-  if (found.empty()) ::sedloss::detail::throw_io_error(dir.string() + ": no file matches " + p.filename().string());
+  if (found.empty())
+    ::sedloss::detail::throw_io_error(dir.string() + ": no file matches " + p.filename().string());
   return found;
 }
 }  // namespace
 
-std::vector<input_files> match_inputs(const std::string& prediction, const std::string& ground_truth,
+std::vector<input_files> match_inputs(const std::string& prediction,
+                                      const std::string& ground_truth,
                                       const std::string& uncertainty) {
   std::vector<input_files> out;
-  if (!fs::exists(prediction)) ::sedloss::detail::throw_io_error(prediction + ": no such file or directory");
-  if (!fs::exists(ground_truth)) ::sedloss::detail::throw_io_error(ground_truth + ": no such file or directory");
-  if (!uncertainty.empty() && !fs::exists(uncertainty)) ::sedloss::detail::throw_io_error(uncertainty + ": no such file or directory");
+  if (!fs::exists(prediction))
+    ::sedloss::detail::throw_io_error(prediction + ": no such file or directory");
+  if (!fs::exists(ground_truth))
+    ::sedloss::detail::throw_io_error(ground_truth + ": no such file or directory");
+  if (!uncertainty.empty() && !fs::exists(uncertainty))
+    ::sedloss::detail::throw_io_error(uncertainty + ": no such file or directory");
   if (!fs::is_directory(prediction)) {
-    if (fs::is_directory(ground_truth)) ::sedloss::detail::throw_io_error(ground_truth + ": is a directory but the prediction is a file");
+    if (fs::is_directory(ground_truth))
+      ::sedloss::detail::throw_io_error(ground_truth +
+                                        ": is a directory but the prediction is a file");
     out.push_back({fs::path(prediction).stem().string(), prediction, ground_truth, uncertainty});
     return out;
   }
-  if (!fs::is_directory(ground_truth)) ::sedloss::detail::throw_io_error(ground_truth + ": must be a directory like " + prediction);
+  if (!fs::is_directory(ground_truth))
+    ::sedloss::detail::throw_io_error(ground_truth + ": must be a directory like " + prediction);
   if (!uncertainty.empty() && !fs::is_directory(uncertainty))
     ::sedloss::detail::throw_io_error(uncertainty + ": must be a directory like " + prediction);
   const auto gt_files = regular_files(ground_truth);
@@ -417,8 +461,10 @@ std::vector<input_files> read_list_file(const std::string& path, const std::stri
     for (std::string w; ss >> w;) fields.push_back(w);
     if (fields.empty()) continue;
     if (fields.size() < 2 || fields.size() > 3)
-      ::sedloss::detail::throw_io_error(path + ":" + std::to_string(number) + ": expected 'prediction ground_truth [uncertainty]', found " +
-              std::to_string(fields.size()) + " fields");
+      ::sedloss::detail::throw_io_error(
+          path + ":" + std::to_string(number) +
+          ": expected 'prediction ground_truth [uncertainty]', found " +
+          std::to_string(fields.size()) + " fields");
     input_files in;
     in.prediction = resolve(fields[0]);
     in.ground_truth = resolve(fields[1]);

@@ -38,7 +38,9 @@ std::string num(double v) {
 
 std::string safe_name(const std::string& name) {
   std::string s;
-  for (char c : name) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.') ? c : '_';
+  for (char c : name)
+    s +=
+        (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.') ? c : '_';
   return s.empty() ? "image" : s;
 }
 
@@ -48,14 +50,15 @@ std::string shell_quote(const std::string& s) {
   return q + "'";
 }
 
-const char* terminal = "set terminal pngcairo size 1100,650 enhanced font 'Sans,13' linewidth 1.5\n";
+const char* terminal =
+    "set terminal pngcairo size 1100,650 enhanced font 'Sans,13' linewidth 1.5\n";
 const char* style =
     "set grid back lc rgb '#dddddd' lw 1\n"
     "set border 3 lc rgb '#444444'\nset tics nomirror\n"
     "set key box lc rgb '#bbbbbb' opaque samplen 2.5 spacing 1.3 Left reverse\n"
-    "set style line 1 lc rgb '#1f77b4' lw 2.5 pt 7 ps 1.1\n"   // opt / oracle: blue
-    "set style line 2 lc rgb '#ff7f0e' lw 2.5 pt 5 ps 1.1\n"   // est / estimated: orange
-    "set style line 3 lc rgb '#7f7f7f' lw 2 dt 2\n"             // random / closed form: gray dashed
+    "set style line 1 lc rgb '#1f77b4' lw 2.5 pt 7 ps 1.1\n"  // opt / oracle: blue
+    "set style line 2 lc rgb '#ff7f0e' lw 2.5 pt 5 ps 1.1\n"  // est / estimated: orange
+    "set style line 3 lc rgb '#7f7f7f' lw 2 dt 2\n"           // random / closed form: gray dashed
     "set style line 4 lc rgb '#2ca02c' lw 2.5\n";
 
 }  // namespace
@@ -66,46 +69,56 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
   const metrics_report& m = r.pooled;
   const bool est = m.has_uncertainty && !m.curve_est.empty();
   const std::size_t points = m.curve_opt.size();
-  const std::string est_label = r.kind == uncertainty_kind::confidence ? "Est. (sorted by confidence)"
-                                                                        : "Est. (sorted by {/Symbol s})";
+  const std::string est_label = r.kind == uncertainty_kind::confidence
+                                    ? "Est. (sorted by confidence)"
+                                    : "Est. (sorted by {/Symbol s})";
   {  // density curves: EPE and D1
     std::ofstream f = open_out(d / "density.dat");
     f << "# density_percent epe_opt epe_est d1_opt_percent d1_est_percent d1_optimal_percent\n";
     for (std::size_t i = 0; i < points; ++i) {
       const double p = points > 1 ? static_cast<double>(i) / static_cast<double>(points - 1) : 0.0;
-      const double optimal = p > 0 ? std::max(0.0, 1.0 - (1.0 - m.d1) / p) : 0.0;  // closed-form optimum
-      f << num(100 * p) << " " << num(m.curve_opt[i]) << " " << num(est ? m.curve_est[i] : NAN) << " "
-        << num(100 * m.curve_d1_opt[i]) << " " << num(est ? 100 * m.curve_d1_est[i] : NAN) << " "
-        << num(100 * optimal) << "\n";
+      const double optimal =
+          p > 0 ? std::max(0.0, 1.0 - (1.0 - m.d1) / p) : 0.0;  // closed-form optimum
+      f << num(100 * p) << " " << num(m.curve_opt[i]) << " " << num(est ? m.curve_est[i] : NAN)
+        << " " << num(100 * m.curve_d1_opt[i]) << " " << num(est ? 100 * m.curve_d1_est[i] : NAN)
+        << " " << num(100 * optimal) << "\n";
     }
     std::ofstream g = open_out(d / "density_epe.gp");
     g << terminal << style << "set output 'density_epe.png'\n"
       << "set title \"Density-EPE curves (" << m.n_pixels << " px)\"\n"
-      << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'EPE of the kept pixels [px]'\n"
+      << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'EPE of the kept "
+         "pixels [px]'\n"
       << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key left top\n"
-      << "plot 'density.dat' u 1:2 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', " << num(m.auc_opt)
-      << ")";
-    if (est) g << ", '' u 1:3 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_est) << ")";
+      << "plot 'density.dat' u 1:2 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
+      << num(m.auc_opt) << ")";
+    if (est)
+      g << ", '' u 1:3 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_est)
+        << ")";
     g << "\n";
     std::ofstream h = open_out(d / "density_d1.gp");
     h << terminal << style << "set output 'density_d1.png'\n"
       << "set title \"Density-D1 curves (D1 = " << num(std::round(1e4 * m.d1) / 100) << " %)\"\n"
-      << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'D1 of the kept pixels [%]'\n"
+      << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'D1 of the kept "
+         "pixels [%]'\n"
       << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key left top\n"
       << "b = " << num(m.d1) << "\nset samples 1000\n"
       << "optimum(x) = x / 100.0 > 1 - b ? 100 * (1 - (1 - b) / (x / 100.0)) : 0\n"
-      << "plot optimum(x) w l ls 3 t sprintf('optimum (closed form)  AUC %.3f', " << num(m.auc_d1_opt)
+      << "plot optimum(x) w l ls 3 t sprintf('optimum (closed form)  AUC %.3f', "
+      << num(m.auc_d1_opt)
       << "), 'density.dat' u 1:4 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
       << num(m.auc_d1_opt_curve) << ")";
-    if (est) h << ", '' u 1:5 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_d1_est) << ")";
+    if (est)
+      h << ", '' u 1:5 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_d1_est)
+        << ")";
     h << "\n";
   }
-  {  // error vs σ distributions (paper Fig. 5): soft histograms at the KL bins, and log-binned counts
+  {  // error vs σ distributions (paper Fig. 5): soft histograms at the KL bins, and log-binned
+     // counts
     std::ofstream f = open_out(d / "distribution_bins.dat");
     f << "# bin centre H_error H_sigma\n";
     for (std::size_t j = 0; j < m.kl.centres.size(); ++j)
-      f << j << " " << num(m.kl.centres[j]) << " " << num(m.kl.hist_error[j]) << " " << num(m.kl.hist_sigma[j])
-        << "\n";
+      f << j << " " << num(m.kl.centres[j]) << " " << num(m.kl.hist_error[j]) << " "
+        << num(m.kl.hist_sigma[j]) << "\n";
     std::ofstream c = open_out(d / "distribution_log.dat");
     c << "# lower upper centre fraction_error fraction_sigma\n";
     double ne = 0, ns = 0;
@@ -120,32 +133,42 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
         << num(ns > 0 ? r.distribution.sigma[static_cast<std::size_t>(i)] / ns : 0.0) << "\n";
     }
     std::ofstream g = open_out(d / "distribution.gp");
-    g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n" << style
-      << "set output 'distribution.png'\nset multiplot layout 1,2 title \"Distribution of error and predicted "
+    g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n"
+      << style
+      << "set output 'distribution.png'\nset multiplot layout 1,2 title \"Distribution of error "
+         "and predicted "
          "uncertainty\"\n";
     if (m.has_sigma && !m.kl.centres.empty()) {
-      g << "set title sprintf('Soft histograms on the SEDNet bins (KL = %.4f)', " << num(m.kl.value) << ")\n"
+      g << "set title sprintf('Soft histograms on the SEDNet bins (KL = %.4f)', " << num(m.kl.value)
+        << ")\n"
         << "set style fill transparent solid 0.45 noborder\nset boxwidth 0.4\n"
-        << "set xlabel 'bin j (centre C_j = {/Symbol m} + {/Symbol a}_j b, px)'\nset ylabel 'H(j)'\n"
+        << "set xlabel 'bin j (centre C_j = {/Symbol m} + {/Symbol a}_j b, px)'\nset ylabel "
+           "'H(j)'\n"
         << "set yrange [0:*]\nset key right top\n"
         << "set xtics (";
       for (std::size_t j = 0; j < m.kl.centres.size(); ++j)
         g << (j ? ", " : "") << "'" << num(std::round(m.kl.centres[j] * 100) / 100) << "' " << j;
       g << ") rotate by -45\n"
-        << "plot 'distribution_bins.dat' u ($1-0.2):3 w boxes lc rgb '#1f77b4' t 'error {/Symbol e}', "
+        << "plot 'distribution_bins.dat' u ($1-0.2):3 w boxes lc rgb '#1f77b4' t 'error {/Symbol "
+           "e}', "
            "'' u ($1+0.2):4 w boxes lc rgb '#ff7f0e' t 'uncertainty {/Symbol s}', "
            "'' u 1:3 w lp ls 1 notitle, '' u 1:4 w lp ls 2 dt 4 notitle\n";
     } else {
-      g << "set title 'no {/Symbol s}: no soft histograms'\nunset key\nset xrange [0:1]\nset yrange [0:1]\n"
+      g << "set title 'no {/Symbol s}: no soft histograms'\nunset key\nset xrange [0:1]\nset "
+           "yrange [0:1]\n"
            "plot NaN notitle\n";
     }
-    g << "set title 'Fraction of pixels per log-spaced bin'\nset logscale x\nset format x '10^{%T}'\n"
+    g << "set title 'Fraction of pixels per log-spaced bin'\nset logscale x\nset format x "
+         "'10^{%T}'\n"
          "set xtics auto\nset xrange [1e-3:1e3]\nset yrange [0:*]\nset xlabel 'value [px]'\n"
-         "set ylabel 'fraction of pixels'\nset key right top\nset style fill transparent solid 0.35 noborder\n"
-         "plot 'distribution_log.dat' u 3:4 w fillsteps lc rgb '#1f77b4' notitle, '' u 3:4 w steps ls 1 t "
+         "set ylabel 'fraction of pixels'\nset key right top\nset style fill transparent solid "
+         "0.35 noborder\n"
+         "plot 'distribution_log.dat' u 3:4 w fillsteps lc rgb '#1f77b4' notitle, '' u 3:4 w steps "
+         "ls 1 t "
          "'error {/Symbol e}'";
     if (m.has_sigma)
-      g << ", '' u 3:5 w fillsteps lc rgb '#ff7f0e' notitle, '' u 3:5 w steps ls 2 t 'uncertainty {/Symbol s}'";
+      g << ", '' u 3:5 w fillsteps lc rgb '#ff7f0e' notitle, '' u 3:5 w steps ls 2 t 'uncertainty "
+           "{/Symbol s}'";
     g << "\nunset multiplot\n";
   }
   const bool sparsification = est && !m.sparsification_epe.curve.empty();
@@ -154,38 +177,46 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
     f << "# removed_fraction epe_curve epe_oracle d1_curve_percent d1_oracle_percent\n";
     const std::size_t n = m.sparsification_epe.curve.size();
     for (std::size_t t = 0; t < n; ++t)
-      f << num(static_cast<double>(t) / static_cast<double>(n - 1)) << " " << num(m.sparsification_epe.curve[t])
-        << " " << num(m.sparsification_epe.oracle[t]) << " " << num(100 * m.sparsification_d1.curve[t]) << " "
+      f << num(static_cast<double>(t) / static_cast<double>(n - 1)) << " "
+        << num(m.sparsification_epe.curve[t]) << " " << num(m.sparsification_epe.oracle[t]) << " "
+        << num(100 * m.sparsification_d1.curve[t]) << " "
         << num(100 * m.sparsification_d1.oracle[t]) << "\n";
     std::ofstream g = open_out(d / "sparsification.gp");
-    g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n" << style
-      << "set output 'sparsification.png'\nset multiplot layout 1,2 title 'Sparsification curves (Poggi et "
+    g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n"
+      << style
+      << "set output 'sparsification.png'\nset multiplot layout 1,2 title 'Sparsification curves "
+         "(Poggi et "
          "al. 2020): most uncertain pixels removed first'\n"
       << "set xlabel 'fraction of pixels removed'\nset xrange [0:1]\nset yrange [0:*]\n"
       << "set key outside bottom center horizontal maxrows 1 noopaque nobox\nset bmargin 6\n"
-      << "set title sprintf('EPE   AUSE %.4f   AURG %.4f', " << num(m.sparsification_epe.ause) << ", "
-      << num(m.sparsification_epe.aurg) << ")\nset ylabel 'EPE of the remaining pixels [px]'\n"
+      << "set title sprintf('EPE   AUSE %.4f   AURG %.4f', " << num(m.sparsification_epe.ause)
+      << ", " << num(m.sparsification_epe.aurg)
+      << ")\nset ylabel 'EPE of the remaining pixels [px]'\n"
       << "plot " << num(m.sparsification_epe.metric_all) << " w l ls 3 t 'random', "
-      << "'sparsification.dat' u 1:3 w l ls 1 t 'oracle (by error)', '' u 1:2 w l ls 2 t 'by uncertainty'\n"
+      << "'sparsification.dat' u 1:3 w l ls 1 t 'oracle (by error)', '' u 1:2 w l ls 2 t 'by "
+         "uncertainty'\n"
       << "set title sprintf('D1   AUSE %.4f   AURG %.4f', " << num(m.sparsification_d1.ause) << ", "
       << num(m.sparsification_d1.aurg) << ")\nset ylabel 'D1 of the remaining pixels [%]'\n"
       << "plot " << num(100 * m.sparsification_d1.metric_all) << " w l ls 3 t 'random', "
-      << "'sparsification.dat' u 1:5 w l ls 1 t 'oracle (by error)', '' u 1:4 w l ls 2 t 'by uncertainty'\n"
+      << "'sparsification.dat' u 1:5 w l ls 1 t 'oracle (by error)', '' u 1:4 w l ls 2 t 'by "
+         "uncertainty'\n"
       << "unset multiplot\n";
   }
   bool ok = true;
-  for (const char* script : {"density_epe.gp", "density_d1.gp", "distribution.gp", "sparsification.gp"}) {
+  for (const char* script :
+       {"density_epe.gp", "density_d1.gp", "distribution.gp", "sparsification.gp"}) {
     if (!fs::exists(d / script)) continue;
-    const std::string cmd = "cd " + shell_quote(d.string()) + " && " SEDLOSS_GNUPLOT_EXECUTABLE " " + script +
-                            " 2> " + shell_quote(std::string(script) + ".log");
+    const std::string cmd = "cd " + shell_quote(d.string()) +
+                            " && " SEDLOSS_GNUPLOT_EXECUTABLE " " + script + " 2> " +
+                            shell_quote(std::string(script) + ".log");
     if (std::system(cmd.c_str()) != 0) ok = false;
   }
   return ok;
 }
 
-void write_image_maps(const std::string& dir, const std::string& name, const io::image<float>& disparity,
-                      const io::image<float>& ground_truth, const io::image<float>& uncertainty,
-                      uncertainty_kind kind, double max_disp) {
+void write_image_maps(const std::string& dir, const std::string& name,
+                      const io::image<float>& disparity, const io::image<float>& ground_truth,
+                      const io::image<float>& uncertainty, uncertainty_kind kind, double max_disp) {
   fs::create_directories(dir);
   const std::string base = (fs::path(dir) / safe_name(name)).string();
   // one disparity scale for the prediction and the ground truth

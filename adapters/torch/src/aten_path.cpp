@@ -133,14 +133,14 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
   } else {
     ell = at::where(e.lt(1.0), 0.5 * e.square(), e - 0.5);
   }
-  // C_j = μ + α_j·b; with float32_centres as torch's float32 ops: fl32(fl32(μ) + fl32(α_j·fl32(b))).
-  const Tensor centres =
-      o.bins.float32_centres
-          ? (from_host(config.alpha, e.options().dtype(at::kFloat)) *
-                 static_cast<double>(static_cast<float>(std_dev)) +
-             static_cast<double>(static_cast<float>(mean)))
-                .to(e.scalar_type())
-          : from_host(config.alpha, e.options()) * std_dev + mean;
+  // C_j = μ + α_j·b; with float32_centres as torch's float32 ops: fl32(fl32(μ) +
+  // fl32(α_j·fl32(b))).
+  const Tensor centres = o.bins.float32_centres
+                             ? (from_host(config.alpha, e.options().dtype(at::kFloat)) *
+                                    static_cast<double>(static_cast<float>(std_dev)) +
+                                static_cast<double>(static_cast<float>(mean)))
+                                   .to(e.scalar_type())
+                             : from_host(config.alpha, e.options()) * std_dev + mean;
   soft_assignment for_error, for_sigma;
   std::vector<double> stage3(2 * m + 3, 0.0);
   if (is_uc) {

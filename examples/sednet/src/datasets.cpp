@@ -10,11 +10,10 @@
 #include <mutex>
 #include <numeric>
 #include <random>
-#include <sstream>
-#include <thread>
-
 #include <sedloss/error.hpp>
 #include <sedloss/io/formats.hpp>
+#include <sstream>
+#include <thread>
 
 namespace sednet {
 namespace {
@@ -30,7 +29,8 @@ float_image crop(const float_image& image, int x0, int y0, int width, int height
   float_image out{width, height, image.channels, {}};
   out.data.resize(static_cast<std::size_t>(width) * height * image.channels);
   for (int y = 0; y < height; ++y) {
-    const float* src = &image.data[(static_cast<std::size_t>(y0 + y) * image.width + x0) * image.channels];
+    const float* src =
+        &image.data[(static_cast<std::size_t>(y0 + y) * image.width + x0) * image.channels];
     std::copy(src, src + static_cast<std::size_t>(width) * image.channels,
               &out.data[static_cast<std::size_t>(y) * width * image.channels]);
   }
@@ -95,7 +95,8 @@ void cubic_spline_coefficients(std::vector<double>& c) {
   const double z2n = std::pow(z, static_cast<double>(2 * n - 2));
   double sum = c[0] + std::pow(z, static_cast<double>(n - 1)) * c[n - 1];
   for (std::size_t k = 1; k + 1 < n; ++k)
-    sum += (std::pow(z, static_cast<double>(k)) + std::pow(z, static_cast<double>(2 * n - 2 - k))) * c[k];
+    sum += (std::pow(z, static_cast<double>(k)) + std::pow(z, static_cast<double>(2 * n - 2 - k))) *
+           c[k];
   c[0] = sum / (1.0 - z2n);
   for (std::size_t k = 1; k < n; ++k) c[k] += z * c[k - 1];
   c[n - 1] = (z / (z * z - 1.0)) * (c[n - 1] + z * c[n - 2]);
@@ -155,9 +156,9 @@ std::vector<split_entry> read_split_file(const std::string& path) {
     for (std::string w; words >> w;) fields.push_back(w);
     if (fields.empty() || fields[0][0] == '#') continue;
     const int count = static_cast<int>(fields.size());
-    SEDLOSS_CHECK(count == 2 || count == 3, "read_split_file: '" << path << "' line " << line_number
-                                                                  << " has " << count
-                                                                  << " fields, expected 'left right [disparity]'");
+    SEDLOSS_CHECK(count == 2 || count == 3,
+                  "read_split_file: '" << path << "' line " << line_number << " has " << count
+                                       << " fields, expected 'left right [disparity]'");
     SEDLOSS_CHECK(fields_seen == 0 || fields_seen == count,
                   "read_split_file: '" << path << "' line " << line_number << " has " << count
                                        << " fields but earlier lines have " << fields_seen);
@@ -176,18 +177,25 @@ dataset_kind parse_dataset_kind(const std::string& name) {
     return dataset_kind::kitti;
   if (name == "vkitti2" || name == "vkitti") return dataset_kind::vkitti2;
   if (name == "drivingstereo" || name == "ds") return dataset_kind::drivingstereo;
-  SEDLOSS_CHECK(false, "dataset: unknown name '" << name
-                                                 << "', expected synthetic, sceneflow, kitti, vkitti2 or drivingstereo");
+  SEDLOSS_CHECK(false, "dataset: unknown name '"
+                           << name
+                           << "', expected synthetic, sceneflow, kitti, vkitti2 or drivingstereo");
   return dataset_kind::synthetic;
 }
 
 float_image read_ground_truth(dataset_kind kind, const std::string& path) {
   sedloss::io::image<float> gt;
   switch (kind) {
-    case dataset_kind::sceneflow: gt = sedloss::io::read_pfm(path); break;
+    case dataset_kind::sceneflow:
+      gt = sedloss::io::read_pfm(path);
+      break;
     case dataset_kind::kitti:
-    case dataset_kind::drivingstereo: gt = sedloss::io::read_kitti_disparity(path); break;
-    case dataset_kind::vkitti2: gt = sedloss::io::read_vkitti2_disparity(path); break;
+    case dataset_kind::drivingstereo:
+      gt = sedloss::io::read_kitti_disparity(path);
+      break;
+    case dataset_kind::vkitti2:
+      gt = sedloss::io::read_vkitti2_disparity(path);
+      break;
     case dataset_kind::synthetic:
       SEDLOSS_CHECK(false, "read_ground_truth: the synthetic dataset has no files");
   }
@@ -224,7 +232,8 @@ float_image resize_bilinear(const float_image& image, int width, int height) {
   const axis_weights ax = bilinear_axis(image.width, width);
   const axis_weights ay = bilinear_axis(image.height, height);
   // horizontal pass
-  float_image tmp{width, image.height, c, std::vector<float>(static_cast<std::size_t>(width) * image.height * c)};
+  float_image tmp{width, image.height, c,
+                  std::vector<float>(static_cast<std::size_t>(width) * image.height * c)};
   for (int y = 0; y < image.height; ++y)
     for (int x = 0; x < width; ++x)
       for (int k = 0; k < c; ++k) {
@@ -233,7 +242,8 @@ float_image resize_bilinear(const float_image& image, int width, int height) {
           v += ax.weights[x][j] * image.at(y, ax.first[x] + static_cast<int>(j), k);
         tmp.at(y, x, k) = v;
       }
-  float_image out{width, height, c, std::vector<float>(static_cast<std::size_t>(width) * height * c)};
+  float_image out{width, height, c,
+                  std::vector<float>(static_cast<std::size_t>(width) * height * c)};
   for (int y = 0; y < height; ++y)
     for (int x = 0; x < width; ++x)
       for (int k = 0; k < c; ++k) {
@@ -246,8 +256,8 @@ float_image resize_bilinear(const float_image& image, int width, int height) {
 }
 
 float_image zoom_cubic_spline(const float_image& image, double zoom) {
-  SEDLOSS_CHECK(image.channels == 1, "zoom_cubic_spline: image has " << image.channels
-                                                                     << " channels, expected 1");
+  SEDLOSS_CHECK(image.channels == 1,
+                "zoom_cubic_spline: image has " << image.channels << " channels, expected 1");
   SEDLOSS_CHECK(zoom > 0, "zoom_cubic_spline: zoom = " << zoom << " must be > 0");
   const int w2 = std::max(1, static_cast<int>(std::lround(image.width * zoom)));
   const int h2 = std::max(1, static_cast<int>(std::lround(image.height * zoom)));
@@ -271,8 +281,8 @@ float_image zoom_cubic_spline(const float_image& image, double zoom) {
 }
 
 std::vector<float> normalise_imagenet(const float_image& rgb) {
-  SEDLOSS_CHECK(rgb.channels == 3, "normalise_imagenet: image has " << rgb.channels
-                                                                    << " channels, expected 3");
+  SEDLOSS_CHECK(rgb.channels == 3,
+                "normalise_imagenet: image has " << rgb.channels << " channels, expected 3");
   static constexpr float mean[3] = {0.485f, 0.456f, 0.406f};
   static constexpr float std[3] = {0.229f, 0.224f, 0.225f};
   const std::size_t n = static_cast<std::size_t>(rgb.width) * rgb.height;
@@ -288,14 +298,16 @@ stereo_dataset::stereo_dataset(dataset_options options) : options_(std::move(opt
   SEDLOSS_CHECK(options_.zoom > 0, "dataset: zoom = " << options_.zoom << " must be > 0");
   SEDLOSS_CHECK(options_.pad_multiple > 0, "dataset: pad_multiple must be > 0");
   if (options_.training)
-    SEDLOSS_CHECK(options_.crop_w > 0 && options_.crop_h > 0,
-                  "dataset: crop " << options_.crop_w << "x" << options_.crop_h << " must be positive");
+    SEDLOSS_CHECK(
+        options_.crop_w > 0 && options_.crop_h > 0,
+        "dataset: crop " << options_.crop_w << "x" << options_.crop_h << " must be positive");
   if (options_.kind == dataset_kind::synthetic) {
     SEDLOSS_CHECK(options_.synthetic_count > 0,
                   "dataset: synthetic_count = " << options_.synthetic_count << " must be > 0");
     return;
   }
-  SEDLOSS_CHECK(!options_.list_file.empty(), "dataset: a split file (--trainlist/--testlist) is required");
+  SEDLOSS_CHECK(!options_.list_file.empty(),
+                "dataset: a split file (--trainlist/--testlist) is required");
   entries_ = read_split_file(options_.list_file);
   if (options_.training)
     SEDLOSS_CHECK(!entries_.front().disparity.empty(),
@@ -319,7 +331,8 @@ stereo_sample stereo_dataset::get(std::int64_t index, std::uint64_t crop_seed) c
       so.width = o.crop_w;
       so.height = o.crop_h;
     }
-    const synthetic_pair p = make_synthetic_pair(so, o.synthetic_seed, static_cast<std::uint64_t>(index));
+    const synthetic_pair p =
+        make_synthetic_pair(so, o.synthetic_seed, static_cast<std::uint64_t>(index));
     left = {p.width, p.height, 3, p.left};
     right = {p.width, p.height, 3, p.right};
     disparity = {p.width, p.height, 1, p.disparity};
@@ -347,8 +360,10 @@ stereo_sample stereo_dataset::get(std::int64_t index, std::uint64_t crop_seed) c
                     "dataset: crop " << cw << "x" << ch << " is larger than '" << e.left << "' ("
                                      << left.width << "x" << left.height << ")");
       std::mt19937_64 rng(crop_seed);
-      const int x0 = static_cast<int>((rng() >> 11) % static_cast<std::uint64_t>(left.width - cw + 1));
-      const int y0 = static_cast<int>((rng() >> 11) % static_cast<std::uint64_t>(left.height - ch + 1));
+      const int x0 =
+          static_cast<int>((rng() >> 11) % static_cast<std::uint64_t>(left.width - cw + 1));
+      const int y0 =
+          static_cast<int>((rng() >> 11) % static_cast<std::uint64_t>(left.height - ch + 1));
       left = crop(left, x0, y0, cw, ch);
       right = crop(right, x0, y0, cw, ch);
       disparity = crop(disparity, x0, y0, cw, ch);
@@ -362,9 +377,11 @@ stereo_sample stereo_dataset::get(std::int64_t index, std::uint64_t crop_seed) c
         disparity = zoom_cubic_spline(disparity, o.zoom);
         // round(size·zoom) may differ from int(size·zoom) by one pixel: crop to the images
         if (disparity.width != w2 || disparity.height != h2) {
-          float_image fitted{w2, h2, 1, std::vector<float>(static_cast<std::size_t>(w2) * h2, 0.0f)};
+          float_image fitted{w2, h2, 1,
+                             std::vector<float>(static_cast<std::size_t>(w2) * h2, 0.0f)};
           for (int y = 0; y < std::min(h2, disparity.height); ++y)
-            for (int x = 0; x < std::min(w2, disparity.width); ++x) fitted.at(y, x) = disparity.at(y, x);
+            for (int x = 0; x < std::min(w2, disparity.width); ++x)
+              fitted.at(y, x) = disparity.at(y, x);
           disparity = std::move(fitted);
         }
         for (auto& v : disparity.data) v = static_cast<float>(v * o.zoom);
@@ -382,7 +399,8 @@ stereo_sample stereo_dataset::get(std::int64_t index, std::uint64_t crop_seed) c
     if (s.top_pad || s.right_pad) {
       s.left = pad_chw(s.left, 3, s.height, s.width, s.top_pad, s.right_pad);
       s.right = pad_chw(s.right, 3, s.height, s.width, s.top_pad, s.right_pad);
-      if (!s.disparity.empty()) s.disparity = pad_chw(s.disparity, 1, s.height, s.width, s.top_pad, s.right_pad);
+      if (!s.disparity.empty())
+        s.disparity = pad_chw(s.disparity, 1, s.height, s.width, s.top_pad, s.right_pad);
       s.height += s.top_pad;
       s.width += s.right_pad;
     }
@@ -421,7 +439,8 @@ std::vector<std::int64_t> batch_indices(std::int64_t size, const sampler_options
 }
 
 std::uint64_t sample_seed(std::uint64_t seed, std::int64_t epoch, std::int64_t position) {
-  return mix(mix(seed + 0x632be59bd9b4e019ULL) ^ mix(static_cast<std::uint64_t>(epoch) * 0x9e3779b97f4a7c15ULL) ^
+  return mix(mix(seed + 0x632be59bd9b4e019ULL) ^
+             mix(static_cast<std::uint64_t>(epoch) * 0x9e3779b97f4a7c15ULL) ^
              static_cast<std::uint64_t>(position));
 }
 
@@ -430,7 +449,8 @@ stereo_batch load_batch(const stereo_dataset& dataset, const std::vector<std::in
   stereo_batch b;
   b.batch = static_cast<int>(indices.size());
   for (std::size_t j = 0; j < indices.size(); ++j)
-    b.samples.push_back(dataset.get(indices[j], sample_seed(seed, epoch, first_position + static_cast<std::int64_t>(j))));
+    b.samples.push_back(dataset.get(
+        indices[j], sample_seed(seed, epoch, first_position + static_cast<std::int64_t>(j))));
   if (b.samples.empty()) return b;
   b.height = b.samples[0].height;
   b.width = b.samples[0].width;
@@ -447,9 +467,12 @@ stereo_batch load_batch(const stereo_dataset& dataset, const std::vector<std::in
     b.left.insert(b.left.end(), s.left.begin(), s.left.end());
     b.right.insert(b.right.end(), s.right.begin(), s.right.end());
     b.disparity.insert(b.disparity.end(), s.disparity.begin(), s.disparity.end());
-    s.left.clear(); s.left.shrink_to_fit();
-    s.right.clear(); s.right.shrink_to_fit();
-    s.disparity.clear(); s.disparity.shrink_to_fit();
+    s.left.clear();
+    s.left.shrink_to_fit();
+    s.right.clear();
+    s.right.shrink_to_fit();
+    s.disparity.clear();
+    s.disparity.shrink_to_fit();
   }
   return b;
 }
@@ -496,8 +519,10 @@ struct batch_loader::state {
       }
       {
         std::lock_guard<std::mutex> lock(mutex);
-        if (error) failed[step] = error;
-        else ready[step] = std::move(b);
+        if (error)
+          failed[step] = error;
+        else
+          ready[step] = std::move(b);
       }
       changed.notify_all();
     }
@@ -517,7 +542,8 @@ struct batch_loader::state {
   }
 };
 
-batch_loader::batch_loader(const stereo_dataset& dataset, sampler_options sampler, int workers, int prefetch)
+batch_loader::batch_loader(const stereo_dataset& dataset, sampler_options sampler, int workers,
+                           int prefetch)
     : state_(std::make_unique<state>()) {
   state_->dataset = &dataset;
   state_->sampler = sampler;
@@ -535,7 +561,8 @@ void batch_loader::start_epoch(std::int64_t epoch, std::int64_t first_step) {
   state_->epoch = epoch;
   state_->next_to_take = first_step;
   state_->next_to_make = first_step;
-  for (int i = 0; i < state_->workers; ++i) state_->threads.emplace_back([s = state_.get()] { s->work(); });
+  for (int i = 0; i < state_->workers; ++i)
+    state_->threads.emplace_back([s = state_.get()] { s->work(); });
 }
 
 bool batch_loader::next(stereo_batch& out) {

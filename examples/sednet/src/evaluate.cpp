@@ -6,17 +6,15 @@
 #include <fstream>
 #include <iomanip>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <numeric>
 #include <random>
+#include <sedloss/error.hpp>
+#include <sedloss/io/formats.hpp>
+#include <sedloss/metrics/density_curve.hpp>
+#include <sedloss/progress.hpp>
 #include <sstream>
 #include <thread>
-
-#include <nlohmann/json.hpp>
-
-#include <sedloss/error.hpp>
-#include <sedloss/metrics/density_curve.hpp>
-#include <sedloss/io/formats.hpp>
-#include <sedloss/progress.hpp>
 
 #include "checkpoint.hpp"
 #include "inference.hpp"
@@ -58,7 +56,8 @@ std::vector<float> crop_back(const float* data, int width, int height, int top, 
   const int w = width - right, h = height - top;
   std::vector<float> out(static_cast<std::size_t>(w) * h);
   for (int y = 0; y < h; ++y)
-    std::copy_n(data + static_cast<std::size_t>(y + top) * width, w, &out[static_cast<std::size_t>(y) * w]);
+    std::copy_n(data + static_cast<std::size_t>(y + top) * width, w,
+                &out[static_cast<std::size_t>(y) * w]);
   return out;
 }
 
@@ -84,12 +83,14 @@ std::vector<prediction> predict(GwcNet& model, stereo_batch& batch) {
     prediction p;
     p.width = batch.width - s.right_pad;
     p.height = batch.height - s.top_pad;
-    p.disparity = crop_back(disp.data_ptr<float>() + i * n, batch.width, batch.height, s.top_pad, s.right_pad);
+    p.disparity = crop_back(disp.data_ptr<float>() + i * n, batch.width, batch.height, s.top_pad,
+                            s.right_pad);
     if (log_sigma.defined())
-      p.log_sigma = crop_back(log_sigma.data_ptr<float>() + i * n, batch.width, batch.height, s.top_pad,
-                              s.right_pad);
+      p.log_sigma = crop_back(log_sigma.data_ptr<float>() + i * n, batch.width, batch.height,
+                              s.top_pad, s.right_pad);
     if (batch.has_disparity)
-      p.gt = crop_back(batch.disparity.data() + i * n, batch.width, batch.height, s.top_pad, s.right_pad);
+      p.gt = crop_back(batch.disparity.data() + i * n, batch.width, batch.height, s.top_pad,
+                       s.right_pad);
     result.push_back(std::move(p));
   }
   return result;
@@ -118,7 +119,8 @@ sedloss::evaluation::evaluation_options evaluator_options(double max_disp, bool 
 
 evaluation_accumulator::evaluation_accumulator(double max_disp, bool has_uncertainty)
     : max_disp_(max_disp),
-      kind_(has_uncertainty ? sedloss::metrics::uncertainty_kind::log_sigma : sedloss::metrics::uncertainty_kind::none),
+      kind_(has_uncertainty ? sedloss::metrics::uncertainty_kind::log_sigma
+                            : sedloss::metrics::uncertainty_kind::none),
       evaluator_(evaluator_options(max_disp, has_uncertainty)) {}
 
 void evaluation_accumulator::add(const std::string& name, const prediction& p) {
@@ -139,27 +141,31 @@ evaluation_summary evaluation_accumulator::summarise() const {
 
 void write_evaluation(const std::string& dir, const evaluation_summary& summary) {
   fs::create_directories(dir);
-  nlohmann::ordered_json j = nlohmann::ordered_json::parse(sedloss::evaluation::to_json(summary.report, true));
+  nlohmann::ordered_json j =
+      nlohmann::ordered_json::parse(sedloss::evaluation::to_json(summary.report, true));
   j["auc_random"] = summary.auc_random;
   std::ofstream(dir + "/metrics.json") << j.dump(2) << "\n";
   sedloss::evaluation::write_csv(dir + "/metrics.csv", summary.report);
   if (!sedloss::evaluation::write_plots(dir + "/plots", summary.report))
-    std::cerr << "note: gnuplot not found; plot data and scripts are in " << dir << "/plots" << std::endl;
+    std::cerr << "note: gnuplot not found; plot data and scripts are in " << dir << "/plots"
+              << std::endl;
 }
 
-void write_sample_images(const std::string& dir, const std::string& name, const prediction& p, double max_disp) {
+void write_sample_images(const std::string& dir, const std::string& name, const prediction& p,
+                         double max_disp) {
   const auto kind = p.log_sigma.empty() ? sedloss::metrics::uncertainty_kind::none
                                         : sedloss::metrics::uncertainty_kind::log_sigma;
   sedloss::evaluation::write_image_maps(dir, name, as_map(p.disparity, p.width, p.height),
-                                        as_map(p.gt, p.width, p.height), as_map(p.log_sigma, p.width, p.height),
-                                        kind, max_disp);
+                                        as_map(p.gt, p.width, p.height),
+                                        as_map(p.log_sigma, p.width, p.height), kind, max_disp);
 }
 
 // ---------------------------------------------------------------- sednet eval
 
 int run_eval(const eval_options& o) {
   configure_threads(o.threads);
-  const double zoom = o.zoom > 0 ? o.zoom : (parse_dataset_kind(o.dataset) == dataset_kind::sceneflow ? 0.5 : 1.0);
+  const double zoom =
+      o.zoom > 0 ? o.zoom : (parse_dataset_kind(o.dataset) == dataset_kind::sceneflow ? 0.5 : 1.0);
   const double max_disp = std::floor(o.net.maxdisp * zoom);
   GwcNet model = make_model(o.net, zoom);
   if (!o.loadckpt.empty()) load_model_weights(*model, o.loadckpt);
@@ -220,8 +226,8 @@ int run_infer(const infer_options& o) {
   const float_image left = read_rgb(o.left);
   const float_image right = read_rgb(o.right);
   SEDLOSS_CHECK(left.width == right.width && left.height == right.height,
-                "infer: '" << o.left << "' is " << left.width << "x" << left.height << " but '" << o.right
-                           << "' is " << right.width << "x" << right.height);
+                "infer: '" << o.left << "' is " << left.width << "x" << left.height << " but '"
+                           << o.right << "' is " << right.width << "x" << right.height);
   // The test-time protocol of the reference (KITTI): zeros above and to the right.
   stereo_batch b;
   b.batch = 1;

@@ -4,17 +4,15 @@
 /// it on a batch in eval mode, and the per-image evaluation (metrics + sample images).
 /// Includes LibTorch: for the torch translation units only (train.cpp, evaluate.cpp).
 
+#include <torch/torch.h>
+
 #include <cstdint>
+#include <sedloss/metrics/report.hpp>
 #include <string>
 #include <vector>
 
-#include <torch/torch.h>
-
-#include <sedloss/metrics/report.hpp>
-
-#include "evaluation.hpp"  // tools/sedloss_eval (sedloss::evaluation)
-
 #include "datasets.hpp"
+#include "evaluation.hpp"  // tools/sedloss_eval (sedloss::evaluation)
 #include "model.hpp"
 #include "train.hpp"
 

@@ -4,7 +4,6 @@
 #include <array>
 #include <cmath>
 #include <random>
-
 #include <sedloss/error.hpp>
 
 namespace sednet {
@@ -40,9 +39,12 @@ struct layer {
   bool covers(double x, double y) const {
     const double u = (x - cx) / rx, v = (y - cy) / ry;
     switch (kind) {
-      case shape::everywhere: return true;
-      case shape::ellipse: return u * u + v * v <= 1.0;
-      case shape::rectangle: return std::abs(u) <= 1.0 && std::abs(v) <= 1.0;
+      case shape::everywhere:
+        return true;
+      case shape::ellipse:
+        return u * u + v * v <= 1.0;
+      case shape::rectangle:
+        return std::abs(u) <= 1.0 && std::abs(v) <= 1.0;
     }
     return false;
   }
@@ -79,7 +81,8 @@ std::array<double, 3> texture(const layer& l, double x, double y) {
 std::vector<layer> make_scene(const synthetic_options& o, random_source& rng) {
   const double w = o.width, h = o.height, m = o.max_disp;
   auto random_colour = [&] {
-    return std::array<double, 3>{rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0)};
+    return std::array<double, 3>{rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0),
+                                 rng.uniform(0.2, 1.0)};
   };
   // A plane through (cx, cy) with disparity `centre` whose disparity changes by at most
   // `spread` over the image (so the bounds in synthetic_options hold everywhere).
@@ -127,7 +130,10 @@ int visible_in_left(const std::vector<layer>& layers, double x, double y) {
   for (std::size_t i = 0; i < layers.size(); ++i) {
     if (!layers[i].covers(x, y)) continue;
     const double d = layers[i].disparity(x, y);
-    if (d > best_d) { best_d = d; best = static_cast<int>(i); }
+    if (d > best_d) {
+      best_d = d;
+      best = static_cast<int>(i);
+    }
   }
   return best;
 }
@@ -142,7 +148,11 @@ int visible_in_right(const std::vector<layer>& layers, double xr, double y, doub
     const double x = (xr + l.a + l.c * y) / (1.0 - l.b);
     if (!l.covers(x, y)) continue;
     const double d = l.disparity(x, y);
-    if (d > best_d) { best_d = d; best = static_cast<int>(i); best_x = x; }
+    if (d > best_d) {
+      best_d = d;
+      best = static_cast<int>(i);
+      best_x = x;
+    }
   }
   *x_left = best_x;
   return best;
@@ -194,8 +204,7 @@ synthetic_pair make_synthetic_pair(const synthetic_options& options, std::uint64
       // and inside the right image.
       const double xr = x - d;
       double unused = 0;
-      p.non_occluded[i] =
-          xr >= 0.0 && visible_in_right(layers, xr, y, &unused) == l ? 1 : 0;
+      p.non_occluded[i] = xr >= 0.0 && visible_in_right(layers, xr, y, &unused) == l ? 1 : 0;
     }
   }
   return p;

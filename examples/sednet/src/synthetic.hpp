@@ -32,17 +32,18 @@ struct synthetic_options {
   double max_disp = 32.0;  ///< the largest disparity a scene may contain is below this
   int min_objects = 2;     ///< number of foreground objects, drawn uniformly in [min, max]
   int max_objects = 6;
-  double dot_size = 1.5;   ///< cell size of the random-dot texture in pixels (> 0)
+  double dot_size = 1.5;  ///< cell size of the random-dot texture in pixels (> 0)
 };
 
 /// One rendered stereo pair. Images are RGB, height × width × 3 row-major (HWC), in [0, 1].
 struct synthetic_pair {
   int width = 0;
   int height = 0;
-  std::vector<float> left;                 ///< H·W·3
-  std::vector<float> right;                ///< H·W·3
-  std::vector<float> disparity;            ///< H·W, exact left-view disparity, every pixel > 0
-  std::vector<std::uint8_t> non_occluded;  ///< H·W, 1 where the left pixel is visible in the right view
+  std::vector<float> left;       ///< H·W·3
+  std::vector<float> right;      ///< H·W·3
+  std::vector<float> disparity;  ///< H·W, exact left-view disparity, every pixel > 0
+  std::vector<std::uint8_t>
+      non_occluded;  ///< H·W, 1 where the left pixel is visible in the right view
 };
 
 /// Renders pair number `index` of the stream selected by `seed`. Deterministic: the same

@@ -11,13 +11,11 @@
 #include <iomanip>
 #include <iostream>
 #include <memory>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
-
 #include <sedloss/error.hpp>
 #include <sedloss/progress.hpp>
 #include <sedloss/torch/sed_loss.hpp>
+#include <sstream>
 
 #include "checkpoint.hpp"
 #include "distributed.hpp"
@@ -38,7 +36,8 @@ extern "C" void on_signal(int sig) {
 }
 
 struct signal_guard {
-  struct sigaction old_int {}, old_term {};
+  struct sigaction old_int {
+  }, old_term{};
   signal_guard() {
     g_signal = 0;
     struct sigaction sa {};
@@ -92,7 +91,8 @@ struct batch_metrics {
   double epe = 0, d1 = 0, thres1 = 0, thres2 = 0, thres3 = 0;
 };
 
-batch_metrics training_metrics(const torch::Tensor& pred, const torch::Tensor& gt, double max_disp) {
+batch_metrics training_metrics(const torch::Tensor& pred, const torch::Tensor& gt,
+                               double max_disp) {
   batch_metrics m;
   torch::NoGradGuard no_grad;
   const auto p = pred.detach().to(torch::kFloat32).contiguous();
@@ -117,7 +117,11 @@ batch_metrics training_metrics(const torch::Tensor& pred, const torch::Tensor& g
     ++images;
   }
   if (images > 0) {
-    m.epe /= images; m.d1 /= images; m.thres1 /= images; m.thres2 /= images; m.thres3 /= images;
+    m.epe /= images;
+    m.d1 /= images;
+    m.thres1 /= images;
+    m.thres2 /= images;
+    m.thres3 /= images;
   }
   return m;
 }
@@ -221,8 +225,10 @@ double lr_schedule::rate(double base, int epoch) const {
 int run_train(const train_options& o) {
   SEDLOSS_CHECK(o.batch_size > 0, "train: --batch_size " << o.batch_size << " must be > 0");
   SEDLOSS_CHECK(o.epochs > 0, "train: --epochs " << o.epochs << " must be > 0");
-  SEDLOSS_CHECK(o.summary_freq > 0 && o.save_freq > 0, "train: --summary_freq and --save_freq must be > 0");
-  SEDLOSS_CHECK(o.mask == "soft" || o.mask == "hard", "train: --mask '" << o.mask << "' must be soft or hard");
+  SEDLOSS_CHECK(o.summary_freq > 0 && o.save_freq > 0,
+                "train: --summary_freq and --save_freq must be > 0");
+  SEDLOSS_CHECK(o.mask == "soft" || o.mask == "hard",
+                "train: --mask '" << o.mask << "' must be soft or hard");
   const lr_schedule schedule = parse_lrepochs(o.lrepochs);
   const double zoom = default_zoom(o.dataset, o.zoom);
   const double max_disp = std::floor(o.net.maxdisp * zoom);
@@ -237,7 +243,8 @@ int run_train(const train_options& o) {
   torch::manual_seed(o.seed);
   GwcNet model = make_model(o.net, zoom);
   SEDLOSS_CHECK(model->has_uncertainty() || o.loss_type == "smooth_l1",
-                "train: --loss_type " << o.loss_type << " needs an uncertainty output; use --model gwcnet-gcs");
+                "train: --loss_type " << o.loss_type
+                                      << " needs an uncertainty output; use --model gwcnet-gcs");
   if (!o.loadckpt.empty() && !o.resume) load_model_weights(*model, o.loadckpt);
   const auto dtype = o.float64 ? torch::kFloat64 : torch::kFloat32;
   model->to(dtype);  // before the optimizer takes the parameters
@@ -289,18 +296,22 @@ int run_train(const train_options& o) {
   batch_loader loader(train_set, sampler, o.workers);
   std::int64_t steps = loader.steps();
   if (o.steps_per_epoch > 0) steps = std::min(steps, o.steps_per_epoch);
-  SEDLOSS_CHECK(steps > 0, "train: the training set has " << train_set.size()
-                                                          << " samples, fewer than one global batch of "
-                                                          << o.batch_size * o.world_size);
+  SEDLOSS_CHECK(steps > 0, "train: the training set has "
+                               << train_set.size() << " samples, fewer than one global batch of "
+                               << o.batch_size * o.world_size);
   const std::int64_t total_steps =
       o.max_steps > 0 ? std::min<std::int64_t>(o.max_steps, steps * o.epochs) : steps * o.epochs;
 
   scalar_log log(o.logdir, main_rank);
   signal_guard signals;
-  json options_json = {{"model", o.net.model},         {"maxdisp", o.net.maxdisp},
-                       {"width_divisor", o.net.width_divisor}, {"loss_type", o.loss_type},
-                       {"dataset", o.dataset},         {"zoom", zoom},
-                       {"batch_size", o.batch_size},   {"world_size", o.world_size},
+  json options_json = {{"model", o.net.model},
+                       {"maxdisp", o.net.maxdisp},
+                       {"width_divisor", o.net.width_divisor},
+                       {"loss_type", o.loss_type},
+                       {"dataset", o.dataset},
+                       {"zoom", zoom},
+                       {"batch_size", o.batch_size},
+                       {"world_size", o.world_size},
                        {"seed", o.seed}};
 
   auto save_state = [&](std::int64_t epoch_next) {
@@ -324,7 +335,8 @@ int run_train(const train_options& o) {
     test_loader.start_epoch(0);
     std::int64_t n_batches = test_loader.steps();
     if (o.test_steps > 0) n_batches = std::min(n_batches, o.test_steps);
-    sedloss::progress_bar bar(static_cast<std::size_t>(n_batches), "eval epoch " + std::to_string(epoch), o.progress);
+    sedloss::progress_bar bar(static_cast<std::size_t>(n_batches),
+                              "eval epoch " + std::to_string(epoch), o.progress);
     stereo_batch b;
     int written = 0;
     const std::string sample_dir = o.logdir + "/samples";
@@ -349,8 +361,8 @@ int run_train(const train_options& o) {
     j["step"] = global_step;
     log.evaluation(j);
     std::cout << "eval epoch " << epoch << ": EPE " << std::fixed << std::setprecision(3) << r.epe
-              << "  D1 " << 100 * r.d1 << " %  Thres1-3 " << 100 * r.bad[0] << " / " << 100 * r.bad[1]
-              << " / " << 100 * r.bad[2] << " %";
+              << "  D1 " << 100 * r.d1 << " %  Thres1-3 " << 100 * r.bad[0] << " / "
+              << 100 * r.bad[1] << " / " << 100 * r.bad[2] << " %";
     if (r.has_sigma)
       std::cout << "  APE " << r.ape_mean << "  AUC opt " << r.auc_opt << " est " << r.auc_est
                 << " (random " << s.auc_random << ")";
@@ -361,10 +373,10 @@ int run_train(const train_options& o) {
   std::int64_t start_epoch = global_step / steps;
   bool interrupted = false;
   if (main_rank)
-    std::cout << "sednet train: " << o.net.model << " (" << count_parameters(*model) << " parameters), "
-              << o.dataset << ", maxdisp " << max_disp << ", " << steps << " steps/epoch, "
-              << o.world_size << " process(es), " << torch::get_num_threads() << " thread(s) each"
-              << std::endl;
+    std::cout << "sednet train: " << o.net.model << " (" << count_parameters(*model)
+              << " parameters), " << o.dataset << ", maxdisp " << max_disp << ", " << steps
+              << " steps/epoch, " << o.world_size << " process(es), " << torch::get_num_threads()
+              << " thread(s) each" << std::endl;
 
   const auto train_start = std::chrono::steady_clock::now();
   std::int64_t steps_this_run = 0;
@@ -398,7 +410,8 @@ int run_train(const train_options& o) {
       group.all_reduce_gradients(model->parameters(), gradient_scale);
       if (!o.dump_step.empty() && steps_this_run == 0 && main_rank) {
         std::vector<torch::Tensor> grads;
-        for (const auto& p : model->parameters()) grads.push_back(p.grad().reshape({-1}).to(torch::kFloat64));
+        for (const auto& p : model->parameters())
+          grads.push_back(p.grad().reshape({-1}).to(torch::kFloat64));
         auto flat = torch::cat(grads).contiguous();
         std::ofstream dump(o.dump_step, std::ios::binary);
         const double total = loss.total.item<double>();
@@ -422,25 +435,38 @@ int run_train(const train_options& o) {
         const double loss_value = loss.total.item<double>();
         const batch_metrics m = training_metrics(out.disparities.back(), gt, max_disp);
         if (summary) {
-          json j{{"step", global_step}, {"epoch", epoch}, {"lr", lr}, {"loss", loss_value},
-                 {"epe", m.epe}, {"d1", m.d1}, {"thres1", m.thres1}, {"thres2", m.thres2},
-                 {"thres3", m.thres3}, {"step_time", step_time},
-                 {"inlier_fraction", loss.scales.empty() ? 0.0 : scalar(loss.scales.back().inlier_fraction)}};
+          json j{{"step", global_step},
+                 {"epoch", epoch},
+                 {"lr", lr},
+                 {"loss", loss_value},
+                 {"epe", m.epe},
+                 {"d1", m.d1},
+                 {"thres1", m.thres1},
+                 {"thres2", m.thres2},
+                 {"thres3", m.thres3},
+                 {"step_time", step_time},
+                 {"inlier_fraction",
+                  loss.scales.empty() ? 0.0 : scalar(loss.scales.back().inlier_fraction)}};
           json per_scale = json::array();
           for (const auto& s : loss.scales)
-            per_scale.push_back({{"loss", scalar(s.loss)}, {"nll", scalar(s.nll)}, {"kl", scalar(s.kl)},
+            per_scale.push_back({{"loss", scalar(s.loss)},
+                                 {"nll", scalar(s.nll)},
+                                 {"kl", scalar(s.kl)},
                                  {"inlier_fraction", scalar(s.inlier_fraction)},
-                                 {"mean", scalar(s.mean)}, {"std", scalar(s.std)}});
+                                 {"mean", scalar(s.mean)},
+                                 {"std", scalar(s.std)}});
           j["scales"] = per_scale;
           log.train(j);
         }
         if (o.progress && main_rank) {
           const double elapsed =
               std::chrono::duration<double>(std::chrono::steady_clock::now() - train_start).count();
-          const double eta = elapsed / steps_this_run * static_cast<double>(total_steps - global_step);
+          const double eta =
+              elapsed / steps_this_run * static_cast<double>(total_steps - global_step);
           std::ostringstream text;
           text << std::fixed << std::setprecision(3) << "loss " << loss_value << "  EPE " << m.epe
-               << "  " << std::setprecision(2) << step_time << " s/step  ETA " << format_duration(eta);
+               << "  " << std::setprecision(2) << step_time << " s/step  ETA "
+               << format_duration(eta);
           bar.update(static_cast<std::size_t>(i + 1), text.str());
         }
       }
@@ -460,13 +486,14 @@ int run_train(const train_options& o) {
   if (interrupted) {
     save_state(global_step / steps);
     if (main_rank)
-      std::cout << "\ninterrupted by signal " << g_signal.load() << ": state saved at step " << global_step
-                << " in " << state_path << " (continue with --resume)" << std::endl;
+      std::cout << "\ninterrupted by signal " << g_signal.load() << ": state saved at step "
+                << global_step << " in " << state_path << " (continue with --resume)" << std::endl;
     return 130;
   }
   if (main_rank) {
     save_model_checkpoint(o.logdir + "/final.ckpt", *model, global_step / steps);
-    std::cout << "done: " << global_step << " steps, final model " << o.logdir << "/final.ckpt" << std::endl;
+    std::cout << "done: " << global_step << " steps, final model " << o.logdir << "/final.ckpt"
+              << std::endl;
   }
   return 0;
 }

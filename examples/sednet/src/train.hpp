@@ -24,32 +24,32 @@ struct model_options {
 struct train_options {
   model_options net;
   // loss (reference flags)
-  std::string loss_type = "UC";  ///< smooth_l1 | KG | UC
-  double inliers = 3.0;          ///< k of the inlier rule
-  std::string mask = "soft";     ///< soft (|ε−μ| < k·b) | hard (ε < k)
-  std::string bin_scale = "log"; ///< line | log
+  std::string loss_type = "UC";   ///< smooth_l1 | KG | UC
+  double inliers = 3.0;           ///< k of the inlier rule
+  std::string mask = "soft";      ///< soft (|ε−μ| < k·b) | hard (ε < k)
+  std::string bin_scale = "log";  ///< line | log
   int n_bins = 11;
   bool per_rank_statistics = false;  ///< distributed: loss statistics per process (not global)
   // data
   std::string dataset = "synthetic";
   std::string datapath, trainlist, testlist;
-  double zoom = 0.0;            ///< 0 = the dataset's default (0.5 SceneFlow, else 1)
-  int crop_w = 256, crop_h = 128;  ///< network-input crop (after zoom)
+  double zoom = 0.0;                    ///< 0 = the dataset's default (0.5 SceneFlow, else 1)
+  int crop_w = 256, crop_h = 128;       ///< network-input crop (after zoom)
   std::int64_t synthetic_train = 2000;  ///< synthetic: training pairs per epoch
   std::int64_t synthetic_test = 8;      ///< synthetic: test pairs
   int synthetic_test_w = 0, synthetic_test_h = 0;  ///< 0 = crop size
-  int workers = 1;              ///< data loading threads
+  int workers = 1;                                 ///< data loading threads
   // schedule
-  int batch_size = 2;           ///< per process
+  int batch_size = 2;  ///< per process
   int test_batch_size = 1;
   int epochs = 16;
   double lr = 1e-3;
   std::string lrepochs = "10,12,14,16:2";
   std::int64_t steps_per_epoch = 0;  ///< 0 = the whole training set
-  std::int64_t max_steps = 0;        ///< 0 = no limit; stops (with a checkpoint) at this global step
-  std::int64_t test_steps = 0;       ///< 0 = the whole test set
+  std::int64_t max_steps = 0;   ///< 0 = no limit; stops (with a checkpoint) at this global step
+  std::int64_t test_steps = 0;  ///< 0 = the whole test set
   std::uint64_t seed = 999;
-  bool bn_eval = false;         ///< BatchNorm uses its running statistics while training
+  bool bn_eval = false;  ///< BatchNorm uses its running statistics while training
   /// Weights, activations and loss in float64 (checks: an untrained --bn_eval network has
   /// exploding activations, so its float32 gradients below the heads are rounding noise).
   bool float64 = false;
@@ -58,15 +58,16 @@ struct train_options {
   bool resume = false;
   std::string loadckpt;
   int summary_freq = 20;
-  int save_freq = 1;            ///< epochs between checkpoint_XXXXXX.ckpt files
-  std::int64_t save_steps = 0;  ///< also write the resume state every this many steps (0 = epoch ends only)
-  int sample_images = 2;        ///< test images written per evaluation
-  int threads = 0;              ///< intra-op threads (0 = hardware concurrency / world size)
+  int save_freq = 1;  ///< epochs between checkpoint_XXXXXX.ckpt files
+  std::int64_t save_steps =
+      0;  ///< also write the resume state every this many steps (0 = epoch ends only)
+  int sample_images = 2;  ///< test images written per evaluation
+  int threads = 0;        ///< intra-op threads (0 = hardware concurrency / world size)
   bool progress = true;
   // distributed
   int world_size = 1, rank = 0;
-  std::string dist_url;         ///< file:///path or tcp://127.0.0.1:port
-  std::string dump_step;        ///< testing: write loss and gradients of the first step (rank 0)
+  std::string dist_url;   ///< file:///path or tcp://127.0.0.1:port
+  std::string dump_step;  ///< testing: write loss and gradients of the first step (rank 0)
   bool evaluate_each_epoch = true;
 };
 

@@ -1,7 +1,8 @@
 #pragma once
 /// \file visualize.hpp
 /// File outputs of `sednet infer` (torch-free): NPY arrays and colour-mapped PNGs, written through
-/// sedloss::io (formats.hpp, colormap.hpp). Test-set images go through sedloss-eval's write_image_maps.
+/// sedloss::io (formats.hpp, colormap.hpp). Test-set images go through sedloss-eval's
+/// write_image_maps.
 
 #include <string>
 #include <vector>
@@ -9,7 +10,8 @@
 namespace sednet {
 
 /// float32 array of shape height × width.
-void write_npy_image(const std::string& path, const std::vector<float>& data, int width, int height);
+void write_npy_image(const std::string& path, const std::vector<float>& data, int width,
+                     int height);
 
 /// Disparity colour map over [0, max_disp].
 void write_disparity_png(const std::string& path, const std::vector<float>& disparity, int width,

@@ -157,8 +157,8 @@ struct tile_workspace {
   std::vector<T> numerators;  ///< e_j of one group of samples (w_j before the shift)
   std::vector<T> slopes;      ///< 2^{−u²}·u of one group of samples (backward)
   std::vector<T> sums;        ///< per-bin lane sums over the tile (Σ p or Σ ∂L/∂C)
-  double x[tile_size];     ///< the samples, padded
-  T hi[tile_size];         ///< x_t·q split into T parts (histogram_kernel::split)
+  double x[tile_size];        ///< the samples, padded
+  T hi[tile_size];            ///< x_t·q split into T parts (histogram_kernel::split)
   T lo[tile_size];
   T weight[tile_size];  ///< 1, or 0 for padding
   T grad[tile_size];    ///< ∂L/∂x_t (backward)

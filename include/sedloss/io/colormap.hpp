@@ -74,8 +74,9 @@ image<std::uint8_t> colorize_map(const char* function, const image<float>& map, 
 /// KITTI devkit disparity colour of t = d / max_disp ∈ [0, 1] (clamped).
 inline rgb disparity_color(double t) {
   // colour, relative width of the ramp to the next colour
-  static constexpr double map[8][4] = {{0, 0, 0, 114}, {0, 0, 1, 185}, {1, 0, 0, 114}, {1, 0, 1, 174},
-                                       {0, 1, 0, 114}, {0, 1, 1, 185}, {1, 1, 0, 114}, {1, 1, 1, 0}};
+  static constexpr double map[8][4] = {{0, 0, 0, 114}, {0, 0, 1, 185}, {1, 0, 0, 114},
+                                       {1, 0, 1, 174}, {0, 1, 0, 114}, {0, 1, 1, 185},
+                                       {1, 1, 0, 114}, {1, 1, 1, 0}};
   double total = 0.0;
   for (int i = 0; i < 7; ++i) total += map[i][3];
   t = std::clamp(std::isfinite(t) ? t : 0.0, 0.0, 1.0);
@@ -98,10 +99,11 @@ inline rgb error_color(double normalized_error) {
     double upper;
     rgb color;
   };
-  static constexpr band bands[10] = {
-      {0.0625, {49, 54, 149}},  {0.125, {69, 117, 180}}, {0.25, {116, 173, 209}}, {0.5, {171, 217, 233}},
-      {1.0, {224, 243, 248}},   {2.0, {254, 224, 144}},  {4.0, {253, 174, 97}},   {8.0, {244, 109, 67}},
-      {16.0, {215, 48, 39}},    {INFINITY, {165, 0, 38}}};
+  static constexpr band bands[10] = {{0.0625, {49, 54, 149}}, {0.125, {69, 117, 180}},
+                                     {0.25, {116, 173, 209}}, {0.5, {171, 217, 233}},
+                                     {1.0, {224, 243, 248}},  {2.0, {254, 224, 144}},
+                                     {4.0, {253, 174, 97}},   {8.0, {244, 109, 67}},
+                                     {16.0, {215, 48, 39}},   {INFINITY, {165, 0, 38}}};
   for (const band& b : bands)
     if (normalized_error < b.upper) return b.color;
   return bands[9].color;
@@ -117,8 +119,8 @@ inline rgb inferno_color(double t) {
   const double u = t - i;
   rgb c;
   for (int k = 0; k < 3; ++k)
-    c[static_cast<std::size_t>(k)] = static_cast<std::uint8_t>(
-        std::lround(points[i][k] * (1 - u) + points[i + 1][k] * u));
+    c[static_cast<std::size_t>(k)] =
+        static_cast<std::uint8_t>(std::lround(points[i][k] * (1 - u) + points[i + 1][k] * u));
   return c;
 }
 
@@ -135,10 +137,11 @@ inline image<std::uint8_t> colorize_disparity(const image<float>& disp, double m
 inline image<std::uint8_t> colorize_error(const image<float>& disp, const image<float>& gt,
                                           double max_disp = 192.0, double abs_threshold = 3.0,
                                           double rel_threshold = 0.05) {
-  SEDLOSS_CHECK(disp.width == gt.width && disp.height == gt.height && disp.channels == 1 && gt.channels == 1,
-                "colorize_error: disparity is " << disp.width << "x" << disp.height << "x" << disp.channels
-                                                << ", ground truth " << gt.width << "x" << gt.height << "x"
-                                                << gt.channels);
+  SEDLOSS_CHECK(
+      disp.width == gt.width && disp.height == gt.height && disp.channels == 1 && gt.channels == 1,
+      "colorize_error: disparity is " << disp.width << "x" << disp.height << "x" << disp.channels
+                                      << ", ground truth " << gt.width << "x" << gt.height << "x"
+                                      << gt.channels);
   image<std::uint8_t> out = detail::rgb_image(disp.width, disp.height);
   for (std::size_t i = 0; i < disp.data.size(); ++i) {
     const double g = gt.data[i], d = disp.data[i];

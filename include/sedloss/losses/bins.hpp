@@ -34,8 +34,8 @@ struct bin_options {
 
 /// \throws invalid_argument if count < 2 or α_max is not finite and > 0.
 inline void check_bin_options(const bin_options& options) {
-  SEDLOSS_CHECK(options.count >= 2, "bin_options: 'count' is " << options.count
-                                                               << ", need at least 2 bins");
+  SEDLOSS_CHECK(options.count >= 2,
+                "bin_options: 'count' is " << options.count << ", need at least 2 bins");
   SEDLOSS_CHECK(std::isfinite(options.alpha_max) && options.alpha_max > 0.0,
                 "bin_options: 'alpha_max' is " << options.alpha_max << ", need a finite value > 0");
 }

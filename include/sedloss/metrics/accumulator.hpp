@@ -27,7 +27,8 @@
 /// that straddles a cut: taking r of its n_b pixels by their mean instead of the r with the
 /// smallest keys changes the cut's sum by at most r(n_b − r)/n_b · (max ε − min ε of the bucket)
 /// (1 instead of the ε range for D1), and by nothing when the bucket holds a single key value
-/// (then it is exactly the tie group of the exact rule). report() adds these up into guaranteed bounds
+/// (then it is exactly the tie group of the exact rule). report() adds these up into guaranteed
+/// bounds
 ///   auc_*_error_bound = 100 · Σ_{interior points i} bound_i / (c_i (P − 1))
 /// on |AUC − exact AUC| (reported in metrics_report). Sparsification points use the same rule
 /// (their AUSE/AURG deviate by at most the analogous amount). The APE median is located within
@@ -99,8 +100,10 @@ inline float from_ordered_bits(std::uint32_t u) noexcept {
 /// float; NaN for NaN). A float v compares with a double x as v > x ⇔ v > float_below(x) and
 /// v < x ⇔ v < float_above(x), and [float_below, float_above] of a double ε range contains it.
 inline float float_below(double x) noexcept {
-  constexpr double top = std::numeric_limits<float>::max(), inf = std::numeric_limits<double>::infinity();
-  if (x > top) return x == inf ? std::numeric_limits<float>::infinity() : std::numeric_limits<float>::max();
+  constexpr double top = std::numeric_limits<float>::max(),
+                   inf = std::numeric_limits<double>::infinity();
+  if (x > top)
+    return x == inf ? std::numeric_limits<float>::infinity() : std::numeric_limits<float>::max();
   if (x < -top) return -std::numeric_limits<float>::infinity();
   float f = static_cast<float>(x);
   if (static_cast<double>(f) > x) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
@@ -112,13 +115,17 @@ inline float float_above(float x) noexcept { return x; }
 /// x as a bound in precision T: v > x ⇔ v > bound_below<T>(x), v < x ⇔ v < bound_above<T>(x).
 template <class T>
 T bound_below(double x) noexcept {
-  if constexpr (std::is_same_v<T, float>) return float_below(x);
-  else return x;
+  if constexpr (std::is_same_v<T, float>)
+    return float_below(x);
+  else
+    return x;
 }
 template <class T>
 T bound_above(double x) noexcept {
-  if constexpr (std::is_same_v<T, float>) return float_above(x);
-  else return x;
+  if constexpr (std::is_same_v<T, float>)
+    return float_above(x);
+  else
+    return x;
 }
 
 /// Pixels per chunk of accumulator::add(): its scratch (≈ 30 KiB for float) stays in L1.
@@ -182,7 +189,8 @@ struct key_bucket {
     return count > 0 && outliers <= count && range[0] <= -range[1] && range[2] <= -range[3];
   }
 };
-static_assert(sizeof(error_bucket) == 32 && sizeof(key_bucket) == 48, "buckets are serialised as bytes");
+static_assert(sizeof(error_bucket) == 32 && sizeof(key_bucket) == 48,
+              "buckets are serialised as bytes");
 
 /// Log-spaced bucket index of x ≥ 0 on [2^-16, 2^16) with 16 buckets per octave; 0 below,
 /// log_buckets − 1 above.
@@ -194,7 +202,9 @@ inline std::uint32_t log_bucket(float f) noexcept {
   constexpr std::uint32_t base = (127u - 16u) << log_sub_bits;  // 2^-16
   const std::uint32_t inside = (b >> (23 - log_sub_bits)) - base + 1u;
   // selects, not branches: this runs in the vectorised pass of add()
-  return f >= 65536.0f ? log_buckets - 1 : f >= 1.52587890625e-05f ? inside : 0u;  // < 2^-16, NaN: 0
+  return f >= 65536.0f             ? log_buckets - 1
+         : f >= 1.52587890625e-05f ? inside
+                                   : 0u;  // < 2^-16, NaN: 0
 }
 inline std::uint32_t log_bucket(double x) noexcept { return log_bucket(static_cast<float>(x)); }
 /// [lower, upper) value range of a log bucket.
@@ -225,11 +235,13 @@ struct first_pass_counts {
 /// branch, no floating-point sum and no multiply-add (nothing to contract into an FMA), so it
 /// vectorises and gives the same bits at every vector width.
 template <class T, uncertainty_kind Kind, bool Masked>
-SEDLOSS_ACCUMULATOR_INLINE first_pass_counts first_pass(const first_pass_settings<T>& c, const T* p, const T* g,
-                                                        const T* u, const std::uint8_t* mask, std::size_t size,
+SEDLOSS_ACCUMULATOR_INLINE first_pass_counts first_pass(const first_pass_settings<T>& c, const T* p,
+                                                        const T* g, const T* u,
+                                                        const std::uint8_t* mask, std::size_t size,
                                                         add_scratch<T>& s) {
   constexpr bool with_key = Kind != uncertainty_kind::none;
-  constexpr bool with_sigma = Kind == uncertainty_kind::sigma || Kind == uncertainty_kind::log_sigma;
+  constexpr bool with_sigma =
+      Kind == uncertainty_kind::sigma || Kind == uncertainty_kind::log_sigma;
   first_pass_counts r;
   std::uint32_t n_gt = 0, outliers = 0, bad = 0, above0 = 0, above1 = 0, above2 = 0;
   for (std::size_t i = 0; i < size; ++i) {
@@ -242,7 +254,8 @@ SEDLOSS_ACCUMULATOR_INLINE first_pass_counts first_pass(const first_pass_setting
       valid = has_gt & (gi < c.max_disp);
     const T e = std::fabs(pi - gi);
     // is_d1_outlier(), in double as there
-    const bool outlier = valid & (e > T(3)) & (static_cast<double>(e) > 0.05 * std::fabs(static_cast<double>(gi)));
+    const bool outlier =
+        valid & (e > T(3)) & (static_cast<double>(e) > 0.05 * std::fabs(static_cast<double>(gi)));
     n_gt += has_gt;
     bad |= valid & ((pi != pi) | (gi != gi));
     outliers += outlier;
@@ -258,10 +271,12 @@ SEDLOSS_ACCUMULATOR_INLINE first_pass_counts first_pass(const first_pass_setting
       bad |= valid & ((ui != ui) | (Kind == uncertainty_kind::sigma && ui < T(0)));
       key = Kind == uncertainty_kind::confidence ? -ui : ui;
       // a σ is ≥ 0 or −0 here (or the pixel is invalid, or add() throws)
-      s.key_bin[i] = (Kind == uncertainty_kind::confidence ? ordered_bits(static_cast<float>(key))
-                                                           : ordered_bits_of_magnitude(static_cast<float>(key))) >>
+      s.key_bin[i] = (Kind == uncertainty_kind::confidence
+                          ? ordered_bits(static_cast<float>(key))
+                          : ordered_bits_of_magnitude(static_cast<float>(key))) >>
                      c.shift;
-      if constexpr (with_sigma) s.ape_cell[i] = log_bucket(e) * log_buckets + log_bucket(std::fabs(e - ui));
+      if constexpr (with_sigma)
+        s.ape_cell[i] = log_bucket(e) * log_buckets + log_bucket(std::fabs(e - ui));
     }
     s.value[i][0] = static_cast<double>(e);
     s.value[i][1] = static_cast<double>(key);
@@ -283,15 +298,15 @@ SEDLOSS_ACCUMULATOR_INLINE first_pass_counts first_pass(const first_pass_setting
 // The first pass compiled for AVX2 and AVX-512 as well; first_pass_level() picks one per
 // process. (The second pass gains nothing from them: its scattered bucket updates bound it.)
 template <class T, uncertainty_kind Kind, bool Masked>
-__attribute__((target("avx2"))) first_pass_counts first_pass_avx2(const first_pass_settings<T>& c, const T* p,
-                                                                   const T* g, const T* u, const std::uint8_t* mask,
-                                                                   std::size_t size, add_scratch<T>& s) {
+__attribute__((target("avx2"))) first_pass_counts first_pass_avx2(
+    const first_pass_settings<T>& c, const T* p, const T* g, const T* u, const std::uint8_t* mask,
+    std::size_t size, add_scratch<T>& s) {
   return first_pass<T, Kind, Masked>(c, p, g, u, mask, size, s);
 }
 template <class T, uncertainty_kind Kind, bool Masked>
 __attribute__((target("avx512f,avx512bw,avx512dq,avx512vl"))) first_pass_counts first_pass_avx512(
-    const first_pass_settings<T>& c, const T* p, const T* g, const T* u, const std::uint8_t* mask, std::size_t size,
-    add_scratch<T>& s) {
+    const first_pass_settings<T>& c, const T* p, const T* g, const T* u, const std::uint8_t* mask,
+    std::size_t size, add_scratch<T>& s) {
   return first_pass<T, Kind, Masked>(c, p, g, u, mask, size, s);
 }
 /// 2 = AVX-512 (F, BW, DQ, VL), 1 = AVX2, 0 = the compile-time baseline.
@@ -308,13 +323,17 @@ inline int first_pass_level() noexcept {
 #endif
 
 template <class T, uncertainty_kind Kind, bool Masked>
-first_pass_counts first_pass_dispatch(const first_pass_settings<T>& c, const T* p, const T* g, const T* u,
-                                      const std::uint8_t* mask, std::size_t size, add_scratch<T>& s) {
+first_pass_counts first_pass_dispatch(const first_pass_settings<T>& c, const T* p, const T* g,
+                                      const T* u, const std::uint8_t* mask, std::size_t size,
+                                      add_scratch<T>& s) {
 #if defined(SEDLOSS_ACCUMULATOR_DISPATCH)
   switch (first_pass_level()) {
-    case 2: return first_pass_avx512<T, Kind, Masked>(c, p, g, u, mask, size, s);
-    case 1: return first_pass_avx2<T, Kind, Masked>(c, p, g, u, mask, size, s);
-    default: break;
+    case 2:
+      return first_pass_avx512<T, Kind, Masked>(c, p, g, u, mask, size, s);
+    case 1:
+      return first_pass_avx2<T, Kind, Masked>(c, p, g, u, mask, size, s);
+    default:
+      break;
   }
 #endif
   return first_pass<T, Kind, Masked>(c, p, g, u, mask, size, s);
@@ -335,8 +354,9 @@ struct byte_reader {
   template <class T>
   T get(const char* what) {
     if (bytes.size() - at < sizeof(T))
-      ::sedloss::detail::throw_io_error(std::string("accumulator::deserialize: truncated data while reading ") + what +
-                     " at byte " + std::to_string(at) + " of " + std::to_string(bytes.size()));
+      ::sedloss::detail::throw_io_error(
+          std::string("accumulator::deserialize: truncated data while reading ") + what +
+          " at byte " + std::to_string(at) + " of " + std::to_string(bytes.size()));
     T v;
     std::memcpy(&v, bytes.data() + at, sizeof(T));
     at += sizeof(T);
@@ -345,9 +365,9 @@ struct byte_reader {
   /// Checks that `count` records of `record_size` bytes can still follow.
   void expect(std::uint64_t count, std::size_t record_size, const char* what) const {
     if (count > (bytes.size() - at) / record_size)
-      ::sedloss::detail::throw_io_error(std::string("accumulator::deserialize: ") + what + " claims " +
-                     std::to_string(count) + " records but only " + std::to_string(bytes.size() - at) +
-                     " bytes remain");
+      ::sedloss::detail::throw_io_error(std::string("accumulator::deserialize: ") + what +
+                                        " claims " + std::to_string(count) + " records but only " +
+                                        std::to_string(bytes.size() - at) + " bytes remain");
   }
 };
 
@@ -359,8 +379,9 @@ class accumulator {
   explicit accumulator(accumulator_options options = {}) : options_(std::move(options)) {
     SEDLOSS_CHECK(options_.key_bits >= 8 && options_.key_bits <= 20,
                   "accumulator: key_bits = " << options_.key_bits << ", need 8..20");
-    SEDLOSS_CHECK(options_.metrics.curve_points >= 2 && options_.metrics.sparsification_intervals >= 1,
-                  "accumulator: curve_points must be >= 2 and sparsification_intervals >= 1");
+    SEDLOSS_CHECK(
+        options_.metrics.curve_points >= 2 && options_.metrics.sparsification_intervals >= 1,
+        "accumulator: curve_points must be >= 2 and sparsification_intervals >= 1");
     bad_counts_.assign(options_.metrics.bad_thresholds.size(), 0);
     exact_.has_key = options_.kind != uncertainty_kind::none;
     exact_.has_sigma = has_sigma();
@@ -436,7 +457,8 @@ class accumulator {
   void add_histogram(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty,
                      mask_view mask);
   template <class T, uncertainty_kind Kind, bool Masked>
-  void add_chunks(const T* pred, const T* gt, const T* uncertainty, const std::uint8_t* mask, std::size_t n);
+  void add_chunks(const T* pred, const T* gt, const T* uncertainty, const std::uint8_t* mask,
+                  std::size_t n);
 
   accumulator_options options_;
   // exact running sums (both modes)
@@ -497,7 +519,8 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
   const std::size_t n = gt.size();
   const uncertainty_kind kind = options_.kind;
   // the same argument checks as gather()
-  SEDLOSS_CHECK(pred.size() == n, "accumulator::add: pred has " << pred.size() << " elements, gt has " << n);
+  SEDLOSS_CHECK(pred.size() == n,
+                "accumulator::add: pred has " << pred.size() << " elements, gt has " << n);
   SEDLOSS_CHECK(mask.empty() || mask.size() == n,
                 "accumulator::add: mask has " << mask.size() << " elements, gt has " << n);
   SEDLOSS_CHECK(kind == uncertainty_kind::none ? uncertainty.empty() : uncertainty.size() == n,
@@ -513,27 +536,38 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
   };
   using K = uncertainty_kind;
   switch (kind) {
-    case K::sigma: run(std::integral_constant<K, K::sigma>{}); break;
-    case K::log_sigma: run(std::integral_constant<K, K::log_sigma>{}); break;
-    case K::confidence: run(std::integral_constant<K, K::confidence>{}); break;
-    default: run(std::integral_constant<K, K::none>{}); break;
+    case K::sigma:
+      run(std::integral_constant<K, K::sigma>{});
+      break;
+    case K::log_sigma:
+      run(std::integral_constant<K, K::log_sigma>{});
+      break;
+    case K::confidence:
+      run(std::integral_constant<K, K::confidence>{});
+      break;
+    default:
+      run(std::integral_constant<K, K::none>{});
+      break;
   }
 }
 
 template <class T, uncertainty_kind Kind, bool Masked>
-void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty, const std::uint8_t* mask,
-                             std::size_t n) {
+void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
+                             const std::uint8_t* mask, std::size_t n) {
   constexpr bool with_key = Kind != uncertainty_kind::none;
-  constexpr bool with_sigma = Kind == uncertainty_kind::sigma || Kind == uncertainty_kind::log_sigma;
+  constexpr bool with_sigma =
+      Kind == uncertainty_kind::sigma || Kind == uncertainty_kind::log_sigma;
   constexpr std::size_t chunk = detail::add_chunk;
   const std::vector<double>& thresholds = options_.metrics.bad_thresholds;
   const std::size_t n_fixed = std::min<std::size_t>(thresholds.size(), 3);
   detail::first_pass_settings<T> settings;
   settings.max_disp = detail::bound_above<T>(options_.metrics.max_disp);
   for (std::size_t k = 0; k < 3; ++k)
-    settings.thresholds[k] = k < n_fixed ? detail::bound_below<T>(thresholds[k]) : std::numeric_limits<T>::infinity();
+    settings.thresholds[k] =
+        k < n_fixed ? detail::bound_below<T>(thresholds[k]) : std::numeric_limits<T>::infinity();
   settings.shift = 32 - options_.key_bits;
-  const std::unique_ptr<detail::add_scratch<T>> scratch(new detail::add_scratch<T>);  // uninitialised
+  const std::unique_ptr<detail::add_scratch<T>> scratch(
+      new detail::add_scratch<T>);  // uninitialised
   detail::add_scratch<T>& s = *scratch;
 
   for (std::size_t base = 0; base < n; base += chunk) {
@@ -545,14 +579,16 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty, c
       for (std::size_t i = 0; i < size; ++i) s.sigma[i] = std::exp(u[i]);
       u = s.sigma;
     }
-    const detail::first_pass_counts counts =
-        detail::first_pass_dispatch<T, Kind, Masked>(settings, p, g, u, Masked ? mask + base : nullptr, size, s);
+    const detail::first_pass_counts counts = detail::first_pass_dispatch<T, Kind, Masked>(
+        settings, p, g, u, Masked ? mask + base : nullptr, size, s);
     if (counts.bad) {  // rare: find the first offending pixel, with gather()'s message
       for (std::size_t i = 0; i < size; ++i) {
         if (!s.valid[i]) continue;
         SEDLOSS_CHECK(!std::isnan(p[i]) && !std::isnan(g[i]),
-                      "accumulator::add: prediction or ground truth at valid pixel " << base + i << " is NaN");
-        if constexpr (with_key) (void)detail::checked_uncertainty(uncertainty[base + i], Kind, base + i);
+                      "accumulator::add: prediction or ground truth at valid pixel " << base + i
+                                                                                     << " is NaN");
+        if constexpr (with_key)
+          (void)detail::checked_uncertainty(uncertainty[base + i], Kind, base + i);
       }
     }
     std::size_t m = 0;  // the valid pixels, compacted without a branch
@@ -633,7 +669,8 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty, c
 namespace detail {
 inline bool same_options(const accumulator_options& a, const accumulator_options& b) {
   return a.mode == b.mode && a.kind == b.kind && a.key_bits == b.key_bits &&
-         a.metrics.max_disp == b.metrics.max_disp && a.metrics.curve_points == b.metrics.curve_points &&
+         a.metrics.max_disp == b.metrics.max_disp &&
+         a.metrics.curve_points == b.metrics.curve_points &&
          a.metrics.sparsification_intervals == b.metrics.sparsification_intervals &&
          a.metrics.bad_thresholds == b.metrics.bad_thresholds &&
          a.metrics.ape_fraction == b.metrics.ape_fraction &&
@@ -682,7 +719,8 @@ bucket_curve density_from_buckets(const std::vector<Bucket>& buckets, std::size_
                                   ValueOf value_of) {
   bucket_curve r;
   const auto steps = static_cast<std::size_t>(points - 1);
-  r.curve.assign(static_cast<std::size_t>(points), n == 0 ? std::numeric_limits<double>::quiet_NaN() : 0.0);
+  r.curve.assign(static_cast<std::size_t>(points),
+                 n == 0 ? std::numeric_limits<double>::quiet_NaN() : 0.0);
   if (n == 0) return r;
   r.curve[0] = 0.0;
   std::size_t b = 0, below = 0;  // `below` pixels in buckets [0, b)
@@ -709,7 +747,8 @@ bucket_curve density_from_buckets(const std::vector<Bucket>& buckets, std::size_
 /// in one pass over the buckets.
 template <class Bucket, class ValueOf>
 std::vector<double> prefixes_from_buckets(const std::vector<Bucket>& buckets,
-                                          const std::vector<std::size_t>& counts, ValueOf value_of) {
+                                          const std::vector<std::size_t>& counts,
+                                          ValueOf value_of) {
   std::vector<double> sums(counts.size(), 0.0);
   std::size_t b = 0, below = 0;
   double sum_below = 0.0;
@@ -755,14 +794,16 @@ inline metrics_report accumulator::report() const {
   }
   r.epe = sum_error_ / n;
   r.d1 = static_cast<double>(outliers_) / n;
-  for (std::size_t k = 0; k < bad_counts_.size(); ++k) r.bad[k] = static_cast<double>(bad_counts_[k]) / n;
+  for (std::size_t k = 0; k < bad_counts_.size(); ++k)
+    r.bad[k] = static_cast<double>(bad_counts_[k]) / n;
 
   const auto eps_value = [](const auto& b) {
     return std::pair<double, double>{b.sum_error, b.single_key() ? 0.0 : b.error_range()};
   };
   const auto d1_value = [](const auto& b) {
-    return std::pair<double, double>{static_cast<double>(b.outliers),
-                                     !b.single_key() && b.outliers > 0 && b.outliers < b.count ? 1.0 : 0.0};
+    return std::pair<double, double>{
+        static_cast<double>(b.outliers),
+        !b.single_key() && b.outliers > 0 && b.outliers < b.count ? 1.0 : 0.0};
   };
   const auto opt = detail::density_from_buckets(by_error_, count_, mo.curve_points, eps_value);
   const auto opt_d1 = detail::density_from_buckets(by_error_, count_, mo.curve_points, d1_value);
@@ -787,7 +828,8 @@ inline metrics_report accumulator::report() const {
   r.auc_est_error_bound = est.auc_bound;
   r.auc_d1_est_error_bound = est_d1.auc_bound;
 
-  // Sparsification: keep the k_t most certain pixels (k_t as the percentile rule for distinct keys).
+  // Sparsification: keep the k_t most certain pixels (k_t as the percentile rule for distinct
+  // keys).
   const auto intervals = static_cast<std::size_t>(mo.sparsification_intervals);
   std::vector<std::size_t> keeps(intervals);  // ascending: t = I−1 .. 0
   for (std::size_t t = 0; t < intervals; ++t)
@@ -815,7 +857,8 @@ inline metrics_report accumulator::report() const {
     for (std::size_t t = 0; t < intervals; ++t) {
       // u = −indicator ascending: outliers_ values −1, then zeros; thr = lerp(u_(f), u_(f+1))
       const std::size_t f = (count_ - 1) * t / intervals;
-      const double frac = static_cast<double>((count_ - 1) * t % intervals) / static_cast<double>(intervals);
+      const double frac =
+          static_cast<double>((count_ - 1) * t % intervals) / static_cast<double>(intervals);
       const double a = f < outliers_ ? -1.0 : 0.0;
       const double bb = f + 1 < count_ ? (f + 1 < outliers_ ? -1.0 : 0.0) : a;
       const double thr = frac >= 0.5 ? bb - (bb - a) * (1.0 - frac) : a + (bb - a) * frac;
@@ -827,7 +870,8 @@ inline metrics_report accumulator::report() const {
 
   r.ape_mean = sum_ape_ / n;
   r.pearson = moments_.m2_e > 0.0 && moments_.m2_s > 0.0
-                  ? moments_.c / std::sqrt(moments_.m2_e * moments_.m2_s) : nan;
+                  ? moments_.c / std::sqrt(moments_.m2_e * moments_.m2_s)
+                  : nan;
   {  // APE median from the (ε, |ε−σ|) grid: rows in ε order, the 95 % cut row fractionally
     const std::size_t L = detail::log_buckets;
     const auto c = static_cast<std::size_t>(mo.ape_fraction * n);
@@ -837,9 +881,11 @@ inline metrics_report accumulator::report() const {
       std::size_t row_count = 0;
       for (std::size_t col = 0; col < L; ++col) row_count += ape_grid_[row * L + col];
       if (row_count == 0) continue;
-      const double w = below + row_count <= c ? 1.0
-                                              : static_cast<double>(c - below) / static_cast<double>(row_count);
-      for (std::size_t col = 0; col < L; ++col) weight[col] += w * static_cast<double>(ape_grid_[row * L + col]);
+      const double w = below + row_count <= c
+                           ? 1.0
+                           : static_cast<double>(c - below) / static_cast<double>(row_count);
+      for (std::size_t col = 0; col < L; ++col)
+        weight[col] += w * static_cast<double>(ape_grid_[row * L + col]);
       below += row_count;
     }
     const auto quantile = [&](double position) {  // linear inside the covering bucket
@@ -907,7 +953,9 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
   w.put(sum_error_);
   w.put(sum_ape_);
   for (std::uint64_t b : bad_counts_) w.put(b);
-  for (double v : {moments_.n, moments_.mean_e, moments_.mean_s, moments_.m2_e, moments_.m2_s, moments_.c}) w.put(v);
+  for (double v :
+       {moments_.n, moments_.mean_e, moments_.mean_s, moments_.m2_e, moments_.m2_s, moments_.c})
+    w.put(v);
   if (o.mode == accumulator_mode::exact) {
     w.put(static_cast<std::uint64_t>(exact_.size()));
     w.put(static_cast<std::uint64_t>(exact_.n_gt));
@@ -945,14 +993,18 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
 inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
   detail::byte_reader rd{bytes};
   for (char ch : detail::accumulator_magic)
-    if (rd.get<char>("magic") != ch) ::sedloss::detail::throw_io_error("accumulator::deserialize: not sedloss accumulator data (bad magic)");
+    if (rd.get<char>("magic") != ch)
+      ::sedloss::detail::throw_io_error(
+          "accumulator::deserialize: not sedloss accumulator data (bad magic)");
   const auto version = rd.get<std::uint32_t>("version");
   if (version != detail::accumulator_version)
-    ::sedloss::detail::throw_io_error("accumulator::deserialize: unsupported version " + std::to_string(version));
+    ::sedloss::detail::throw_io_error("accumulator::deserialize: unsupported version " +
+                                      std::to_string(version));
   accumulator_options o;
   const auto mode = rd.get<std::uint32_t>("mode");
   const auto kind = rd.get<std::uint32_t>("kind");
-  if (mode > 1 || kind > 3) ::sedloss::detail::throw_io_error("accumulator::deserialize: invalid mode or uncertainty kind");
+  if (mode > 1 || kind > 3)
+    ::sedloss::detail::throw_io_error("accumulator::deserialize: invalid mode or uncertainty kind");
   o.mode = static_cast<accumulator_mode>(mode);
   o.kind = static_cast<uncertainty_kind>(kind);
   o.key_bits = rd.get<std::int32_t>("key_bits");
@@ -964,19 +1016,22 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
   const auto n_thresholds = rd.get<std::uint64_t>("threshold count");
   rd.expect(n_thresholds, sizeof(double), "threshold list");
   o.metrics.bad_thresholds.clear();
-  for (std::uint64_t i = 0; i < n_thresholds; ++i) o.metrics.bad_thresholds.push_back(rd.get<double>("threshold"));
+  for (std::uint64_t i = 0; i < n_thresholds; ++i)
+    o.metrics.bad_thresholds.push_back(rd.get<double>("threshold"));
   const auto schedule = rd.get<std::uint32_t>("bin schedule");
-  if (schedule > 1) ::sedloss::detail::throw_io_error("accumulator::deserialize: invalid bin schedule");
+  if (schedule > 1)
+    ::sedloss::detail::throw_io_error("accumulator::deserialize: invalid bin schedule");
   o.distribution.bins.schedule = static_cast<bin_schedule>(schedule);
   o.distribution.bins.count = rd.get<std::int32_t>("bin count");
   o.distribution.bins.alpha_max = rd.get<double>("alpha_max");
   o.distribution.histogram.lambda1 = rd.get<double>("lambda1");
   o.distribution.histogram.lambda2 = rd.get<double>("lambda2");
   o.distribution.inlier_k = rd.get<double>("inlier_k");
-  if (o.key_bits < 8 || o.key_bits > 20 || o.metrics.curve_points < 2 || o.metrics.curve_points > 10000 ||
-      o.metrics.sparsification_intervals < 1 || o.metrics.sparsification_intervals > 10000 ||
-      !(o.metrics.ape_fraction > 0.0 && o.metrics.ape_fraction <= 1.0) || o.distribution.bins.count < 2 ||
-      o.distribution.bins.count > 10000)
+  if (o.key_bits < 8 || o.key_bits > 20 || o.metrics.curve_points < 2 ||
+      o.metrics.curve_points > 10000 || o.metrics.sparsification_intervals < 1 ||
+      o.metrics.sparsification_intervals > 10000 ||
+      !(o.metrics.ape_fraction > 0.0 && o.metrics.ape_fraction <= 1.0) ||
+      o.distribution.bins.count < 2 || o.distribution.bins.count > 10000)
     ::sedloss::detail::throw_io_error("accumulator::deserialize: option values out of range");
   accumulator a(o);
   a.count_ = rd.get<std::uint64_t>("pixel count");
@@ -991,14 +1046,17 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
   a.moments_.m2_e = rd.get<double>("moments");
   a.moments_.m2_s = rd.get<double>("moments");
   a.moments_.c = rd.get<double>("moments");
-  const auto fail = [](const std::string& what) { ::sedloss::detail::throw_io_error("accumulator::deserialize: " + what); };
+  const auto fail = [](const std::string& what) {
+    ::sedloss::detail::throw_io_error("accumulator::deserialize: " + what);
+  };
   if (a.outliers_ > a.count_) fail("more outliers than pixels");
   for (auto b : a.bad_counts_)
     if (b > a.count_) fail("more bad pixels than pixels");
   if (o.mode == accumulator_mode::exact) {
     const auto n = rd.get<std::uint64_t>("sample count");
     a.exact_.n_gt = rd.get<std::uint64_t>("sample gt count");
-    const std::size_t record = sizeof(double) * (2 + (a.exact_.has_key ? 1 : 0) + (a.exact_.has_sigma ? 1 : 0));
+    const std::size_t record =
+        sizeof(double) * (2 + (a.exact_.has_key ? 1 : 0) + (a.exact_.has_sigma ? 1 : 0));
     rd.expect(n, record, "sample list");
     if (n != a.count_) fail("sample count differs from the pixel count");
     for (std::uint64_t i = 0; i < n; ++i) {
@@ -1006,7 +1064,8 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
       a.exact_.gt.push_back(rd.get<double>("gt"));
       if (a.exact_.has_key) a.exact_.key.push_back(rd.get<double>("key"));
       if (a.exact_.has_sigma) a.exact_.sigma.push_back(rd.get<double>("sigma"));
-      if (std::isnan(a.exact_.error.back()) || (a.exact_.has_key && std::isnan(a.exact_.key.back())))
+      if (std::isnan(a.exact_.error.back()) ||
+          (a.exact_.has_key && std::isnan(a.exact_.key.back())))
         fail("NaN sample");
     }
   } else {
@@ -1024,7 +1083,8 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
         buckets[i] = b;
         total += b.count;
       }
-      if (!buckets.empty() && total != a.count_) fail(std::string(what) + ": bucket counts do not add up");
+      if (!buckets.empty() && total != a.count_)
+        fail(std::string(what) + ": bucket counts do not add up");
     };
     get_buckets(a.by_error_, "error histogram");
     get_buckets(a.by_key_, "key histogram");
@@ -1034,7 +1094,8 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
     for (std::uint64_t k = 0; k < nonzero; ++k) {
       const auto i = rd.get<std::uint32_t>("grid index");
       const auto v = rd.get<std::uint64_t>("grid count");
-      if (i >= a.ape_grid_.size() || v == 0 || a.ape_grid_[i] != 0) fail("ape grid: invalid cell " + std::to_string(i));
+      if (i >= a.ape_grid_.size() || v == 0 || a.ape_grid_[i] != 0)
+        fail("ape grid: invalid cell " + std::to_string(i));
       a.ape_grid_[i] = v;
       total += v;
     }

@@ -56,8 +56,8 @@ inline std::pair<double, double> weighted_moments(span<const double> x, span<con
 }
 
 /// Centres from the inliers of weighted errors (see the file comment).
-inline std::pair<double, double> inlier_centre_moments(span<const double> error, span<const double> weight,
-                                                       double k) {
+inline std::pair<double, double> inlier_centre_moments(span<const double> error,
+                                                       span<const double> weight, double k) {
   const auto [mu, b] = weighted_moments(error, weight);
   std::vector<double> in_x, in_w;
   double n_in = 0.0;
@@ -110,9 +110,9 @@ inline distribution_match with_centres(span<const double> error, span<const doub
 
 /// The score from weighted samples: (value, multiplicity) pairs of ε and of σ, as a histogram
 /// accumulator holds them. With unit weights this equals compute_distribution_match().
-inline distribution_match weighted_distribution_match(span<const double> error, span<const double> error_weight,
-                                                      span<const double> sigma, span<const double> sigma_weight,
-                                                      const distribution_match_options& options = {}) {
+inline distribution_match weighted_distribution_match(
+    span<const double> error, span<const double> error_weight, span<const double> sigma,
+    span<const double> sigma_weight, const distribution_match_options& options = {}) {
   SEDLOSS_CHECK(error.size() == error_weight.size() && sigma.size() == sigma_weight.size(),
                 "weighted_distribution_match: values and weights differ in size");
   if (error.empty() || sigma.empty() || !detail::all_finite(error) || !detail::all_finite(sigma))
@@ -125,10 +125,12 @@ inline distribution_match weighted_distribution_match(span<const double> error, 
 }
 
 /// The score of per-pixel ε and σ (equal sizes).
-inline distribution_match compute_distribution_match(span<const double> error, span<const double> sigma,
-                                                     const distribution_match_options& options = {}) {
+inline distribution_match compute_distribution_match(
+    span<const double> error, span<const double> sigma,
+    const distribution_match_options& options = {}) {
   SEDLOSS_CHECK(error.size() == sigma.size(), "compute_distribution_match: error has "
-                                                  << error.size() << " elements, sigma has " << sigma.size());
+                                                  << error.size() << " elements, sigma has "
+                                                  << sigma.size());
   if (error.empty() || !detail::all_finite(error) || !detail::all_finite(sigma)) return {};
   const std::vector<double> ones(error.size(), 1.0);
   distribution_match r = detail::with_centres(error, ones, options);

@@ -28,11 +28,11 @@ namespace sedloss::metrics {
 
 /// Sums of `value` over the pixels strictly below and equal to each threshold.
 struct threshold_sums {
-  std::vector<double> thresholds;         ///< sorted ascending, unique
-  std::vector<std::size_t> count_less;    ///< #{key < t_j}
-  std::vector<std::size_t> count_equal;   ///< #{key = t_j}
-  std::vector<double> sum_less;           ///< Σ_{key < t_j} value
-  std::vector<double> sum_equal;          ///< Σ_{key = t_j} value
+  std::vector<double> thresholds;        ///< sorted ascending, unique
+  std::vector<std::size_t> count_less;   ///< #{key < t_j}
+  std::vector<std::size_t> count_equal;  ///< #{key = t_j}
+  std::vector<double> sum_less;          ///< Σ_{key < t_j} value
+  std::vector<double> sum_equal;         ///< Σ_{key = t_j} value
 
   /// Index of threshold `t` (which must be one of `thresholds`).
   std::size_t index_of(double t) const {
@@ -46,8 +46,8 @@ struct threshold_sums {
   /// Tie-rule sum of the `c` smallest-key pixels when t_j is the c-th smallest key.
   double tie_rule_sum(std::size_t j, std::size_t c) const {
     SEDLOSS_ASSERT(c > count_less[j] && c <= count_less[j] + count_equal[j]);
-    return sum_less[j] +
-           static_cast<double>(c - count_less[j]) * (sum_equal[j] / static_cast<double>(count_equal[j]));
+    return sum_less[j] + static_cast<double>(c - count_less[j]) *
+                             (sum_equal[j] / static_cast<double>(count_equal[j]));
   }
 };
 
@@ -60,7 +60,8 @@ inline std::vector<double> order_statistics(span<const double> key,
   out.reserve(positions.size());
   std::size_t lo = 0;  // everything before lo is ≤ every element from lo on
   for (std::size_t p : positions) {
-    SEDLOSS_CHECK(p < work.size(), "order_statistics: position " << p << " >= size " << work.size());
+    SEDLOSS_CHECK(p < work.size(),
+                  "order_statistics: position " << p << " >= size " << work.size());
     SEDLOSS_ASSERT(p >= lo || p + 1 == lo);
     if (p + 1 == lo) {  // repeated position
       out.push_back(work[p]);
@@ -78,8 +79,9 @@ inline std::vector<double> order_statistics(span<const double> key,
 /// deduplicated here.
 inline threshold_sums sums_at_thresholds(span<const double> key, span<const double> value,
                                          std::vector<double> thresholds) {
-  SEDLOSS_CHECK(key.size() == value.size(), "sums_at_thresholds: key has " << key.size()
-                                                << " elements, value has " << value.size());
+  SEDLOSS_CHECK(key.size() == value.size(), "sums_at_thresholds: key has "
+                                                << key.size() << " elements, value has "
+                                                << value.size());
   std::sort(thresholds.begin(), thresholds.end());
   thresholds.erase(std::unique(thresholds.begin(), thresholds.end()), thresholds.end());
   const std::size_t m = thresholds.size();
@@ -137,8 +139,9 @@ inline std::uint64_t ordered_bits64(double x) noexcept {
 /// spanning that range); pass 3: gather the pixels of the cut buckets.
 inline std::vector<double> tie_rule_prefix_sums(span<const double> key, span<const double> value,
                                                 const std::vector<std::size_t>& counts) {
-  SEDLOSS_CHECK(key.size() == value.size(), "tie_rule_prefix_sums: key has " << key.size()
-                                                << " elements, value has " << value.size());
+  SEDLOSS_CHECK(key.size() == value.size(), "tie_rule_prefix_sums: key has "
+                                                << key.size() << " elements, value has "
+                                                << value.size());
   const std::size_t n = key.size();
   for (std::size_t k = 0; k < counts.size(); ++k)
     SEDLOSS_CHECK(counts[k] <= n && (k == 0 || counts[k - 1] <= counts[k]),
@@ -195,11 +198,13 @@ inline std::vector<double> tie_rule_prefix_sums(span<const double> key, span<con
   if (open.empty()) return out;
   // Gather the pixels of the cut buckets, grouped by bucket.
   std::vector<std::size_t> begin(slot_bucket.size() + 1, 0);
-  for (std::size_t s = 0; s < slot_bucket.size(); ++s) begin[s + 1] = begin[s] + bucket_count[slot_bucket[s]];
+  for (std::size_t s = 0; s < slot_bucket.size(); ++s)
+    begin[s + 1] = begin[s] + bucket_count[slot_bucket[s]];
   std::vector<double> local_key(begin.back()), local_value(begin.back());
   std::vector<std::size_t> fill(begin.begin(), begin.end() - 1);
   for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t s = slot[static_cast<std::size_t>((detail::ordered_bits64(key[i]) - lo) >> shift)];
+    const std::size_t s =
+        slot[static_cast<std::size_t>((detail::ordered_bits64(key[i]) - lo) >> shift)];
     if (s == buckets) continue;
     local_key[fill[s]] = key[i];
     local_value[fill[s]++] = value[i];
