@@ -5,11 +5,11 @@
 /// path through μ and b into the bin centres. Extra memory O(m); no n×m or n-sized buffer.
 ///
 /// Passes over the pixels (each a deterministic block reduction, see detail/blocks.hpp):
-///   1. valid count and Σε → μ (and the finiteness checks);
-///   2. Σ(ε − μ)² → b;
-///   3. both soft histograms, likelihood sums, inlier count → loss;
-///   4. (gradients) per-pixel gradients, recomputing the histogram weights, and Σ_i ∂L/∂C_j;
-///   5. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt).
+///   1. per block: valid count, Σε and Σ(ε − μ_b)² (a second sweep of the block, in cache)
+///      → μ and b (and the finiteness checks);
+///   2. both soft histograms, likelihood sums, inlier count → loss;
+///   3. (gradients) per-pixel gradients, recomputing the histogram weights, and Σ_i ∂L/∂C_j;
+///   4. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt).
 
 #include <algorithm>
 #include <cmath>
@@ -120,13 +120,16 @@ struct pixel_tile {
 
 /// Adds the chunk [start, start + len) (len ≤ tile_size) to `tile`, which holds `count`
 /// (< tile_size) compacted pixels: as a dense tile when the tile is empty and at least half of
-/// the chunk is valid, else by compaction.
+/// the chunk is valid, else by compaction. The chunk is written straight behind the compacted
+/// pixels and compacted in place (the write position never passes the read position).
 struct gather_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t start,
                                         std::size_t len, pixel_tile& tile, std::size_t& count) {
-    constexpr std::size_t N = tile_size;
-    double valid[N], error[N], log_sigma[N];
+    const std::size_t c0 = count;
+    double* __restrict valid = tile.weight + c0;
+    double* __restrict error = tile.error + c0;
+    double* __restrict log_sigma = tile.log_sigma + c0;
     valid_errors(in, start, len, valid, error);
     if (in.log_sigma != nullptr) {
       const Scalar* __restrict s = in.log_sigma + start;
@@ -136,22 +139,21 @@ struct gather_kernel {
     }
     double valid_count = 0.0;
     for (std::size_t t = 0; t < len; ++t) valid_count += valid[t];
-    if (count == 0 && 2.0 * valid_count >= static_cast<double>(len)) {
+    if (c0 == 0 && 2.0 * valid_count >= static_cast<double>(len)) {
       tile.first = start;
-      std::memcpy(tile.weight, valid, len * sizeof(double));
-      std::memcpy(tile.error, error, len * sizeof(double));
-      std::memcpy(tile.log_sigma, log_sigma, len * sizeof(double));
       count = len;
       return;
     }
     tile.first = pixel_tile::none;
-    std::size_t c = count;
-    for (std::size_t t = 0; t < len; ++t) {  // branch-free compaction
+    std::size_t c = c0;
+    for (std::size_t t = 0; t < len; ++t) {  // branch-free compaction, c ≤ c0 + t
+      const double keep = tile.weight[c0 + t], e = tile.error[c0 + t];
+      const double s = tile.log_sigma[c0 + t];
       tile.index[c] = start + t;
       tile.weight[c] = 1.0;
-      tile.error[c] = error[t];
-      tile.log_sigma[c] = log_sigma[t];
-      c += valid[t] != 0.0 ? 1 : 0;
+      tile.error[c] = e;
+      tile.log_sigma[c] = s;
+      c += keep != 0.0 ? 1 : 0;
     }
     count = c;
   }
@@ -357,17 +359,25 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const int threads = options.threads;
   auto no_workspace = [] { return 0; };
 
-  // Pass 1: count, Σε, finiteness of each input (the first bad index is searched only on failure).
-  std::vector<double> partials(2 * blocks.count);
+  // Pass 1: per block the count, Σε and (a second sweep over the block, from cache)
+  // Σ(ε − μ_b)² about the block's own mean μ_b; the finiteness of each input (the first bad
+  // index is searched only on failure).
+  std::vector<double> partials(3 * blocks.count);
   std::vector<std::uint8_t> block_finite(blocks.count);
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
     const std::size_t begin = blocks.begin(b), end = blocks.end(b);
     block_finite[b] = detail::all_finite(pred.data(), begin, end) &&
                       detail::all_finite(gt.data(), begin, end) &&
                       (!has_sigma || detail::all_finite(log_sigma.data(), begin, end));
-    partials[2 * b] = partials[2 * b + 1] = 0.0;
-    detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 1, 0.0,
-                                                   partials.data() + 2 * b);
+    double* part = partials.data() + 3 * b;
+    part[0] = part[1] = part[2] = 0.0;
+    detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 1, 0.0, part);
+    if (part[0] > 0.0) {
+      double squares[2] = {0.0, 0.0};
+      detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 2, part[1] / part[0],
+                                                     squares);
+      part[2] = squares[1];
+    }
   });
   const span<const Scalar> arrays[3] = {pred, gt, log_sigma};
   const char* names[3] = {"pred", "gt", "log_sigma"};
@@ -380,8 +390,11 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                     "sed_loss_scale: argument '" << names[a] << "' is not finite at index " << bad);
     }
   }
-  double stage1[2];
-  detail::sum_partials(partials, blocks.count, 2, stage1);
+  double stage1[2] = {0.0, 0.0};
+  for (std::size_t b = 0; b < blocks.count; ++b) {
+    stage1[0] += partials[3 * b];
+    stage1[1] += partials[3 * b + 1];
+  }
   all_reduce(stage1, 2);
 
   scale_breakdown out;
@@ -395,15 +408,14 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const double mean = stage1[1] / n;
   out.mean = mean;
 
-  // Pass 2: Σ(ε − μ)².
-  detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
-    double sums[2] = {0.0, 0.0};
-    detail::dispatch<detail::error_moments_kernel>(inputs, blocks.begin(b), blocks.end(b), 2, mean,
-                                                   sums);
-    partials[b] = sums[1];
-  });
-  double squares;
-  detail::sum_partials(partials, blocks.count, 1, &squares);
+  // Σ(ε − μ)² = Σ_b [Σ(ε − μ_b)² + n_b (μ_b − μ)²], in block order (Chan et al.'s update).
+  double squares = 0.0;
+  for (std::size_t b = 0; b < blocks.count; ++b) {
+    const double* part = partials.data() + 3 * b;
+    if (part[0] == 0.0) continue;
+    const double shift = part[1] / part[0] - mean;
+    squares += part[2] + part[0] * shift * shift;
+  }
   all_reduce(&squares, 1);
   const double std_dev = out.n_valid >= 2 ? std::sqrt(squares / (n - 1.0)) : 0.0;
   out.std = std_dev;
@@ -416,7 +428,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                                                 options.histogram.lambda2);
 
   // Tiles of pixels (see detail::pixel_tile) with their ε, s, σ, 1/σ, inlier flags and ℓ;
-  // tile(cnt) is called for each, cnt ≤ N.
+  // tile(cnt) is called for each, cnt ≤ N, and compacted(start, len) for each chunk of pixels
+  // that went into compacted tiles (only its valid pixels will be seen).
   constexpr std::size_t none = detail::pixel_tile::none;
   struct pass_workspace {
     detail::tile_workspace<Scalar> tile;
@@ -426,7 +439,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   auto make_workspace = [m] {
     return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}};
   };
-  auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile) {
+  auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile, auto&& compacted) {
     detail::pixel_tile& tv = ws.values;
     auto flush = [&](std::size_t cnt) {
       detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma, options.nll,
@@ -436,13 +449,14 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     };
     std::size_t cnt = 0;
     for (std::size_t start = blocks.begin(b); start < blocks.end(b); start += N) {
-      detail::dispatch<detail::gather_kernel>(inputs, start, std::min(N, blocks.end(b) - start), tv,
-                                              cnt);
+      const std::size_t len = std::min(N, blocks.end(b) - start);
+      detail::dispatch<detail::gather_kernel>(inputs, start, len, tv, cnt);
       if (tv.first != none) {  // a dense tile
         flush(cnt);
         cnt = 0;
         continue;
       }
+      compacted(start, len);
       if (cnt < N) continue;
       flush(N);
       cnt -= N;  // move the overflow of a compaction to the front
@@ -454,12 +468,12 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   };
   const bool histograms = is_uc && std_dev > 0.0;  // b = 0: uniform by definition (below)
 
-  // Pass 3: histogram sums, likelihood sums, inlier count.
+  // Pass 2: histogram sums, likelihood sums, inlier count.
   const std::size_t width = 2 * m + 3;
   partials.assign(width * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* part = partials.data() + b * width;
-    for_each_tile(b, ws, [&](std::size_t cnt) {
+    auto tile = [&](std::size_t cnt) {
       const detail::pixel_tile& tv = ws.values;
       detail::dispatch<detail::tile_nll_sums_kernel>(tv, cnt, ws.value, part + 2 * m);
       if (histograms) {
@@ -470,7 +484,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
         for (std::size_t t = 0; t < cnt; ++t) valid += tv.weight[t];
         for (std::size_t j = 0; j < 2 * m; ++j) part[j] += valid / static_cast<double>(m);
       }
-    });
+    };
+    for_each_tile(b, ws, tile, [](std::size_t, std::size_t) {});
   });
   std::vector<double> stage3(width);
   detail::sum_partials(partials, blocks.count, width, stage3.data());
@@ -500,7 +515,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const bool want_pred = !grad_pred.empty(), want_sigma = !grad_log_sigma.empty();
   if (!want_pred && !want_sigma) return out;
 
-  // Pass 4: per-pixel gradients (histograms recomputed per tile) and Σ_i ∂L/∂C_j.
+  // Pass 3: per-pixel gradients (histograms recomputed per tile) and Σ_i ∂L/∂C_j.
   const double nll_coef = grad_scale / (no_inlier ? n : n_inliers);
   const bool centre_path = kl_active && want_pred && !options.detach_centres;
   for (std::size_t j = 0; j < m; ++j) {
@@ -513,13 +528,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
-    if (want_pred)
-      std::fill(grad_pred.data() + blocks.begin(b), grad_pred.data() + blocks.end(b), Scalar(0));
-    if (want_sigma)
-      std::fill(grad_log_sigma.data() + blocks.begin(b), grad_log_sigma.data() + blocks.end(b),
-                Scalar(0));
     double* centre_part = partials.data() + b * m;
-    for_each_tile(b, ws, [&](std::size_t cnt) {
+    auto tile = [&](std::size_t cnt) {
       const detail::pixel_tile& tv = ws.values;
       double* grad_error = ws.grad_error;
       double* grad_sigma = ws.grad_sigma;
@@ -542,11 +552,18 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
           if (want_sigma) grad_log_sigma[tv.index[t]] = detail::saturate<Scalar>(grad_sigma[t]);
         }
       }
-    });
+    };
+    // Dense tiles store every pixel (0 where invalid); a compacted chunk's invalid pixels are
+    // zeroed here, before its valid ones are stored by a later tile.
+    auto compacted = [&](std::size_t start, std::size_t len) {
+      if (want_pred) std::fill_n(grad_pred.data() + start, len, Scalar(0));
+      if (want_sigma) std::fill_n(grad_log_sigma.data() + start, len, Scalar(0));
+    };
+    for_each_tile(b, ws, tile, compacted);
   });
   if (!want_pred) return out;
 
-  // Pass 5: the μ/b path and the sign of pred − gt (invalid pixels keep their 0).
+  // Pass 4: the μ/b path and the sign of pred − gt (invalid pixels keep their 0).
   moments_vjp path;
   if (centre_path) {
     std::vector<double> grad_centres(m);
