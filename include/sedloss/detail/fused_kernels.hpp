@@ -34,7 +34,7 @@
 namespace sedloss::detail {
 
 /// One vector of `Bytes` bytes of T, or one scalar for Bytes = 0 (compilers without vector
-/// extensions). Only what the kernels need: the type, its width, 2^v.
+/// extensions). Only what the kernels need: the type, its width, 2^v (v ≤ 0) and 2^{−v} (v ≥ 0).
 template <class T, std::size_t Bytes>
 struct simd;
 
@@ -46,6 +46,11 @@ struct simd<T, 0> {
   static void exp2(real (&v)[N]) noexcept {
     for (auto& x : v) x = std::exp2(x);
   }
+  template <std::size_t N>
+  static void exp2_negated(real (&v)[N]) noexcept {
+    for (auto& x : v) x = std::exp2(-x);
+  }
+  static real min_nonnegative(real a, real b) noexcept { return a < b ? a : b; }
 };
 
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
@@ -56,6 +61,21 @@ struct simd {
   template <std::size_t N>
   SEDLOSS_ALWAYS_INLINE static void exp2(real (&v)[N]) noexcept {
     vexp_kernel::exp2_nonpositive_vectors<T, Bytes, N>(v);
+  }
+  template <std::size_t N>
+  SEDLOSS_ALWAYS_INLINE static void exp2_negated(real (&v)[N]) noexcept {
+    vexp_kernel::exp2_nonpositive_vectors<T, Bytes, N, true>(v);
+  }
+  /// min(a, b) for a, b ∈ [+0, +∞]: their bit patterns order as unsigned integers, and an
+  /// integer min is one instruction (GCC turns a floating a < b ? a : b into compare + blend).
+  SEDLOSS_ALWAYS_INLINE static real min_nonnegative(real a, real b) noexcept {
+    using bits = typename vexp_kernel::vector_types<T, Bytes>::bits;
+    bits x, y;
+    std::memcpy(&x, &a, sizeof x);
+    std::memcpy(&y, &b, sizeof y);
+    x = x < y ? x : y;
+    std::memcpy(&a, &x, sizeof a);
+    return a;
   }
 };
 #endif
@@ -236,16 +256,15 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
       u[v] = centre_hi - hi[v];
       if constexpr (split) u[v] += centre_lo - lo[v];
       uu[v] = u[v] * u[v];  // may be +∞ for samples clamped at ±1e30
-      k[v] = -uu[v];
-      k[v] = k[v] < floor ? floor : k[v];
+      k[v] = S::min_nonnegative(uu[v], limit2);
     }
-    S::exp2(k);
+    S::exp2_negated(k);
 #pragma GCC unroll 8
     for (std::size_t v = 0; v < V; ++v) {
       // A sample where the weight is floored (≥ 20 kernel widths from the bin, or infinitely
       // far) gets an exact zero slope: its true value is below 1e-36.
       if constexpr (Backward)
-        store(slopes + (j * V + v) * w, uu[v] >= limit2 ? real{} : real(k[v] * u[v]));
+        store(slopes + (j * V + v) * w, uu[v] < limit2 ? real(k[v] * u[v]) : real{});
       e[v] = k[v] * scale;  // w_j in base-2 units
       if constexpr (ConstantShift) e[v] -= scale;
     }
@@ -351,15 +370,15 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_ker
   T* sums = ws.sums.data();
   std::fill(sums, sums + m * w, T(0));
   for (std::size_t t = 0; t < cnt; t += V * w) {
-    real sum[V], weighted[V], inner[V], factor[V], gx[V];
+    real sum[V], weighted[V], offset[V], factor[V], gx[V];
     softmax_numerators<Bytes, T, true, ConstantShift>(kernel, grad, grad_sum, t, ws, sum, weighted);
 #pragma GCC unroll 8
     for (std::size_t v = 0; v < V; ++v) {
       real inv;
       load(inv, ws.weight + t + v * w);
       inv /= sum[v];
-      inner[v] = weighted[v] * inv;
       factor[v] = inv * kernel.slope;
+      offset[v] = -(weighted[v] * inv) * factor[v];
       gx[v] = real{};
     }
     for (std::size_t j = 0; j < m; ++j) {
@@ -371,7 +390,9 @@ SEDLOSS_ALWAYS_INLINE void soft_histogram_tile_backward_impl(const histogram_ker
         real e, slope;
         load(e, num + (j * V + v) * w);
         load(slope, slopes + (j * V + v) * w);
-        const real term = (e * slope) * ((g - inner[v]) * factor[v]);
+        // (g_j − Σ_k p_k g_k)·factor as one fused multiply-add (absolute error ≤ an ulp of
+        // the larger term, as the subtraction first would be).
+        const real term = (e * slope) * (g * factor[v] + offset[v]);
         gx[v] += term;
         acc += term;
       }

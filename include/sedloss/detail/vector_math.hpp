@@ -240,7 +240,9 @@ __attribute__((always_inline)) inline void vexp_body(const T* x, T* y, std::size
 /// Float ≤ 2 ulp, double ≤ 1e-15 relative (tested). In place by reference (see exp_vector).
 /// The same on N vectors at once, one step of the algorithm for all N before the next: N
 /// independent dependency chains in program order, which the out-of-order core overlaps.
-template <class T, std::size_t Bytes, std::size_t N>
+/// Negated: v holds a = −v ∈ [0, −exp2_floor] and becomes 2^{−a} (the negation folds into the
+/// reduction: k = trunc(a + ½), f = k − a).
+template <class T, std::size_t Bytes, std::size_t N, bool Negated = false>
 __attribute__((always_inline)) inline void exp2_nonpositive_vectors(
     typename vector_types<T, Bytes>::real (&v)[N]) {
   using C = exp_constants<T>;
@@ -253,9 +255,13 @@ __attribute__((always_inline)) inline void exp2_nonpositive_vectors(
   constexpr auto& coef = exp2_polynomial<T>::value;
   constexpr int degree = static_cast<int>(coef.size()) - 1;
 #pragma GCC unroll 8
-  for (std::size_t i = 0; i < N; ++i) neg_k[i] = __builtin_convertvector(T(0.5) - v[i], index);
+  for (std::size_t i = 0; i < N; ++i)
+    neg_k[i] = __builtin_convertvector(Negated ? v[i] + T(0.5) : T(0.5) - v[i], index);
 #pragma GCC unroll 8
-  for (std::size_t i = 0; i < N; ++i) f[i] = v[i] + __builtin_convertvector(neg_k[i], real);
+  for (std::size_t i = 0; i < N; ++i) {
+    const real k = __builtin_convertvector(neg_k[i], real);
+    f[i] = Negated ? k - v[i] : v[i] + k;
+  }
 #pragma GCC unroll 8
   for (std::size_t i = 0; i < N; ++i) p[i] = f[i] * coef[degree] + coef[degree - 1];
 #pragma GCC unroll 16
