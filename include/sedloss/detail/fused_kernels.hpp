@@ -50,7 +50,7 @@ struct simd<T, 0> {
   static void exp2_negated(real (&v)[N]) noexcept {
     for (auto& x : v) x = std::exp2(-x);
   }
-  static real min_nonnegative(real a, real b) noexcept { return a < b ? a : b; }
+  static void clamp_nonnegative(real& a, real b) noexcept { a = a < b ? a : b; }
 };
 
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
@@ -66,16 +66,15 @@ struct simd {
   SEDLOSS_ALWAYS_INLINE static void exp2_negated(real (&v)[N]) noexcept {
     vexp_kernel::exp2_nonpositive_vectors<T, Bytes, N, true>(v);
   }
-  /// min(a, b) for a, b ∈ [+0, +∞]: their bit patterns order as unsigned integers, and an
+  /// a = min(a, b) for a, b ∈ [+0, +∞]: their bit patterns order as unsigned integers, and an
   /// integer min is one instruction (GCC turns a floating a < b ? a : b into compare + blend).
-  SEDLOSS_ALWAYS_INLINE static real min_nonnegative(real a, real b) noexcept {
+  SEDLOSS_ALWAYS_INLINE static void clamp_nonnegative(real& a, real b) noexcept {
     using bits = typename vexp_kernel::vector_types<T, Bytes>::bits;
     bits x, y;
     std::memcpy(&x, &a, sizeof x);
     std::memcpy(&y, &b, sizeof y);
     x = x < y ? x : y;
     std::memcpy(&a, &x, sizeof a);
-    return a;
   }
 };
 #endif
@@ -256,7 +255,8 @@ SEDLOSS_ALWAYS_INLINE void softmax_numerators(
       u[v] = centre_hi - hi[v];
       if constexpr (split) u[v] += centre_lo - lo[v];
       uu[v] = u[v] * u[v];  // may be +∞ for samples clamped at ±1e30
-      k[v] = S::min_nonnegative(uu[v], limit2);
+      k[v] = uu[v];
+      S::clamp_nonnegative(k[v], limit2);
     }
     S::exp2_negated(k);
 #pragma GCC unroll 8

@@ -55,6 +55,9 @@
 #define SEDLOSS_VEXP_VECTOR_EXTENSIONS 1
 #if defined(__x86_64__) && !defined(__AVX512F__)
 #define SEDLOSS_VEXP_DISPATCH 1
+// The AVX-512 level of the dispatch is x86-64-v4's set (F, DQ, BW, VL, CD): with F alone,
+// conversions between float and double vectors take extra shuffles.
+#define SEDLOSS_AVX512_TARGET "avx512f,avx512dq,avx512bw,avx512vl,avx512cd,fma"
 #endif
 #endif
 
@@ -296,7 +299,7 @@ inline constexpr std::size_t native_bytes = 16;
 #if defined(SEDLOSS_VEXP_DISPATCH)
 // Compiled for AVX-512 and AVX2 in addition to the baseline; `level()` picks one per process.
 template <class T>
-__attribute__((target("avx512f,fma"))) inline void vexp_avx512(const T* x, T* y, std::size_t n) {
+__attribute__((target(SEDLOSS_AVX512_TARGET))) inline void vexp_avx512(const T* x, T* y, std::size_t n) {
   vexp_body<T, 64>(x, y, n);
 }
 template <class T>
@@ -304,14 +307,16 @@ __attribute__((target("avx2,fma"))) inline void vexp_avx2(const T* x, T* y, std:
   vexp_body<T, 32>(x, y, n);
 }
 
-/// 2 = AVX-512F, 1 = AVX2 + FMA, 0 = the compile-time baseline: the widest the CPU runs, or
+/// 2 = AVX-512 (x86-64-v4), 1 = AVX2 + FMA, 0 = the compile-time baseline: the widest the CPU runs, or
 /// lower if the environment variable SEDLOSS_VECTOR_LEVEL (0, 1 or 2) says so (the tests run
 /// every level this way; it is read once per process).
 inline int level() noexcept {
   static const int value = [] {
     __builtin_cpu_init();
     int cpu = 0;
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) {
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+        __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
+        __builtin_cpu_supports("avx512cd") && __builtin_cpu_supports("fma")) {
       cpu = 2;
     } else if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
       cpu = 1;
@@ -436,7 +441,7 @@ SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args);
 #if defined(SEDLOSS_VEXP_DISPATCH)
 namespace vexp_kernel {
 template <class Kernel, class... Args>
-__attribute__((target("avx512f,fma"))) void run_avx512(Args&&... args) {
+__attribute__((target(SEDLOSS_AVX512_TARGET))) void run_avx512(Args&&... args) {
   Kernel::template run<64>(std::forward<Args>(args)...);
 }
 template <class Kernel, class... Args>
@@ -481,7 +486,7 @@ inline const char* vexp_implementation() noexcept {
 #elif defined(SEDLOSS_VEXP_DISPATCH)
   static const char* const names[] = {"vector-extensions (run-time: baseline)",
                                       "vector-extensions (run-time: avx2+fma)",
-                                      "vector-extensions (run-time: avx512f+fma)"};
+                                      "vector-extensions (run-time: avx512 f/dq/bw/vl/cd + fma)"};
   return names[vexp_kernel::level()];
 #elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
   return "vector-extensions (compile-time target)";
