@@ -78,6 +78,16 @@ SEDLOSS_ALWAYS_INLINE void valid_errors(const pixel_inputs<Scalar>& in, std::siz
     error[t] = std::fabs(static_cast<double>(pred[t]) - static_cast<double>(gt[t]));
 }
 
+/// finite = every pred, gt (and log σ, where used) of [begin, end) is finite.
+struct inputs_finite_kernel {
+  template <std::size_t Bytes, class Scalar>
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
+                                        std::size_t end, bool& finite) {
+    finite = all_finite(in.pred, begin, end) && all_finite(in.gt, begin, end) &&
+             (in.log_sigma == nullptr || all_finite(in.log_sigma, begin, end));
+  }
+};
+
 /// sums[0] += count of valid pixels, sums[1] += Σ (ε − shift)^power over [begin, end), power
 /// 1 or 2, one partial sum per chunk of tile_size pixels, in order.
 struct error_moments_kernel {
@@ -223,15 +233,18 @@ struct tile_nll_sums_kernel {
 
 /// The per-pixel gradients of a tile: grad_error += coef·∂ℓ/∂ε and grad_sigma (∂L/∂σ from the
 /// histogram) becomes ∂L/∂s = ∂L/∂σ·σ + coef·∂ℓ/∂s, where selected[t] ≠ 0 (the pixels that
-/// take part in ℓ); 0·∞ guarded where σ overflowed.
+/// take part in ℓ); 0·∞ guarded where σ overflowed. Then both are stored, saturated, into
+/// grad_pred and grad_log_sigma (each may be null): contiguously for a dense tile (0 where
+/// invalid), else to the tile's pixel indices.
 struct tile_gradient_kernel {
-  template <std::size_t Bytes>
+  template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
                                         const double* __restrict selected, double coef,
                                         const double* __restrict d_error,
                                         const double* __restrict d_log_sigma,
                                         double* __restrict grad_error,
-                                        double* __restrict grad_sigma) {
+                                        double* __restrict grad_sigma, Scalar* grad_pred,
+                                        Scalar* grad_log_sigma) {
     for (std::size_t t = 0; t < cnt; ++t) {
       const double e = coef * d_error[t], s = coef * d_log_sigma[t];
       const double through_sigma = grad_sigma[t] * tile.sigma[t];
@@ -239,6 +252,17 @@ struct tile_gradient_kernel {
       grad_error[t] += in ? e : 0.0;
       grad_sigma[t] = (grad_sigma[t] == 0.0 ? 0.0 : through_sigma) + (in ? s : 0.0);
     }
+    if (tile.first != pixel_tile::none) {
+      if (grad_pred != nullptr) saturate_into(grad_error, cnt, grad_pred + tile.first);
+      if (grad_log_sigma != nullptr) saturate_into(grad_sigma, cnt, grad_log_sigma + tile.first);
+      return;
+    }
+    if (grad_pred != nullptr)
+      for (std::size_t t = 0; t < cnt; ++t)
+        grad_pred[tile.index[t]] = saturate<Scalar>(grad_error[t]);
+    if (grad_log_sigma != nullptr)
+      for (std::size_t t = 0; t < cnt; ++t)
+        grad_log_sigma[tile.index[t]] = saturate<Scalar>(grad_sigma[t]);
   }
 };
 
@@ -366,9 +390,9 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   std::vector<std::uint8_t> block_finite(blocks.count);
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
     const std::size_t begin = blocks.begin(b), end = blocks.end(b);
-    block_finite[b] = detail::all_finite(pred.data(), begin, end) &&
-                      detail::all_finite(gt.data(), begin, end) &&
-                      (!has_sigma || detail::all_finite(log_sigma.data(), begin, end));
+    bool finite = true;
+    detail::dispatch<detail::inputs_finite_kernel>(inputs, begin, end, finite);
+    block_finite[b] = finite;
     double* part = partials.data() + 3 * b;
     part[0] = part[1] = part[2] = 0.0;
     detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 1, 0.0, part);
@@ -526,6 +550,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       detail::centred_gradient<Scalar>(grad_hist_error.data(), m);
   const std::vector<Scalar> centred_sigma =
       detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
+  const bool error_backward = kl_active && (want_pred || centre_path);
+  const bool sigma_backward = kl_active && (want_sigma || centre_path);
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* centre_part = partials.data() + b * m;
@@ -533,25 +559,20 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       const detail::pixel_tile& tv = ws.values;
       double* grad_error = ws.grad_error;
       double* grad_sigma = ws.grad_sigma;
-      for (std::size_t t = 0; t < cnt; ++t) grad_error[t] = grad_sigma[t] = 0.0;
-      if (kl_active && (want_pred || centre_path))
+      if (error_backward)  // writes all cnt values
         detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, tv.weight, cnt,
                                              ws.tile, grad_error, centre_part);
-      if (kl_active && (want_sigma || centre_path))
+      else
+        std::fill_n(grad_error, cnt, 0.0);
+      if (sigma_backward)
         detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight, cnt,
                                              ws.tile, grad_sigma, centre_part);
-      detail::dispatch<detail::tile_gradient_kernel>(tv, cnt, no_inlier ? tv.weight : tv.inlier,
-                                                     nll_coef, ws.d_error, ws.d_log_sigma,
-                                                     grad_error, grad_sigma);
-      if (tv.first != none) {  // a dense tile: contiguous stores (0 where invalid)
-        if (want_pred) detail::saturate_into(grad_error, cnt, grad_pred.data() + tv.first);
-        if (want_sigma) detail::saturate_into(grad_sigma, cnt, grad_log_sigma.data() + tv.first);
-      } else {
-        for (std::size_t t = 0; t < cnt; ++t) {
-          if (want_pred) grad_pred[tv.index[t]] = detail::saturate<Scalar>(grad_error[t]);
-          if (want_sigma) grad_log_sigma[tv.index[t]] = detail::saturate<Scalar>(grad_sigma[t]);
-        }
-      }
+      else
+        std::fill_n(grad_sigma, cnt, 0.0);
+      detail::dispatch<detail::tile_gradient_kernel>(
+          tv, cnt, no_inlier ? tv.weight : tv.inlier, nll_coef, ws.d_error, ws.d_log_sigma,
+          grad_error, grad_sigma, want_pred ? grad_pred.data() : nullptr,
+          want_sigma ? grad_log_sigma.data() : nullptr);
     };
     // Dense tiles store every pixel (0 where invalid); a compacted chunk's invalid pixels are
     // zeroed here, before its valid ones are stored by a later tile.
