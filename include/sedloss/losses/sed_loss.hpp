@@ -137,9 +137,9 @@ struct gather_kernel {
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t start,
                                         std::size_t len, pixel_tile& tile, std::size_t& count) {
     const std::size_t c0 = count;
-    double* __restrict valid = tile.weight + c0;
-    double* __restrict error = tile.error + c0;
-    double* __restrict log_sigma = tile.log_sigma + c0;
+    double* valid = tile.weight + c0;  // not restrict: the compaction below rewrites them
+    double* error = tile.error + c0;
+    double* log_sigma = tile.log_sigma + c0;
     valid_errors(in, start, len, valid, error);
     if (in.log_sigma != nullptr) {
       const Scalar* __restrict s = in.log_sigma + start;
