@@ -363,3 +363,28 @@ TEST_CASE("vexp2_nonpositive (float, x in [-125, 0]) is within 2 ulp") {
   INFO("worst relative error " << worst << " (2 ulp = " << 2.0 * FLT_EPSILON << ")");
   CHECK(worst <= 2.0 * FLT_EPSILON);
 }
+
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+TEST_CASE_TEMPLATE("exp2_nonpositive_vectors, negated: 2^(−a) has the bits of 2^v at v = −a", T,
+                   float, double) {
+  // The kernels' weight 2^{−u²} takes u² itself (the negation folds into the reduction).
+  namespace vk = sedloss::detail::vexp_kernel;
+  using real = typename vk::vector_types<T, 16>::real;
+  constexpr std::size_t lanes = 16 / sizeof(T), N = 3;
+  const T top = -sedloss::detail::exp2_floor<T>;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<T> wide(T(0), top), near(T(0), T(1));
+  for (int round = 0; round < 20000; ++round) {
+    real a[N], v[N];
+    for (std::size_t i = 0; i < N; ++i)
+      for (std::size_t l = 0; l < lanes; ++l) {
+        const T x = round == 0 ? (l == 0 ? T(0) : (l == 1 ? top : T(0.5))) : (i == 0 ? near(rng) : wide(rng));
+        a[i][l] = x;
+        v[i][l] = -x;
+      }
+    vk::exp2_nonpositive_vectors<T, 16, N, true>(a);
+    vk::exp2_nonpositive_vectors<T, 16, N>(v);
+    REQUIRE(std::memcmp(a, v, sizeof a) == 0);
+  }
+}
+#endif

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <random>
 #include <vector>
 
 #include "oracle.hpp"
@@ -190,4 +191,37 @@ TEST_CASE_TEMPLATE("bad input names the argument, sizes or index", T, double, fl
   o.type = sedloss::loss_type::smooth_l1;
   CHECK_NOTHROW(sedloss::sed_loss_scale<T>(a, a, {}, o));
   CHECK_THROWS_AS(sedloss::sed_loss_scale<T>(a, a, {}, {}), invalid_argument);
+}
+
+TEST_CASE("μ and b over many blocks, with empty blocks and a large offset, match two passes") {
+  // 40000 pixels = 10 blocks of 4096 (detail::partition_blocks); blocks 2 and 3 have no valid
+  // pixel; the errors sit at 1e4 ± 1e-2, where a one-pass Σε² would cancel to nothing and the
+  // rounding of the block means matters.
+  const std::size_t n = 40000;
+  std::vector<double> pred(n), gt(n, 100.0);
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> uni(-1.0, 1.0);
+  for (std::size_t i = 0; i < n; ++i) pred[i] = 100.0 + 1e4 + 1e-2 * uni(rng);
+  std::vector<std::uint8_t> mask(n, 1);
+  for (std::size_t i = 2 * 4096; i < 4 * 4096; ++i) mask[i] = 0;
+  long double sum = 0.0L, squares = 0.0L;
+  std::size_t count = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (mask[i] != 0) {
+      sum += std::fabs(pred[i] - gt[i]);
+      ++count;
+    }
+  const long double mean = sum / count;
+  for (std::size_t i = 0; i < n; ++i)
+    if (mask[i] != 0) squares += std::pow(std::fabs(pred[i] - gt[i]) - mean, 2.0L);
+  const double std_dev = static_cast<double>(std::sqrt(squares / (count - 1)));
+  sedloss::sed_loss_options o;
+  o.type = sedloss::loss_type::kg;  // moments only; no σ needed
+  const std::vector<double> ls(n, 0.0);
+  const auto b = sedloss::sed_loss_scale<double>(pred, gt, ls, o, {}, {}, mask);
+  CHECK(b.n_valid == count);
+  CHECK(test_data::rel_diff(b.mean, static_cast<double>(mean)) <= 1e-15);
+  CHECK(test_data::rel_diff(b.std, std_dev) <= 1e-14);  // without the cross term: 8.9e-13
+  MESSAGE("μ rel diff " << test_data::rel_diff(b.mean, static_cast<double>(mean)) << ", b rel diff "
+                        << test_data::rel_diff(b.std, std_dev) << " (b = " << b.std << ")");
 }

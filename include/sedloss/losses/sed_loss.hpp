@@ -88,25 +88,29 @@ struct inputs_finite_kernel {
   }
 };
 
-/// sums[0] += count of valid pixels, sums[1] += Σ (ε − shift)^power over [begin, end), power
-/// 1 or 2, one partial sum per chunk of tile_size pixels, in order.
+/// Over the valid pixels of [begin, end), with d = ε − shift: sums[0] += their count, sums[1] +=
+/// Σ d and, when `squares`, sums[2] += Σ d²; one partial sum per chunk of tile_size pixels, in
+/// order.
 struct error_moments_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
-                                        std::size_t end, int power, double shift, double* sums) {
+                                        std::size_t end, double shift, bool squares,
+                                        double* sums) {
     constexpr std::size_t N = tile_size;
     double valid[N], error[N];
     for (std::size_t start = begin; start < end; start += N) {
       const std::size_t len = std::min(N, end - start);
       valid_errors(in, start, len, valid, error);
-      double count = 0.0, sum = 0.0;
+      double count = 0.0, sum = 0.0, sum2 = 0.0;
       for (std::size_t t = 0; t < len; ++t) {  // ε and the shift are finite
-        const double d = error[t] - shift;
+        const double d = valid[t] * (error[t] - shift);
         count += valid[t];
-        sum += valid[t] * (power == 1 ? d : d * d);
+        sum += d;
+        sum2 += d * d;
       }
       sums[0] += count;
       sums[1] += sum;
+      if (squares) sums[2] += sum2;
     }
   }
 };
@@ -386,21 +390,23 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   // Pass 1: per block the count, Σε and (a second sweep over the block, from cache)
   // Σ(ε − μ_b)² about the block's own mean μ_b; the finiteness of each input (the first bad
   // index is searched only on failure).
-  std::vector<double> partials(3 * blocks.count);
+  constexpr std::size_t per_block = 4;  // per block: count, Σε, Σ(ε − μ_b), Σ(ε − μ_b)²
+  std::vector<double> partials(per_block * blocks.count);
   std::vector<std::uint8_t> block_finite(blocks.count);
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
     const std::size_t begin = blocks.begin(b), end = blocks.end(b);
     bool finite = true;
     detail::dispatch<detail::inputs_finite_kernel>(inputs, begin, end, finite);
     block_finite[b] = finite;
-    double* part = partials.data() + 3 * b;
-    part[0] = part[1] = part[2] = 0.0;
-    detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 1, 0.0, part);
+    double* part = partials.data() + per_block * b;
+    std::fill_n(part, per_block, 0.0);
+    detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 0.0, false, part);
     if (part[0] > 0.0) {
-      double squares[2] = {0.0, 0.0};
-      detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 2, part[1] / part[0],
-                                                     squares);
-      part[2] = squares[1];
+      double centred[3] = {0.0, 0.0, 0.0};
+      detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, part[1] / part[0], true,
+                                                     centred);
+      part[2] = centred[1];
+      part[3] = centred[2];
     }
   });
   const span<const Scalar> arrays[3] = {pred, gt, log_sigma};
@@ -416,8 +422,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   }
   double stage1[2] = {0.0, 0.0};
   for (std::size_t b = 0; b < blocks.count; ++b) {
-    stage1[0] += partials[3 * b];
-    stage1[1] += partials[3 * b + 1];
+    stage1[0] += partials[per_block * b];
+    stage1[1] += partials[per_block * b + 1];
   }
   all_reduce(stage1, 2);
 
@@ -432,13 +438,15 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const double mean = stage1[1] / n;
   out.mean = mean;
 
-  // Σ(ε − μ)² = Σ_b [Σ(ε − μ_b)² + n_b (μ_b − μ)²], in block order (Chan et al.'s update).
+  // Σ(ε − μ)² = Σ_b [Σ(ε − μ_b)² + 2(μ_b − μ) Σ(ε − μ_b) + n_b (μ_b − μ)²], in block order:
+  // exact for any μ_b, so the rounding of the block means cancels (the middle term, ≈ 0,
+  // carries it).
   double squares = 0.0;
   for (std::size_t b = 0; b < blocks.count; ++b) {
-    const double* part = partials.data() + 3 * b;
+    const double* part = partials.data() + per_block * b;
     if (part[0] == 0.0) continue;
     const double shift = part[1] / part[0] - mean;
-    squares += part[2] + part[0] * shift * shift;
+    squares += part[3] + 2.0 * shift * part[2] + part[0] * shift * shift;
   }
   all_reduce(&squares, 1);
   const double std_dev = out.n_valid >= 2 ? std::sqrt(squares / (n - 1.0)) : 0.0;
