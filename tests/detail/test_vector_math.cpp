@@ -378,7 +378,8 @@ TEST_CASE_TEMPLATE("exp2_nonpositive_vectors, negated: 2^(−a) has the bits of 
     real a[N], v[N];
     for (std::size_t i = 0; i < N; ++i)
       for (std::size_t l = 0; l < lanes; ++l) {
-        const T x = round == 0 ? (l == 0 ? T(0) : (l == 1 ? top : T(0.5))) : (i == 0 ? near(rng) : wide(rng));
+        const T x = round == 0 ? (l == 0 ? T(0) : (l == 1 ? top : T(0.5)))
+                               : (i == 0 ? near(rng) : wide(rng));
         a[i][l] = x;
         v[i][l] = -x;
       }

@@ -36,7 +36,8 @@ TEST_CASE_TEMPLATE("no valid pixel: loss 0 and zero gradients", T, double, float
   const std::vector<std::uint8_t> none{0, 0, 0};
   const std::vector<T> good_gt{1, 2, 3};
   CHECK(sedloss::sed_loss_scale<T>(pred, good_gt, ls, {}, {}, {}, none).loss == 0.0);
-  CHECK(sedloss::sed_loss_scale<T>(span<const T>(), span<const T>(), span<const T>(), {}).loss == 0.0);
+  CHECK(sedloss::sed_loss_scale<T>(span<const T>(), span<const T>(), span<const T>(), {}).loss ==
+        0.0);
 }
 
 TEST_CASE_TEMPLATE("no inlier: mean NLL over valid pixels, no KL", T, double, float) {
@@ -55,7 +56,8 @@ TEST_CASE_TEMPLATE("no inlier: mean NLL over valid pixels, no KL", T, double, fl
     if (gt[i] > 0 && gt[i] < 192) {
       const double e = std::fabs(double(pred[i]) - double(gt[i]));
       expected += e * std::exp(-double(ls[i])) + double(ls[i]);
-      CHECK(double(gs[i]) == doctest::Approx((1 - e * std::exp(-double(ls[i]))) / double(b.n_valid)).epsilon(1e-6));
+      CHECK(double(gs[i]) ==
+            doctest::Approx((1 - e * std::exp(-double(ls[i]))) / double(b.n_valid)).epsilon(1e-6));
     }
   expected /= double(b.n_valid);
   CHECK(b.loss == doctest::Approx(expected).epsilon(1e-12));
@@ -162,8 +164,9 @@ TEST_CASE_TEMPLATE("bad input names the argument, sizes or index", T, double, fl
   const T nan = std::numeric_limits<T>::quiet_NaN(), inf = std::numeric_limits<T>::infinity();
   std::vector<T> big(9000, T(3));
   big[8999] = nan;
-  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<T>(big, std::vector<T>(9000, T(2)), std::vector<T>(9000, T(0)), {}),
-                       doctest::Contains("'pred' is not finite at index 8999"), invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      sedloss::sed_loss_scale<T>(big, std::vector<T>(9000, T(2)), std::vector<T>(9000, T(0)), {}),
+      doctest::Contains("'pred' is not finite at index 8999"), invalid_argument);
   const std::vector<T> gt_inf{1, inf, 3};
   CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<T>(a, gt_inf, ls, {}),
                        doctest::Contains("'gt' is not finite at index 1"), invalid_argument);

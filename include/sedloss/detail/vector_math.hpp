@@ -299,7 +299,8 @@ inline constexpr std::size_t native_bytes = 16;
 #if defined(SEDLOSS_VEXP_DISPATCH)
 // Compiled for AVX-512 and AVX2 in addition to the baseline; `level()` picks one per process.
 template <class T>
-__attribute__((target(SEDLOSS_AVX512_TARGET))) inline void vexp_avx512(const T* x, T* y, std::size_t n) {
+__attribute__((target(SEDLOSS_AVX512_TARGET))) inline void vexp_avx512(const T* x, T* y,
+                                                                       std::size_t n) {
   vexp_body<T, 64>(x, y, n);
 }
 template <class T>
@@ -307,8 +308,8 @@ __attribute__((target("avx2,fma"))) inline void vexp_avx2(const T* x, T* y, std:
   vexp_body<T, 32>(x, y, n);
 }
 
-/// 2 = AVX-512 (x86-64-v4), 1 = AVX2 + FMA, 0 = the compile-time baseline: the widest the CPU runs, or
-/// lower if the environment variable SEDLOSS_VECTOR_LEVEL (0, 1 or 2) says so (the tests run
+/// 2 = AVX-512 (x86-64-v4), 1 = AVX2 + FMA, 0 = the compile-time baseline: the widest the CPU runs,
+/// or lower if the environment variable SEDLOSS_VECTOR_LEVEL (0, 1 or 2) says so (the tests run
 /// every level this way; it is read once per process).
 inline int level() noexcept {
   static const int value = [] {

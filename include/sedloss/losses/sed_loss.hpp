@@ -94,8 +94,7 @@ struct inputs_finite_kernel {
 struct error_moments_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
-                                        std::size_t end, double shift, bool squares,
-                                        double* sums) {
+                                        std::size_t end, double shift, bool squares, double* sums) {
     constexpr std::size_t N = tile_size;
     double valid[N], error[N];
     for (std::size_t start = begin; start < end; start += N) {
