@@ -50,7 +50,7 @@ struct simd<T, 0> {
   static void exp2_negated(real (&v)[N]) noexcept {
     for (auto& x : v) x = std::exp2(-x);
   }
-  static void clamp_nonnegative(real& a, real b) noexcept { a = a < b ? a : b; }
+  static void clamp_nonnegative(real& a, const real& b) noexcept { a = a < b ? a : b; }
 };
 
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
@@ -68,7 +68,7 @@ struct simd {
   }
   /// a = min(a, b) for a, b ∈ [+0, +∞]: their bit patterns order as unsigned integers, and an
   /// integer min is one instruction (GCC turns a floating a < b ? a : b into compare + blend).
-  SEDLOSS_ALWAYS_INLINE static void clamp_nonnegative(real& a, real b) noexcept {
+  SEDLOSS_ALWAYS_INLINE static void clamp_nonnegative(real& a, const real& b) noexcept {
     using bits = typename vexp_kernel::vector_types<T, Bytes>::bits;
     bits x, y;
     std::memcpy(&x, &a, sizeof x);
