@@ -452,6 +452,18 @@ __attribute__((target("avx2,fma"))) void run_avx2(Args&&... args) {
 }  // namespace vexp_kernel
 #endif
 
+namespace vexp_kernel {
+/// The compile-time target's variant, also a function of its own: inlined into its caller (an
+/// OpenMP region, say), the histogram kernels measured 1.3× slower with -march=native.
+template <class Kernel, class... Args>
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline))
+#endif
+void run_native(Args&&... args) {
+  Kernel::template run<native_vector_bytes>(std::forward<Args>(args)...);
+}
+}  // namespace vexp_kernel
+
 template <class Kernel, class... Args>
 SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args) {
 #if defined(SEDLOSS_VEXP_DISPATCH)
@@ -464,7 +476,7 @@ SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args) {
       break;
   }
 #endif
-  Kernel::template run<native_vector_bytes>(std::forward<Args>(args)...);
+  vexp_kernel::run_native<Kernel>(std::forward<Args>(args)...);
 }
 
 /// vexp2_nonpositive_for on the widest vectors the CPU runs (the exponentials of the
