@@ -7,6 +7,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "sedloss/metrics/accumulator.hpp"
@@ -14,6 +15,19 @@
 using namespace sedloss::metrics;
 
 namespace {
+
+/// The reports of a default (histogram-mode) and an exact accumulator over one image.
+template <class T>
+std::pair<metrics_report, metrics_report> histogram_and_exact_reports(const std::vector<T>& pred,
+                                                                      const std::vector<T>& gt,
+                                                                      const std::vector<T>& sigma) {
+  accumulator_options oe;
+  oe.mode = accumulator_mode::exact;
+  accumulator h, e(oe);
+  h.add<T>(pred, gt, sigma);
+  e.add<T>(pred, gt, sigma);
+  return {h.report(), e.report()};
+}
 
 struct image_data {
   std::vector<float> pred, gt, sigma;
@@ -172,12 +186,7 @@ TEST_CASE("accumulator: one distinct key per bucket gives the exact curves (boun
       pred.push_back(50.0f + static_cast<float>(k % 7));  // ε ∈ {0..6}: distinct buckets as well
       sigma.push_back(static_cast<float>((k * 37) % 128 + 1));
     }
-  accumulator_options oe;
-  oe.mode = accumulator_mode::exact;
-  accumulator h, e(oe);
-  h.add<float>(pred, gt, sigma);
-  e.add<float>(pred, gt, sigma);
-  const auto rh = h.report(), re = e.report();
+  const auto [rh, re] = histogram_and_exact_reports(pred, gt, sigma);
   CHECK(rh.auc_est_error_bound == 0.0);
   CHECK(rh.auc_opt_error_bound == 0.0);
   CHECK(rh.auc_est == doctest::Approx(re.auc_est).epsilon(1e-12));
@@ -404,12 +413,7 @@ TEST_CASE("accumulator: distinct double keys that round to one float are no tie 
   // keys 1 + k·1e-12: one float, four doubles; ε ranked by them is 10, 10, 0, 0
   const std::vector<double> gt(4, 50.0), pred = {60.0, 60.0, 50.0, 50.0},
                                          sigma = {1.0, 1.0 + 1e-12, 1.0 + 2e-12, 1.0 + 3e-12};
-  accumulator_options oe;
-  oe.mode = accumulator_mode::exact;
-  accumulator h, e(oe);
-  h.add<double>(pred, gt, sigma);
-  e.add<double>(pred, gt, sigma);
-  const metrics_report rh = h.report(), re = e.report();
+  const auto [rh, re] = histogram_and_exact_reports(pred, gt, sigma);
   CHECK(std::fabs(rh.auc_est - re.auc_est) > 1.0);  // one bucket: the tie rule is far off here
   CHECK(std::fabs(rh.auc_est - re.auc_est) <= rh.auc_est_error_bound + 1e-9);
 }

@@ -419,11 +419,9 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                     "sed_loss_scale: argument '" << names[a] << "' is not finite at index " << bad);
     }
   }
-  double stage1[2] = {0.0, 0.0};
-  for (std::size_t b = 0; b < blocks.count; ++b) {
-    stage1[0] += partials[per_block * b];
-    stage1[1] += partials[per_block * b + 1];
-  }
+  double block_sums[per_block];
+  detail::sum_partials(partials, blocks.count, per_block, block_sums);
+  double stage1[2] = {block_sums[0], block_sums[1]};
   all_reduce(stage1, 2);
 
   scale_breakdown out;
