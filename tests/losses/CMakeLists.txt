@@ -5,11 +5,12 @@ sedloss_add_test(sedloss_test_losses_parallel test_parallel.cpp LABELS core)
 find_package(Threads REQUIRED)
 target_link_libraries(sedloss_test_losses_parallel PRIVATE Threads::Threads)
 sedloss_add_test(sedloss_test_losses_float32_centres test_float32_centres.cpp LABELS core)
+sedloss_add_test(sedloss_test_losses_tabulated test_tabulated.cpp LABELS core)
 
 # The fused kernels on every instruction set (the CPU's widest is the default run above):
 # SEDLOSS_VECTOR_LEVEL caps the run-time dispatch (1 = AVX2 + FMA, 0 = the build's baseline).
 foreach(level 0 1)
-  foreach(name sed_loss edge_cases)
+  foreach(name sed_loss edge_cases tabulated)
     add_test(NAME sedloss_test_losses_${name}_level${level}
              COMMAND sedloss_test_losses_${name})
     set_tests_properties(sedloss_test_losses_${name}_level${level} PROPERTIES

@@ -45,6 +45,17 @@ inline block_partition partition_blocks(std::size_t n) noexcept {
   return {n, size, (n + size - 1) / size};
 }
 
+/// Threads for_each_block runs with: `threads` > 0 fixes it, 0 is the OpenMP default (1 without
+/// OpenMP).
+inline int thread_count(int threads) noexcept {
+#ifdef _OPENMP
+  return threads > 0 ? threads : omp_get_max_threads();
+#else
+  (void)threads;
+  return 1;
+#endif
+}
+
 /// Runs body(block, workspace) for every block, in parallel when OpenMP is enabled.
 /// `make_workspace()` is called once per thread (no allocation inside the block loop).
 /// `threads` > 0 fixes the thread count; 0 uses the OpenMP default. `body` must not throw.
@@ -52,9 +63,8 @@ template <class MakeWorkspace, class Body>
 void for_each_block(const block_partition& blocks, int threads, MakeWorkspace make_workspace,
                     Body body) {
 #ifdef _OPENMP
-  const int thread_count = threads > 0 ? threads : omp_get_max_threads();
   const auto count = static_cast<std::ptrdiff_t>(blocks.count);
-#pragma omp parallel num_threads(thread_count) if (count > 1)
+#pragma omp parallel num_threads(thread_count(threads)) if (count > 1)
   {
     auto workspace = make_workspace();
 #pragma omp for schedule(static)

@@ -12,6 +12,7 @@
 ///   4. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt).
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -21,6 +22,7 @@
 
 #include "sedloss/detail/blocks.hpp"
 #include "sedloss/detail/fused_kernels.hpp"
+#include "sedloss/detail/tabulated_histogram.hpp"
 #include "sedloss/error.hpp"
 #include "sedloss/losses/bins.hpp"
 #include "sedloss/losses/inliers.hpp"
@@ -177,14 +179,11 @@ struct gather_kernel {
 struct tile_likelihood_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(pixel_tile& tile, std::size_t cnt, bool smooth_l1,
-                                        bool has_sigma, likelihood kind,
+                                        bool has_sigma, bool float_sigma, likelihood kind,
                                         const inlier_options& inliers, double mean, double std,
                                         double* __restrict value, double* __restrict d_error,
                                         double* __restrict d_log_sigma) {
-    if (has_sigma) {
-      vexp_for<Bytes>(tile.log_sigma, tile.sigma, cnt);
-      for (std::size_t t = 0; t < cnt; ++t) tile.inv_sigma[t] = 1.0 / tile.sigma[t];
-    }
+    if (has_sigma) sigmas<Bytes>(tile, cnt, float_sigma);
     inlier_flags(inliers, mean, std, tile.error, cnt, tile.inlier);
     for (std::size_t t = 0; t < cnt; ++t) tile.inlier[t] *= tile.weight[t];
     if (smooth_l1) {
@@ -199,6 +198,32 @@ struct tile_likelihood_kernel {
     } else {
       nll_values<likelihood::gaussian>(tile, cnt, value, d_error, d_log_sigma);
     }
+  }
+  /// σ = e^s and 1/σ. float_sigma (float inputs): both as float exponentials, σ and e^{−s} to
+  /// within an ulp of float, as the float32 reference computes them, at a quarter of the cost
+  /// of a double exponential and a division; a tile with |s| ≥ 80 (beyond float's range for
+  /// e^{±s}) takes the double path.
+  template <std::size_t Bytes>
+  SEDLOSS_ALWAYS_INLINE static void sigmas(pixel_tile& tile, std::size_t cnt, bool float_sigma) {
+    std::int64_t beyond = 0;  // an integer count: vectorises (a floating max does not)
+    if (float_sigma)
+      for (std::size_t t = 0; t < cnt; ++t) beyond += std::fabs(tile.log_sigma[t]) >= 80.0 ? 1 : 0;
+    if (float_sigma && beyond == 0) {
+      float s[2 * tile_size];  // e^s, then e^{−s}
+      for (std::size_t t = 0; t < cnt; ++t) {
+        s[t] = static_cast<float>(tile.log_sigma[t]);
+        s[tile_size + t] = -s[t];
+      }
+      vexp_for<Bytes>(s, s, cnt);
+      vexp_for<Bytes>(s + tile_size, s + tile_size, cnt);
+      for (std::size_t t = 0; t < cnt; ++t) {
+        tile.sigma[t] = static_cast<double>(s[t]);
+        tile.inv_sigma[t] = static_cast<double>(s[tile_size + t]);
+      }
+      return;
+    }
+    vexp_for<Bytes>(tile.log_sigma, tile.sigma, cnt);
+    for (std::size_t t = 0; t < cnt; ++t) tile.inv_sigma[t] = 1.0 / tile.sigma[t];
   }
   /// One loop per likelihood, so that each vectorises.
   template <likelihood Kind>
@@ -304,6 +329,22 @@ struct pred_gradient_kernel {
 /// β = 1 (GwcNet baseline; log σ unused).
 enum class loss_type { uc, kg, smooth_l1 };
 
+/// How sed_loss_scale evaluates the two soft histograms and their backward.
+/// - automatic: for float inputs with at least `tabulation_samples_per_node` valid pixels per
+///   node of the grid (detail/tabulated_histogram.hpp; a few thousand nodes, up to b ≈ 20 px at
+///   the defaults), p_j(x) and the backward's per-sample functions are tabulated in double and
+///   interpolated (≤ 2e-8 relative from the exact softmax: below float's rounding), ≈ 2.5× faster
+///   for the whole loss. Else as exact.
+/// - exact: every (sample, bin) pair by its two exponentials, in the precision of the inputs.
+enum class histogram_evaluation { automatic, exact };
+
+/// automatic evaluation tabulates when n_valid ≥ this × the grid's nodes (each node costs ≈ 4m
+/// double exponentials) and the grid has at most tabulation_max_nodes nodes (16 bytes each per
+/// thread, + 8: 136 KiB for one thread). Neither depends on the thread count or the process, so
+/// every process of a reducer takes the same path.
+inline constexpr std::size_t tabulation_samples_per_node = 8;
+inline constexpr std::size_t tabulation_max_nodes = 8192;
+
 /// Defaults reproduce the reference implementation (SPEC).
 struct sed_loss_options {
   loss_type type = loss_type::uc;
@@ -315,6 +356,7 @@ struct sed_loss_options {
   bool detach_centres = false;      ///< true: no gradient through μ and b into the centres
   int threads = 0;                  ///< 0 = OpenMP default; results identical for any value
   const reducer* reduce = nullptr;  ///< optional cross-process sum of the statistics
+  histogram_evaluation evaluation = histogram_evaluation::automatic;
 };
 
 /// What one scale contributed, for logging. Values are not multiplied by grad_scale.
@@ -453,8 +495,25 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const std::vector<double> alpha = bin_coefficients(options.bins);
   std::vector<double> centres(m);
   bin_centres(alpha, mean, std_dev, centres, options.bins.float32_centres);
-  const detail::histogram_kernel<Scalar> kernel(centres.data(), m, options.histogram.lambda1,
-                                                options.histogram.lambda2);
+  const double lambda1 = options.histogram.lambda1, lambda2 = options.histogram.lambda2;
+  const detail::histogram_kernel<Scalar> kernel(centres.data(), m, lambda1, lambda2);
+  const bool histograms = is_uc && std_dev > 0.0;  // b = 0: uniform by definition (below)
+  // Float inputs on many pixels: the histograms go through a grid (detail/tabulated_histogram.hpp).
+  // Deposits: [slot][histogram][node], one slot per thread, claimed by its first block.
+  detail::histogram_grid grid;  // cells > 0: tabulated
+  const std::size_t slots = static_cast<std::size_t>(detail::thread_count(threads));
+  if (std::is_same_v<Scalar, float> && histograms &&
+      options.evaluation == histogram_evaluation::automatic && n < 2147483648.0) {
+    grid = detail::make_histogram_grid(centres.data(), m, lambda1, lambda2,
+                                       tabulation_max_nodes);
+    if (n < static_cast<double>(tabulation_samples_per_node * grid.nodes())) grid = {};
+  }
+  const bool tabulated = grid.cells > 0;
+  const std::size_t nodes = tabulated ? grid.nodes() : 0;
+  const std::size_t slot_size =
+      tabulated ? 2 * detail::deposit_copies * detail::deposit_stride(grid) : 0;
+  std::vector<std::int64_t> deposits(tabulated ? slots * slot_size : 0), merged;
+  std::atomic<std::size_t> next_slot{0};
 
   // Tiles of pixels (see detail::pixel_tile) with their ε, s, σ, 1/σ, inlier flags and ℓ;
   // tile(cnt) is called for each, cnt ≤ N, and compacted(start, len) for each chunk of pixels
@@ -462,16 +521,19 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   constexpr std::size_t none = detail::pixel_tile::none;
   struct pass_workspace {
     detail::tile_workspace<Scalar> tile;
+    detail::stencil_workspace stencil;
+    std::int64_t* deposit_slot;  ///< this thread's deposits (pass 2, tabulated)
     detail::pixel_tile values;
     double value[N], d_error[N], d_log_sigma[N], grad_error[N], grad_sigma[N];
   };
   auto make_workspace = [m] {
-    return pass_workspace{detail::tile_workspace<Scalar>(m), {}, {}, {}, {}, {}, {}};
+    return pass_workspace{detail::tile_workspace<Scalar>(m), {}, nullptr, {}, {}, {}, {}, {}, {}};
   };
   auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile, auto&& compacted) {
     detail::pixel_tile& tv = ws.values;
     auto flush = [&](std::size_t cnt) {
-      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma, options.nll,
+      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma,
+                                                       std::is_same_v<Scalar, float>, options.nll,
                                                        options.inliers, mean, std_dev, ws.value,
                                                        ws.d_error, ws.d_log_sigma);
       tile(cnt);
@@ -495,7 +557,6 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     }
     if (cnt > 0) flush(cnt);
   };
-  const bool histograms = is_uc && std_dev > 0.0;  // b = 0: uniform by definition (below)
 
   // Pass 2: histogram sums, likelihood sums, inlier count.
   const std::size_t width = 2 * m + 3;
@@ -505,7 +566,13 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     auto tile = [&](std::size_t cnt) {
       const detail::pixel_tile& tv = ws.values;
       detail::dispatch<detail::tile_nll_sums_kernel>(tv, cnt, ws.value, part + 2 * m);
-      if (histograms) {
+      if (tabulated) {
+        if (ws.deposit_slot == nullptr) ws.deposit_slot = deposits.data() + next_slot++ * slot_size;
+        detail::dispatch<detail::deposit_kernel>(grid, tv.error, tv.weight, cnt, ws.stencil,
+                                                 ws.deposit_slot);
+        detail::dispatch<detail::deposit_kernel>(grid, tv.sigma, tv.weight, cnt, ws.stencil,
+                                                 ws.deposit_slot + slot_size / 2);
+      } else if (histograms) {
         detail::soft_histogram_tile(kernel, tv.error, tv.weight, cnt, ws.tile, part);
         detail::soft_histogram_tile(kernel, tv.sigma, tv.weight, cnt, ws.tile, part + m);
       } else if (is_uc) {  // b = 0: every softmax is 1/m (the same sums the ATen path reduces)
@@ -518,6 +585,11 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   });
   std::vector<double> stage3(width);
   detail::sum_partials(partials, blocks.count, width, stage3.data());
+  if (tabulated) {
+    detail::merge_deposits(deposits, next_slot, grid, merged);
+    detail::deposited_histograms(grid, centres.data(), m, lambda1, lambda2, merged.data(),
+                                 stage3.data());
+  }
   all_reduce(stage3.data(), width);
 
   const double n_inliers = stage3[2 * m + 2];
@@ -557,6 +629,15 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
   const bool error_backward = kl_active && (want_pred || centre_path);
   const bool sigma_backward = kl_active && (want_sigma || centre_path);
+  std::vector<float> gradient_tables;  // tabulated: F̃ per cell of ε's histogram, then of σ's
+  centre_gradient tabulated_centres;
+  if (tabulated) {
+    std::vector<double> grad_hists(grad_hist_error);
+    grad_hists.insert(grad_hists.end(), grad_hist_sigma.begin(), grad_hist_sigma.end());
+    detail::gradient_tables(grid, centres.data(), m, lambda1, lambda2, alpha.data(),
+                            grad_hists.data(), merged.data(), gradient_tables,
+                            tabulated_centres.d_loss_d_mean, tabulated_centres.d_loss_d_std);
+  }
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* centre_part = partials.data() + b * m;
@@ -564,12 +645,21 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       const detail::pixel_tile& tv = ws.values;
       double* grad_error = ws.grad_error;
       double* grad_sigma = ws.grad_sigma;
-      if (error_backward)  // writes all cnt values
+      if (error_backward && tabulated)
+        detail::dispatch<detail::interpolate_kernel>(grid, gradient_tables.data(), tv.error,
+                                                     tv.weight, cnt, ws.stencil, grad_error);
+      else if (error_backward)  // writes all cnt values
         detail::soft_histogram_tile_backward(kernel, centred_error.data(), tv.error, tv.weight, cnt,
                                              ws.tile, grad_error, centre_part);
       else
         std::fill_n(grad_error, cnt, 0.0);
-      if (sigma_backward)
+      if (sigma_backward && tabulated)
+        detail::dispatch<detail::interpolate_kernel>(grid,
+                                                     gradient_tables.data() +
+                                                         detail::stencil_points * nodes,
+                                                     tv.sigma, tv.weight, cnt, ws.stencil,
+                                                     grad_sigma);
+      else if (sigma_backward)
         detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight, cnt,
                                              ws.tile, grad_sigma, centre_part);
       else
@@ -592,10 +682,17 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   // Pass 4: the μ/b path and the sign of pred − gt (invalid pixels keep their 0).
   moments_vjp path;
   if (centre_path) {
-    std::vector<double> grad_centres(m);
-    detail::sum_partials(partials, blocks.count, m, grad_centres.data());
-    all_reduce(grad_centres.data(), m);
-    const centre_gradient g = bin_centres_backward(alpha, grad_centres);
+    centre_gradient g;
+    if (tabulated) {
+      double sums[2] = {tabulated_centres.d_loss_d_mean, tabulated_centres.d_loss_d_std};
+      all_reduce(sums, 2);
+      g = {sums[0], sums[1]};
+    } else {
+      std::vector<double> grad_centres(m);
+      detail::sum_partials(partials, blocks.count, m, grad_centres.data());
+      all_reduce(grad_centres.data(), m);
+      g = bin_centres_backward(alpha, grad_centres);
+    }
     path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
   }
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
