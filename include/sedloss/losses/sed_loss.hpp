@@ -179,11 +179,14 @@ struct gather_kernel {
 struct tile_likelihood_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(pixel_tile& tile, std::size_t cnt, bool smooth_l1,
-                                        bool has_sigma, bool float_sigma, likelihood kind,
+                                        bool has_sigma, likelihood kind,
                                         const inlier_options& inliers, double mean, double std,
                                         double* __restrict value, double* __restrict d_error,
                                         double* __restrict d_log_sigma) {
-    if (has_sigma) sigmas<Bytes>(tile, cnt, float_sigma);
+    if (has_sigma) {
+      vexp_for<Bytes>(tile.log_sigma, tile.sigma, cnt);
+      for (std::size_t t = 0; t < cnt; ++t) tile.inv_sigma[t] = 1.0 / tile.sigma[t];
+    }
     inlier_flags(inliers, mean, std, tile.error, cnt, tile.inlier);
     for (std::size_t t = 0; t < cnt; ++t) tile.inlier[t] *= tile.weight[t];
     if (smooth_l1) {
@@ -198,32 +201,6 @@ struct tile_likelihood_kernel {
     } else {
       nll_values<likelihood::gaussian>(tile, cnt, value, d_error, d_log_sigma);
     }
-  }
-  /// σ = e^s and 1/σ. float_sigma (float inputs): both as float exponentials, σ and e^{−s} to
-  /// within an ulp of float, as the float32 reference computes them, at a quarter of the cost
-  /// of a double exponential and a division; a tile with |s| ≥ 80 (beyond float's range for
-  /// e^{±s}) takes the double path.
-  template <std::size_t Bytes>
-  SEDLOSS_ALWAYS_INLINE static void sigmas(pixel_tile& tile, std::size_t cnt, bool float_sigma) {
-    std::int64_t beyond = 0;  // an integer count: vectorises (a floating max does not)
-    if (float_sigma)
-      for (std::size_t t = 0; t < cnt; ++t) beyond += std::fabs(tile.log_sigma[t]) >= 80.0 ? 1 : 0;
-    if (float_sigma && beyond == 0) {
-      float s[2 * tile_size];  // e^s, then e^{−s}
-      for (std::size_t t = 0; t < cnt; ++t) {
-        s[t] = static_cast<float>(tile.log_sigma[t]);
-        s[tile_size + t] = -s[t];
-      }
-      vexp_for<Bytes>(s, s, cnt);
-      vexp_for<Bytes>(s + tile_size, s + tile_size, cnt);
-      for (std::size_t t = 0; t < cnt; ++t) {
-        tile.sigma[t] = static_cast<double>(s[t]);
-        tile.inv_sigma[t] = static_cast<double>(s[tile_size + t]);
-      }
-      return;
-    }
-    vexp_for<Bytes>(tile.log_sigma, tile.sigma, cnt);
-    for (std::size_t t = 0; t < cnt; ++t) tile.inv_sigma[t] = 1.0 / tile.sigma[t];
   }
   /// One loop per likelihood, so that each vectorises.
   template <likelihood Kind>
@@ -532,8 +509,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile, auto&& compacted) {
     detail::pixel_tile& tv = ws.values;
     auto flush = [&](std::size_t cnt) {
-      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma,
-                                                       std::is_same_v<Scalar, float>, options.nll,
+      detail::dispatch<detail::tile_likelihood_kernel>(tv, cnt, !uses_sigma, has_sigma, options.nll,
                                                        options.inliers, mean, std_dev, ws.value,
                                                        ws.d_error, ws.d_log_sigma);
       tile(cnt);
