@@ -115,3 +115,42 @@ TEST_CASE("reducer: two ranks holding halves give the one-array loss and gradien
     CHECK(test_data::max_rel_diff(gs2, gs) <= 1e-12);
   }
 }
+
+TEST_CASE("reducer: two ranks with tabulated (float) histograms give the one-array loss") {
+  const std::size_t n = 60000, split = 23456;
+  const auto s = test_data::make(n, 85);
+  const auto pred = test_data::cast<float>(s.pred), gt = test_data::cast<float>(s.gt),
+             ls = test_data::cast<float>(s.log_sigma);
+  sedloss::sed_loss_options o;
+  std::vector<float> gp(n), gs(n);
+  const auto whole = sedloss::sed_loss_scale<float>(pred, gt, ls, o, gp, gs);
+  sedloss::sed_loss_options exact = o;
+  exact.evaluation = sedloss::histogram_evaluation::exact;
+  REQUIRE(sedloss::sed_loss_scale<float>(pred, gt, ls, exact).kl != whole.kl);  // tabulated
+
+  two_rank_reducer::shared_state state;
+  std::vector<float> gp2(n), gs2(n);
+  sedloss::scale_breakdown part[2];
+  auto rank_main = [&](int rank) {
+    const std::size_t begin = rank == 0 ? 0 : split, count = rank == 0 ? split : n - split;
+    two_rank_reducer red(state, rank);
+    sedloss::sed_loss_options ro = o;
+    ro.reduce = &red;
+    part[rank] = sedloss::sed_loss_scale<float>(
+        span<const float>(pred.data() + begin, count), span<const float>(gt.data() + begin, count),
+        span<const float>(ls.data() + begin, count), ro, span<float>(gp2.data() + begin, count),
+        span<float>(gs2.data() + begin, count));
+  };
+  std::thread r0(rank_main, 0), r1(rank_main, 1);
+  r0.join();
+  r1.join();
+  CHECK(state.calls == 4);
+  for (const auto& p : part) {
+    CHECK(p.n_valid == whole.n_valid);
+    CHECK(test_data::rel_diff(p.loss, whole.loss) <= 1e-12);
+    CHECK(test_data::rel_diff(p.kl, whole.kl) <= 1e-12);
+  }
+  // the float tables may round differently in their last bit (H differs by ≈ 1e-16)
+  CHECK(test_data::max_rel_diff(gp2, gp) <= 1e-6);
+  CHECK(test_data::max_rel_diff(gs2, gs) <= 1e-6);
+}

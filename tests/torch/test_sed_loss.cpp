@@ -214,6 +214,23 @@ TEST_CASE("module equals the oracle with a mask, detached centres, gaussian like
   }
 }
 
+TEST_CASE("float32 batches: tabulated (default) and exact histograms agree with float64") {
+  const oracle::scales f = oracle::make_data(4, {2, 150, 200}, 31, 192.0, torch::kFloat);
+  const oracle::scales d = oracle::make_data(4, {2, 150, 200}, 31, 192.0, torch::kDouble);
+  const grads reference = module_grads(d, SEDLossOptions());
+  const grads tabulated = module_grads(f, SEDLossOptions());
+  const grads exact = module_grads(f, SEDLossOptions().exact_histograms(true));
+  CHECK_FALSE(torch::equal(tabulated.pred[3], exact.pred[3]));  // two different evaluations
+  auto to_double = [](grads g) {
+    g.total = g.total.to(torch::kDouble);
+    for (auto& t : g.pred) t = t.to(torch::kDouble);
+    for (auto& t : g.log_sigma) t = t.to(torch::kDouble);
+    return g;
+  };
+  check_close(to_double(tabulated), reference, 1e-5);
+  check_close(to_double(exact), reference, 1e-5);
+}
+
 TEST_CASE("defined edge cases match the oracle on both paths") {
   for (const bool aten : {false, true}) {
     CAPTURE(aten);

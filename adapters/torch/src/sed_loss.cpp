@@ -109,6 +109,8 @@ scale_config make_scale_config(const SEDLossOptions& options) {
   TORCH_CHECK(!std::isnan(options.max_disp()), "SEDLossOptions: max_disp is NaN");
   o.max_disp = options.max_disp();
   o.detach_centres = options.detach_centres();
+  o.evaluation = options.exact_histograms() ? sedloss::histogram_evaluation::exact
+                                            : sedloss::histogram_evaluation::automatic;
   o.bins.float32_centres = options.float32_centres();  // before c.alpha: α rounded to float
   for (std::size_t k = 0; k < options.weights().size(); ++k)
     TORCH_CHECK(std::isfinite(options.weights()[k]), "SEDLossOptions: weights[", k, "] is ",

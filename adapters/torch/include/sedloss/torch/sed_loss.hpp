@@ -79,6 +79,10 @@ struct SEDLossOptions {
   TORCH_ARG(std::shared_ptr<const sedloss::reducer>, reducer) = nullptr;
   /// Run the ATen-op implementation even for CPU tensors (tests, comparisons).
   TORCH_ARG(bool, force_aten) = false;
+  /// true: the CPU path evaluates every (pixel, bin) pair by its exponentials even for float32
+  /// inputs, which otherwise go through tabulated histograms on large batches
+  /// (sedloss::histogram_evaluation; within float's rounding of each other).
+  TORCH_ARG(bool, exact_histograms) = false;
 };
 
 /// Per-scale breakdown for logging: detached 0-d float64 CPU tensors.
