@@ -31,8 +31,9 @@
 /// 2^-32, so p = 1/m and F = B = 0 within 2.4e-10; samples out there are clamped to the grid's
 /// ends.
 ///
-/// Memory, independent of n: 32 bytes per node and thread (two copies of the deposits of both
-/// histograms), 16 per node (their sum) and 48 per node (the two F̃ tables).
+/// Memory, independent of n: in pass 2, 32 bytes per node and thread (two copies of the
+/// deposits of both histograms); then 16 per node (their sum), 16 (F at the nodes, while the
+/// polynomials are built) and 48 (the per-cell polynomials of both histograms).
 
 #include <algorithm>
 #include <array>
@@ -312,12 +313,19 @@ inline void gradient_tables(const histogram_grid& grid, const double* centres, s
                             const double* grad, const std::int64_t* deposits,
                             std::vector<float>& coefficients, double& d_mean, double& d_std) {
   const std::size_t nodes = grid.nodes();
-  std::vector<double> values(4 * nodes);  // F^h at the nodes, then B^h
+  std::vector<double> values(2 * nodes);  // F^h at the nodes
+  d_mean = d_std = 0.0;
   node_softmax at(centres, m, lambda1, lambda2);
   for (std::size_t first = 0; first < nodes; first += node_softmax::batch) {
     const std::size_t count = std::min(node_softmax::batch, nodes - first);
     at.evaluate(grid, first, count);
     for (std::size_t k = 0; k < count; ++k) {
+      // Samples clamped to the grid's ends (u = 0 or cells: the values of nodes 2 and
+      // cells + 2) get exactly 0, as the exact kernels give them (|F| < 2^-32 of its scale
+      // there): else σ far beyond the bins would turn a negligible F into a large
+      // ∂L/∂s = F·σ. So the three end nodes on either side count as 0.
+      const std::size_t q = first + k;
+      if (q < 3 || q >= grid.cells + 2) continue;
       const double* p = at.p.data() + k * m;
       const double* v = at.v.data() + k * m;
       for (std::size_t h = 0; h < 2; ++h) {
@@ -330,25 +338,13 @@ inline void gradient_tables(const histogram_grid& grid, const double* centres, s
           f -= c;
           b += alpha[j] * c;
         }
-        values[h * nodes + first + k] = f;
-        values[(2 + h) * nodes + first + k] = b;
+        values[h * nodes + q] = f;
+        const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+        d_mean -= w * f;
+        d_std += w * b;
       }
     }
   }
-  // Samples clamped to the grid's ends (u = 0 or cells: the value of node 2 or cells + 2) get
-  // exactly 0, as the exact kernels give them (|F| < 2^-32 of its scale there): else σ far
-  // beyond the bins would turn a negligible F into a large ∂L/∂s = F·σ.
-  for (std::size_t h = 0; h < 4; ++h) {
-    std::fill_n(values.begin() + h * nodes, 3, 0.0);
-    std::fill(values.begin() + h * nodes + grid.cells + 2, values.begin() + (h + 1) * nodes, 0.0);
-  }
-  d_mean = d_std = 0.0;
-  for (std::size_t h = 0; h < 2; ++h)
-    for (std::size_t q = 0; q < nodes; ++q) {
-      const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
-      d_mean -= w * values[h * nodes + q];
-      d_std += w * values[(2 + h) * nodes + q];
-    }
   const auto& l = lagrange_monomials();
   coefficients.assign(2 * stencil_points * nodes, 0.0f);
   for (std::size_t h = 0; h < 2; ++h)

@@ -563,6 +563,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   detail::sum_partials(partials, blocks.count, width, stage3.data());
   if (tabulated) {
     detail::merge_deposits(deposits, next_slot, grid, merged);
+    std::vector<std::int64_t>().swap(deposits);  // the per-thread copies are no longer needed
     detail::deposited_histograms(grid, centres.data(), m, lambda1, lambda2, merged.data(),
                                  stage3.data());
   }
