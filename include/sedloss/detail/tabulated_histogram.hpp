@@ -40,7 +40,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <cstring>
 #include <vector>
 
 #include "sedloss/detail/blocks.hpp"
@@ -84,7 +83,6 @@ inline histogram_grid make_histogram_grid(const double* centres, std::size_t m, 
   return grid;
 }
 
-
 /// Fixed-point unit of the deposits: 2^-32.
 inline constexpr float deposit_scale = 4294967296.0f;
 
@@ -94,8 +92,8 @@ class node_softmax {
  public:
   static constexpr std::size_t batch = 32;
   node_softmax(const double* centres, std::size_t m, double lambda1, double lambda2)
-      : centres_(centres), m_(m), lambda1_(lambda1), lambda2_(lambda2), p(batch * m),
-        v(batch * m) {}
+      : p(batch * m), v(batch * m), centres_(centres), m_(m), lambda1_(lambda1),
+        lambda2_(lambda2) {}
   /// Nodes first … first + count − 1 of `grid`, count ≤ batch.
   void evaluate(const histogram_grid& grid, std::size_t first, std::size_t count) {
     const std::size_t m = m_;
@@ -123,14 +121,12 @@ class node_softmax {
       for (std::size_t j = 0; j < m; ++j) p[k * m + j] /= sum;
     }
   }
+  std::vector<double> p, v;  ///< of the last batch, [node][bin]
 
  private:
   const double* centres_;
   std::size_t m_;
   double lambda1_, lambda2_;
-
- public:
-  std::vector<double> p, v;
 };
 
 /// Scratch of one thread for the tabulated kernels.

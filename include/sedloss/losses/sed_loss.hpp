@@ -2,13 +2,16 @@
 /// \file sed_loss.hpp
 /// The SEDNet loss per scale and over scales (paper §3.4, SPEC "Combined loss"), fused:
 /// value, breakdown and analytic gradients w.r.t. predicted disparity and log σ, including the
-/// path through μ and b into the bin centres. Extra memory O(m); no n×m or n-sized buffer.
+/// path through μ and b into the bin centres. Extra memory O(m) (and a grid of at most 8192
+/// nodes for tabulated histograms); no n×m or n-sized buffer.
 ///
 /// Passes over the pixels (each a deterministic block reduction, see detail/blocks.hpp):
 ///   1. per block: valid count, Σε and Σ(ε − μ_b)² (a second sweep of the block, in cache)
 ///      → μ and b (and the finiteness checks);
-///   2. both soft histograms, likelihood sums, inlier count → loss;
-///   3. (gradients) per-pixel gradients, recomputing the histogram weights, and Σ_i ∂L/∂C_j;
+///   2. both soft histograms (or their deposits on the grid), likelihood sums, inlier count
+///      → loss;
+///   3. (gradients) per-pixel gradients, recomputing the histogram weights (or interpolating),
+///      and Σ_i ∂L/∂C_j;
 ///   4. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt).
 
 #include <algorithm>
@@ -310,15 +313,16 @@ enum class loss_type { uc, kg, smooth_l1 };
 /// - automatic: for float inputs with at least `tabulation_samples_per_node` valid pixels per
 ///   node of the grid (detail/tabulated_histogram.hpp; a few thousand nodes, up to b ≈ 20 px at
 ///   the defaults), p_j(x) and the backward's per-sample functions are tabulated in double and
-///   interpolated (≤ 2e-8 relative from the exact softmax: below float's rounding), ≈ 2.5× faster
-///   for the whole loss. Else as exact.
+///   interpolated (≤ 2e-8 relative from the exact softmax: below float's rounding; closer to the
+///   double loss than the exact float kernels), ≈ 1.5× faster for the whole loss at 2^20
+///   pixels (bench/README.md). Else as exact.
 /// - exact: every (sample, bin) pair by its two exponentials, in the precision of the inputs.
 enum class histogram_evaluation { automatic, exact };
 
 /// automatic evaluation tabulates when n_valid ≥ this × the grid's nodes (each node costs ≈ 4m
-/// double exponentials) and the grid has at most tabulation_max_nodes nodes (16 bytes each per
-/// thread, + 8: 136 KiB for one thread). Neither depends on the thread count or the process, so
-/// every process of a reducer takes the same path.
+/// double exponentials) and the grid has at most tabulation_max_nodes nodes (32 bytes each per
+/// thread in pass 2, then 80: at most 0.63 MiB). Neither depends on the thread count or the
+/// process, so every process of a reducer takes the same path.
 inline constexpr std::size_t tabulation_samples_per_node = 8;
 inline constexpr std::size_t tabulation_max_nodes = 8192;
 
@@ -480,7 +484,9 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   detail::histogram_grid grid;  // cells > 0: tabulated
   const std::size_t slots = static_cast<std::size_t>(detail::thread_count(threads));
   if (std::is_same_v<Scalar, float> && histograms &&
-      options.evaluation == histogram_evaluation::automatic && n < 2147483648.0) {
+      options.evaluation == histogram_evaluation::automatic && n < 1073741824.0) {
+    // (n < 2^30: a node's deposits, Σ_i |L_a(x_i)| ≤ n (|L_a| ≤ 1 on a cell) in units of 2^-32,
+    // fit int64)
     grid = detail::make_histogram_grid(centres.data(), m, lambda1, lambda2,
                                        tabulation_max_nodes);
     if (n < static_cast<double>(tabulation_samples_per_node * grid.nodes())) grid = {};
@@ -608,7 +614,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const bool sigma_backward = kl_active && (want_sigma || centre_path);
   std::vector<float> gradient_tables;  // tabulated: F̃ per cell of ε's histogram, then of σ's
   centre_gradient tabulated_centres;
-  if (tabulated) {
+  if (tabulated && kl_active) {
     std::vector<double> grad_hists(grad_hist_error);
     grad_hists.insert(grad_hists.end(), grad_hist_sigma.begin(), grad_hist_sigma.end());
     detail::gradient_tables(grid, centres.data(), m, lambda1, lambda2, alpha.data(),
