@@ -117,7 +117,7 @@ TEST_CASE("reducer: two ranks holding halves give the one-array loss and gradien
 }
 
 TEST_CASE("reducer: two ranks with tabulated (float) histograms give the one-array loss") {
-  const std::size_t n = 60000, split = 23456;
+  const std::size_t n = 200000, split = 73456;
   const auto s = test_data::make(n, 85);
   const auto pred = test_data::cast<float>(s.pred), gt = test_data::cast<float>(s.gt),
              ls = test_data::cast<float>(s.log_sigma);

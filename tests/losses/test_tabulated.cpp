@@ -95,7 +95,7 @@ TEST_CASE("tabulated float histograms agree with the exact double loss") {
       {1.0, sedloss::bin_schedule::log, 11, -5.0, 5.0, false},
       {1.0, sedloss::bin_schedule::log, 11, 10.0, 5.0, true},
   };
-  const auto s1 = test_data::make(60000, 4242, 1.0);
+  const auto s1 = test_data::make(200000, 4242, 1.0);
   for (const config& c : configs) {
     CAPTURE(c.spread);
     CAPTURE(int(c.schedule));
@@ -103,7 +103,7 @@ TEST_CASE("tabulated float histograms agree with the exact double loss") {
     CAPTURE(c.lambda1);
     CAPTURE(c.lambda2);
     CAPTURE(c.detach);
-    const auto s = c.spread == 1.0 ? s1 : test_data::make(60000, 4243, c.spread);
+    const auto s = c.spread == 1.0 ? s1 : test_data::make(200000, 4243, c.spread);
     sedloss::sed_loss_options o;
     o.bins.schedule = c.schedule;
     o.bins.count = c.bins;
@@ -125,7 +125,7 @@ TEST_CASE("tabulated float histograms agree with the exact double loss") {
 }
 
 TEST_CASE("tabulated: bitwise identical for 1, 2 and 3 threads") {
-  const auto s = test_data::make(70001, 99);
+  const auto s = test_data::make(200001, 99);
   std::vector<run> runs;
   for (int threads : {1, 2, 3}) {
     sedloss::sed_loss_options o;
@@ -160,7 +160,7 @@ TEST_CASE("automatic is exact where the tables do not apply") {
 }
 
 TEST_CASE("tabulated: far outliers and extreme log sigma") {
-  auto s = test_data::make(60000, 5);
+  auto s = test_data::make(200000, 5);
   // errors and σ far beyond the grid (clamped to its ends), and |s| ≥ 80 (the double σ path
   // of their tiles)
   for (std::size_t i = 0; i < s.pred.size(); i += 997) s.pred[i] = s.gt[i] + 150.0;

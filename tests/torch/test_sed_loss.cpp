@@ -215,8 +215,12 @@ TEST_CASE("module equals the oracle with a mask, detached centres, gaussian like
 }
 
 TEST_CASE("float32 batches: tabulated (default) and exact histograms agree with float64") {
-  const oracle::scales f = oracle::make_data(4, {2, 150, 200}, 31, 192.0, torch::kFloat);
-  const oracle::scales d = oracle::make_data(4, {2, 150, 200}, 31, 192.0, torch::kDouble);
+  const oracle::scales f = oracle::make_data(4, {2, 300, 400}, 31, 192.0, torch::kFloat);
+  oracle::scales d;  // the same float values in double: the difference is the float pipeline's
+  for (const auto& t : f.preds) d.preds.push_back(t.detach().to(torch::kDouble).requires_grad_());
+  for (const auto& t : f.log_sigmas)
+    d.log_sigmas.push_back(t.detach().to(torch::kDouble).requires_grad_());
+  d.gt = f.gt.to(torch::kDouble);
   const grads reference = module_grads(d, SEDLossOptions());
   const grads tabulated = module_grads(f, SEDLossOptions());
   const grads exact = module_grads(f, SEDLossOptions().exact_histograms(true));

@@ -92,41 +92,41 @@ class node_softmax {
  public:
   static constexpr std::size_t batch = 32;
   node_softmax(const double* centres, std::size_t m, double lambda1, double lambda2)
-      : p(batch * m), v(batch * m), centres_(centres), m_(m), lambda1_(lambda1),
-        lambda2_(lambda2) {}
+      : p(batch * m), v(batch * m), distance_(batch * m), centres_(centres), m_(m),
+        lambda1_(lambda1), inv_lambda2_(1.0 / lambda2) {}
   /// Nodes first … first + count − 1 of `grid`, count ≤ batch.
   void evaluate(const histogram_grid& grid, std::size_t first, std::size_t count) {
-    const std::size_t m = m_;
+    const std::size_t m = m_, size = count * m;
     for (std::size_t k = 0; k < count; ++k)
-      for (std::size_t j = 0; j < m; ++j) {
-        const double d = centres_[j] - grid.node(first + k);
-        p[k * m + j] = -d * d / lambda2_;
-      }
-    vexp(p.data(), p.data(), count * m);
-    for (std::size_t k = 0; k < count; ++k) {
-      double largest = -HUGE_VAL;
-      for (std::size_t j = 0; j < m; ++j) {
-        const double d = centres_[j] - grid.node(first + k);
-        const double w = lambda1_ * p[k * m + j];
-        v[k * m + j] = -2.0 * w * d / lambda2_;
-        p[k * m + j] = w;
-        largest = std::max(largest, w);
-      }
-      for (std::size_t j = 0; j < m; ++j) p[k * m + j] -= largest;
+      for (std::size_t j = 0; j < m; ++j) distance_[k * m + j] = centres_[j] - grid.node(first + k);
+    for (std::size_t i = 0; i < size; ++i) p[i] = -distance_[i] * distance_[i] * inv_lambda2_;
+    vexp(p.data(), p.data(), size);
+    for (std::size_t i = 0; i < size; ++i) {
+      const double w = lambda1_ * p[i];
+      v[i] = -2.0 * inv_lambda2_ * w * distance_[i];
+      p[i] = w;
     }
-    vexp(p.data(), p.data(), count * m);
     for (std::size_t k = 0; k < count; ++k) {
+      double* row = p.data() + k * m;
+      const double largest = *std::max_element(row, row + m);
+      for (std::size_t j = 0; j < m; ++j) row[j] -= largest;
+    }
+    vexp(p.data(), p.data(), size);
+    for (std::size_t k = 0; k < count; ++k) {
+      double* row = p.data() + k * m;
       double sum = 0.0;
-      for (std::size_t j = 0; j < m; ++j) sum += p[k * m + j];
-      for (std::size_t j = 0; j < m; ++j) p[k * m + j] /= sum;
+      for (std::size_t j = 0; j < m; ++j) sum += row[j];
+      const double inv = 1.0 / sum;
+      for (std::size_t j = 0; j < m; ++j) row[j] *= inv;
     }
   }
   std::vector<double> p, v;  ///< of the last batch, [node][bin]
 
  private:
+  std::vector<double> distance_;  ///< C_j − node
   const double* centres_;
   std::size_t m_;
-  double lambda1_, lambda2_;
+  double lambda1_, inv_lambda2_;
 };
 
 /// Scratch of one thread for the tabulated kernels.

@@ -320,10 +320,10 @@ enum class loss_type { uc, kg, smooth_l1 };
 enum class histogram_evaluation { automatic, exact };
 
 /// automatic evaluation tabulates when n_valid ≥ this × the grid's nodes (each node costs ≈ 4m
-/// double exponentials) and the grid has at most tabulation_max_nodes nodes (32 bytes each per
+/// double exponentials: about as much as 16–24 pixels of the exact kernels, measured) and the grid has at most tabulation_max_nodes nodes (32 bytes each per
 /// thread in pass 2, then 80: at most 0.63 MiB). Neither depends on the thread count or the
 /// process, so every process of a reducer takes the same path.
-inline constexpr std::size_t tabulation_samples_per_node = 8;
+inline constexpr std::size_t tabulation_samples_per_node = 32;
 inline constexpr std::size_t tabulation_max_nodes = 8192;
 
 /// Defaults reproduce the reference implementation (SPEC).
