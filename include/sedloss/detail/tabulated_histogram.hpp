@@ -84,7 +84,7 @@ inline histogram_grid make_histogram_grid(const double* centres, std::size_t m, 
 }
 
 /// Fixed-point unit of the deposits: 2^-32.
-inline constexpr float deposit_scale = 4294967296.0f;
+inline constexpr double deposit_scale = 4294967296.0;
 
 /// Softmax values p_j and centre slopes v_j = ∂w_j/∂C_j (j < m) at a batch of nodes, in double
 /// (the reference arithmetic), through the library's vexp: layout [node][bin].
@@ -128,6 +128,20 @@ class node_softmax {
   std::size_t m_;
   double lambda1_, inv_lambda2_;
 };
+
+/// body(q, p, v) for every node q of `grid`, p and v its m softmax values and centre slopes
+/// (node_softmax), in node order.
+template <class Body>
+void for_each_node(const histogram_grid& grid, const double* centres, std::size_t m,
+                   double lambda1, double lambda2, Body body) {
+  node_softmax at(centres, m, lambda1, lambda2);
+  for (std::size_t first = 0; first < grid.nodes(); first += node_softmax::batch) {
+    const std::size_t count = std::min(node_softmax::batch, grid.nodes() - first);
+    at.evaluate(grid, first, count);
+    for (std::size_t k = 0; k < count; ++k)
+      body(first + k, at.p.data() + k * m, at.v.data() + k * m);
+  }
+}
 
 /// Scratch of one thread for the tabulated kernels.
 struct stencil_workspace {
@@ -199,7 +213,7 @@ struct stencil_polynomials {
     const auto& l = lagrange_monomials();
     for (std::size_t d = 0; d < stencil_points; ++d)
       for (std::size_t a = 0; a < 8; ++a)
-        coefficient[d][a] = a < stencil_points ? l[a][d] * static_cast<double>(deposit_scale) : 0.0;
+        coefficient[d][a] = a < stencil_points ? l[a][d] * deposit_scale : 0.0;
   }
   alignas(64) double coefficient[stencil_points][8];
 };
@@ -228,7 +242,7 @@ struct deposit_kernel {
     for (std::size_t t = 0; t < cnt; ++t) {
       const double s = ws.grid_position[t] - static_cast<double>(ws.first[t]);
       lanes v = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
-      v *= static_cast<double>(ws.scale[t]);
+      v *= static_cast<double>(ws.scale[t]);  // the sample weight
       std::int64_t* target = deposits + (t % C) * stride + static_cast<std::size_t>(ws.first[t]);
       fixed sum;
       load(sum, target);
@@ -288,16 +302,12 @@ inline void deposited_histograms(const histogram_grid& grid, const double* centr
                                  const std::int64_t* deposits, double* sums) {
   const std::size_t nodes = grid.nodes();
   std::fill(sums, sums + 2 * m, 0.0);
-  node_softmax at(centres, m, lambda1, lambda2);
-  for (std::size_t first = 0; first < nodes; first += node_softmax::batch) {
-    const std::size_t count = std::min(node_softmax::batch, nodes - first);
-    at.evaluate(grid, first, count);
-    for (std::size_t k = 0; k < count; ++k)
-      for (std::size_t h = 0; h < 2; ++h) {
-        const double w = static_cast<double>(deposits[h * nodes + first + k]) / deposit_scale;
-        for (std::size_t j = 0; j < m; ++j) sums[h * m + j] += w * at.p[k * m + j];
-      }
-  }
+  for_each_node(grid, centres, m, lambda1, lambda2, [&](std::size_t q, const double* p, const double*) {
+    for (std::size_t h = 0; h < 2; ++h) {
+      const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+      for (std::size_t j = 0; j < m; ++j) sums[h * m + j] += w * p[j];
+    }
+  });
 }
 
 /// Before pass 3: for upstream gradients grad[h·m + j] = ∂L/∂(Σ_i p^h_ij) of the two
@@ -311,36 +321,28 @@ inline void gradient_tables(const histogram_grid& grid, const double* centres, s
   const std::size_t nodes = grid.nodes();
   std::vector<double> values(2 * nodes);  // F^h at the nodes
   d_mean = d_std = 0.0;
-  node_softmax at(centres, m, lambda1, lambda2);
-  for (std::size_t first = 0; first < nodes; first += node_softmax::batch) {
-    const std::size_t count = std::min(node_softmax::batch, nodes - first);
-    at.evaluate(grid, first, count);
-    for (std::size_t k = 0; k < count; ++k) {
-      // Samples clamped to the grid's ends (u = 0 or cells: the values of nodes 2 and
-      // cells + 2) get exactly 0, as the exact kernels give them (|F| < 2^-32 of its scale
-      // there): else σ far beyond the bins would turn a negligible F into a large
-      // ∂L/∂s = F·σ. So the three end nodes on either side count as 0.
-      const std::size_t q = first + k;
-      if (q < 3 || q >= grid.cells + 2) continue;
-      const double* p = at.p.data() + k * m;
-      const double* v = at.v.data() + k * m;
-      for (std::size_t h = 0; h < 2; ++h) {
-        const double* g = grad + h * m;
-        double mean = 0.0;
-        for (std::size_t j = 0; j < m; ++j) mean += p[j] * g[j];
-        double f = 0.0, b = 0.0;
-        for (std::size_t j = 0; j < m; ++j) {
-          const double c = p[j] * (g[j] - mean) * v[j];
-          f -= c;
-          b += alpha[j] * c;
-        }
-        values[h * nodes + q] = f;
-        const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
-        d_mean -= w * f;
-        d_std += w * b;
+  // Samples clamped to the grid's ends (u = 0 or cells: the values of nodes 2 and cells + 2)
+  // get exactly 0, as the exact kernels give them (|F| < 2^-32 of its scale there): else σ far
+  // beyond the bins would turn a negligible F into a large ∂L/∂s = F·σ. So the three end nodes
+  // on either side count as 0.
+  for_each_node(grid, centres, m, lambda1, lambda2, [&](std::size_t q, const double* p, const double* v) {
+    if (q < 3 || q >= grid.cells + 2) return;
+    for (std::size_t h = 0; h < 2; ++h) {
+      const double* g = grad + h * m;
+      double mean = 0.0;
+      for (std::size_t j = 0; j < m; ++j) mean += p[j] * g[j];
+      double f = 0.0, b = 0.0;
+      for (std::size_t j = 0; j < m; ++j) {
+        const double c = p[j] * (g[j] - mean) * v[j];
+        f -= c;
+        b += alpha[j] * c;
       }
+      values[h * nodes + q] = f;
+      const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+      d_mean -= w * f;
+      d_std += w * b;
     }
-  }
+  });
   const auto& l = lagrange_monomials();
   coefficients.assign(2 * stencil_points * nodes, 0.0f);
   for (std::size_t h = 0; h < 2; ++h)
