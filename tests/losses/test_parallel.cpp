@@ -81,7 +81,8 @@ class two_rank_reducer : public sedloss::reducer {
 TEST_CASE("reducer: two ranks holding halves give the one-array loss and gradients") {
   const auto s = test_data::make(3001, 83);
   const std::size_t split = 1234;
-  for (auto type : {sedloss::loss_type::uc, sedloss::loss_type::kg, sedloss::loss_type::smooth_l1}) {
+  for (auto type :
+       {sedloss::loss_type::uc, sedloss::loss_type::kg, sedloss::loss_type::smooth_l1}) {
     CAPTURE(int(type));
     sedloss::sed_loss_options o;
     o.type = type;
@@ -97,9 +98,10 @@ TEST_CASE("reducer: two ranks holding halves give the one-array loss and gradien
       sedloss::sed_loss_options ro = o;
       ro.reduce = &red;
       part[rank] = sedloss::sed_loss_scale<double>(
-          span<const double>(s.pred.data() + begin, count), span<const double>(s.gt.data() + begin, count),
-          span<const double>(s.log_sigma.data() + begin, count), ro, span<double>(gp2.data() + begin, count),
-          span<double>(gs2.data() + begin, count));
+          span<const double>(s.pred.data() + begin, count),
+          span<const double>(s.gt.data() + begin, count),
+          span<const double>(s.log_sigma.data() + begin, count), ro,
+          span<double>(gp2.data() + begin, count), span<double>(gs2.data() + begin, count));
     };
     std::thread r0(rank_main, 0), r1(rank_main, 1);
     r0.join();

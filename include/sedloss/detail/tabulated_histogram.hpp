@@ -92,8 +92,13 @@ class node_softmax {
  public:
   static constexpr std::size_t batch = 32;
   node_softmax(const double* centres, std::size_t m, double lambda1, double lambda2)
-      : p(batch * m), v(batch * m), distance_(batch * m), centres_(centres), m_(m),
-        lambda1_(lambda1), inv_lambda2_(1.0 / lambda2) {}
+      : p(batch * m),
+        v(batch * m),
+        distance_(batch * m),
+        centres_(centres),
+        m_(m),
+        lambda1_(lambda1),
+        inv_lambda2_(1.0 / lambda2) {}
   /// Nodes first … first + count − 1 of `grid`, count ≤ batch.
   void evaluate(const histogram_grid& grid, std::size_t first, std::size_t count) {
     const std::size_t m = m_, size = count * m;
@@ -132,8 +137,8 @@ class node_softmax {
 /// body(q, p, v) for every node q of `grid`, p and v its m softmax values and centre slopes
 /// (node_softmax), in node order.
 template <class Body>
-void for_each_node(const histogram_grid& grid, const double* centres, std::size_t m,
-                   double lambda1, double lambda2, Body body) {
+void for_each_node(const histogram_grid& grid, const double* centres, std::size_t m, double lambda1,
+                   double lambda2, Body body) {
   node_softmax at(centres, m, lambda1, lambda2);
   for (std::size_t first = 0; first < grid.nodes(); first += node_softmax::batch) {
     const std::size_t count = std::min(node_softmax::batch, grid.nodes() - first);
@@ -202,9 +207,7 @@ inline constexpr std::size_t deposit_copies = 2;
 
 /// Deposits of one copy: the nodes and 2 more, the unused lanes of the last stencils (which add
 /// zeros).
-inline std::size_t deposit_stride(const histogram_grid& grid) noexcept {
-  return grid.nodes() + 2;
-}
+inline std::size_t deposit_stride(const histogram_grid& grid) noexcept { return grid.nodes() + 2; }
 
 /// The stencil's weights as polynomials in s, one lane per node of the stencil (6 of 8 lanes),
 /// in units of 2^-32: lagrange_monomials transposed.
@@ -297,17 +300,18 @@ inline void merge_deposits(const std::vector<std::int64_t>& deposits, std::size_
 
 /// After pass 2: sums[h·m + j] = Σ_q W^h_q p_j(node_q) for the two histograms h (deposits
 /// [h·nodes + q], merged), summed in node order.
-inline void deposited_histograms(const histogram_grid& grid, const double* centres,
-                                 std::size_t m, double lambda1, double lambda2,
-                                 const std::int64_t* deposits, double* sums) {
+inline void deposited_histograms(const histogram_grid& grid, const double* centres, std::size_t m,
+                                 double lambda1, double lambda2, const std::int64_t* deposits,
+                                 double* sums) {
   const std::size_t nodes = grid.nodes();
   std::fill(sums, sums + 2 * m, 0.0);
-  for_each_node(grid, centres, m, lambda1, lambda2, [&](std::size_t q, const double* p, const double*) {
-    for (std::size_t h = 0; h < 2; ++h) {
-      const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
-      for (std::size_t j = 0; j < m; ++j) sums[h * m + j] += w * p[j];
-    }
-  });
+  for_each_node(grid, centres, m, lambda1, lambda2,
+                [&](std::size_t q, const double* p, const double*) {
+                  for (std::size_t h = 0; h < 2; ++h) {
+                    const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+                    for (std::size_t j = 0; j < m; ++j) sums[h * m + j] += w * p[j];
+                  }
+                });
 }
 
 /// Before pass 3: for upstream gradients grad[h·m + j] = ∂L/∂(Σ_i p^h_ij) of the two
@@ -315,9 +319,9 @@ inline void deposited_histograms(const histogram_grid& grid, const double* centr
 /// interpolate_kernel), and ∂L/∂μ, ∂L/∂b through the centres, Σ_q W_q (−F, B)(node_q), from
 /// the merged deposits.
 inline void gradient_tables(const histogram_grid& grid, const double* centres, std::size_t m,
-                            double lambda1, double lambda2, const double* alpha,
-                            const double* grad, const std::int64_t* deposits,
-                            std::vector<float>& coefficients, double& d_mean, double& d_std) {
+                            double lambda1, double lambda2, const double* alpha, const double* grad,
+                            const std::int64_t* deposits, std::vector<float>& coefficients,
+                            double& d_mean, double& d_std) {
   const std::size_t nodes = grid.nodes();
   std::vector<double> values(2 * nodes);  // F^h at the nodes
   d_mean = d_std = 0.0;
@@ -325,32 +329,32 @@ inline void gradient_tables(const histogram_grid& grid, const double* centres, s
   // get exactly 0, as the exact kernels give them (|F| < 2^-32 of its scale there): else σ far
   // beyond the bins would turn a negligible F into a large ∂L/∂s = F·σ. So the three end nodes
   // on either side count as 0.
-  for_each_node(grid, centres, m, lambda1, lambda2, [&](std::size_t q, const double* p, const double* v) {
-    if (q < 3 || q >= grid.cells + 2) return;
-    for (std::size_t h = 0; h < 2; ++h) {
-      const double* g = grad + h * m;
-      double mean = 0.0;
-      for (std::size_t j = 0; j < m; ++j) mean += p[j] * g[j];
-      double f = 0.0, b = 0.0;
-      for (std::size_t j = 0; j < m; ++j) {
-        const double c = p[j] * (g[j] - mean) * v[j];
-        f -= c;
-        b += alpha[j] * c;
-      }
-      values[h * nodes + q] = f;
-      const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
-      d_mean -= w * f;
-      d_std += w * b;
-    }
-  });
+  for_each_node(grid, centres, m, lambda1, lambda2,
+                [&](std::size_t q, const double* p, const double* v) {
+                  if (q < 3 || q >= grid.cells + 2) return;
+                  for (std::size_t h = 0; h < 2; ++h) {
+                    const double* g = grad + h * m;
+                    double mean = 0.0;
+                    for (std::size_t j = 0; j < m; ++j) mean += p[j] * g[j];
+                    double f = 0.0, b = 0.0;
+                    for (std::size_t j = 0; j < m; ++j) {
+                      const double c = p[j] * (g[j] - mean) * v[j];
+                      f -= c;
+                      b += alpha[j] * c;
+                    }
+                    values[h * nodes + q] = f;
+                    const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+                    d_mean -= w * f;
+                    d_std += w * b;
+                  }
+                });
   const auto& l = lagrange_monomials();
   coefficients.assign(2 * stencil_points * nodes, 0.0f);
   for (std::size_t h = 0; h < 2; ++h)
     for (std::size_t q = 0; q + stencil_points <= nodes; ++q)
       for (std::size_t d = 0; d < stencil_points; ++d) {
         double c = 0.0;
-        for (std::size_t a = 0; a < stencil_points; ++a)
-          c += l[a][d] * values[h * nodes + q + a];
+        for (std::size_t a = 0; a < stencil_points; ++a) c += l[a][d] * values[h * nodes + q + a];
         coefficients[(h * nodes + q) * stencil_points + d] = static_cast<float>(c);
       }
 }

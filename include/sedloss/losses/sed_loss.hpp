@@ -320,9 +320,10 @@ enum class loss_type { uc, kg, smooth_l1 };
 enum class histogram_evaluation { automatic, exact };
 
 /// automatic evaluation tabulates when n_valid ≥ this × the grid's nodes (each node costs ≈ 4m
-/// double exponentials: about as much as 16–24 pixels of the exact kernels, measured) and the grid has at most tabulation_max_nodes nodes (32 bytes each per
-/// thread in pass 2, then 80: at most 0.63 MiB). Neither depends on the thread count or the
-/// process, so every process of a reducer takes the same path.
+/// double exponentials: about as much as 16–24 pixels of the exact kernels, measured) and the grid
+/// has at most tabulation_max_nodes nodes (32 bytes each per thread in pass 2, then 80: at most
+/// 0.63 MiB). Neither depends on the thread count or the process, so every process of a reducer
+/// takes the same path.
 inline constexpr std::size_t tabulation_samples_per_node = 32;
 inline constexpr std::size_t tabulation_max_nodes = 8192;
 
@@ -487,8 +488,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       options.evaluation == histogram_evaluation::automatic && n < 1073741824.0) {
     // (n < 2^30: a node's deposits, Σ_i |L_a(x_i)| ≤ n (|L_a| ≤ 1 on a cell) in units of 2^-32,
     // fit int64)
-    grid = detail::make_histogram_grid(centres.data(), m, lambda1, lambda2,
-                                       tabulation_max_nodes);
+    grid = detail::make_histogram_grid(centres.data(), m, lambda1, lambda2, tabulation_max_nodes);
     if (n < static_cast<double>(tabulation_samples_per_node * grid.nodes())) grid = {};
   }
   const bool tabulated = grid.cells > 0;
@@ -637,11 +637,9 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       else
         std::fill_n(grad_error, cnt, 0.0);
       if (sigma_backward && tabulated)
-        detail::dispatch<detail::interpolate_kernel>(grid,
-                                                     gradient_tables.data() +
-                                                         detail::stencil_points * nodes,
-                                                     tv.sigma, tv.weight, cnt, ws.stencil,
-                                                     grad_sigma);
+        detail::dispatch<detail::interpolate_kernel>(
+            grid, gradient_tables.data() + detail::stencil_points * nodes, tv.sigma, tv.weight, cnt,
+            ws.stencil, grad_sigma);
       else if (sigma_backward)
         detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight, cnt,
                                              ws.tile, grad_sigma, centre_part);
