@@ -192,6 +192,22 @@ SEDLOSS_ALWAYS_INLINE void store(T* p, const V& v) noexcept {
   std::memcpy(p, &v, sizeof v);
 }
 
+/// Σ x[0, n) in a fixed order that vectorises: element t goes to lane t mod 16 of 16 partial
+/// sums (two 512-bit vectors, four 256-bit ones, or scalars), which are added pairwise at the
+/// end. The order depends on n only, so a tile's sum is the same at any vector width and for
+/// any thread count, and the adds do not wait on one another as one running sum's do.
+SEDLOSS_ALWAYS_INLINE double sum_by_lanes(const double* x, std::size_t n) noexcept {
+  constexpr std::size_t L = 16;
+  double lane[L] = {};
+  std::size_t t = 0;
+  for (; t + L <= n; t += L)
+    for (std::size_t l = 0; l < L; ++l) lane[l] += x[t + l];
+  for (std::size_t l = 0; t < n; ++t, ++l) lane[l] += x[t];
+  for (std::size_t width = L / 2; width > 0; width /= 2)
+    for (std::size_t l = 0; l < width; ++l) lane[l] += lane[l + width];
+  return lane[0];
+}
+
 /// Σ of p[0, count) in double, in order.
 template <class T>
 SEDLOSS_ALWAYS_INLINE double sum_in_order(const T* p, std::size_t count) noexcept {

@@ -83,39 +83,49 @@ SEDLOSS_ALWAYS_INLINE void valid_errors(const pixel_inputs<Scalar>& in, std::siz
     error[t] = std::fabs(static_cast<double>(pred[t]) - static_cast<double>(gt[t]));
 }
 
-/// finite = every pred, gt (and log σ, where used) of [begin, end) is finite.
-struct inputs_finite_kernel {
-  template <std::size_t Bytes, class Scalar>
-  SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
-                                        std::size_t end, bool& finite) {
-    finite = all_finite(in.pred, begin, end) && all_finite(in.gt, begin, end) &&
-             (in.log_sigma == nullptr || all_finite(in.log_sigma, begin, end));
-  }
+/// Pass 1 over one block: the valid pixels' count n, Σε and, about a reference K (the mean of
+/// the block's first tile with a valid pixel), Σ(ε − K) and Σ(ε − K)²; and whether every
+/// pred, gt (and log σ, where used) is finite.
+struct block_moments {
+  double count = 0.0, sum = 0.0, reference = 0.0, shifted_sum = 0.0, shifted_squares = 0.0;
+  bool finite = true;
 };
 
-/// Over the valid pixels of [begin, end), with d = ε − shift: sums[0] += their count, sums[1] +=
-/// Σ d and, when `squares`, sums[2] += Σ d²; one partial sum per chunk of tile_size pixels, in
-/// order.
+/// block_moments of [begin, end), in one sweep of memory: each tile's squares are summed about
+/// the tile's own mean μ_t (a second loop, over the tile in L1) and moved to K exactly,
+///   Σ_tile (ε − K)² = Σ_tile (ε − μ_t)² + 2(μ_t − K)·Σ_tile (ε − μ_t) + n_t (μ_t − K)²,
+/// for any rounding of μ_t (the middle term, ≈ 0, carries it).
 struct error_moments_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
-                                        std::size_t end, double shift, bool squares, double* sums) {
+                                        std::size_t end, block_moments& out) {
     constexpr std::size_t N = tile_size;
-    double valid[N], error[N];
+    double valid[N], error[N], term[N], square[N];
+    bool finite = true, referenced = false;
     for (std::size_t start = begin; start < end; start += N) {
       const std::size_t len = std::min(N, end - start);
+      finite = finite & all_finite(in.pred, start, start + len) &
+               all_finite(in.gt, start, start + len) &
+               (in.log_sigma == nullptr || all_finite(in.log_sigma, start, start + len));
       valid_errors(in, start, len, valid, error);
-      double count = 0.0, sum = 0.0, sum2 = 0.0;
-      for (std::size_t t = 0; t < len; ++t) {  // ε and the shift are finite
-        const double d = valid[t] * (error[t] - shift);
-        count += valid[t];
-        sum += d;
-        sum2 += d * d;
+      const double count = sum_by_lanes(valid, len);
+      if (count == 0.0) continue;
+      for (std::size_t t = 0; t < len; ++t) term[t] = valid[t] * error[t];
+      const double sum = sum_by_lanes(term, len), tile_mean = sum / count;
+      for (std::size_t t = 0; t < len; ++t) {  // non-finite inputs throw later
+        term[t] = valid[t] * (error[t] - tile_mean);
+        square[t] = term[t] * term[t];
       }
-      sums[0] += count;
-      sums[1] += sum;
-      if (squares) sums[2] += sum2;
+      const double deviation = sum_by_lanes(term, len), squares = sum_by_lanes(square, len);
+      if (!referenced) out.reference = tile_mean;
+      referenced = true;
+      const double shift = tile_mean - out.reference;
+      out.count += count;
+      out.sum += sum;
+      out.shifted_sum += deviation + count * shift;
+      out.shifted_squares += squares + 2.0 * shift * deviation + count * shift * shift;
     }
+    out.finite = finite;
   }
 };
 
@@ -155,8 +165,7 @@ struct gather_kernel {
     } else {
       for (std::size_t t = 0; t < len; ++t) log_sigma[t] = 0.0;
     }
-    double valid_count = 0.0;
-    for (std::size_t t = 0; t < len; ++t) valid_count += valid[t];
+    const double valid_count = sum_by_lanes(valid, len);
     if (c0 == 0 && 2.0 * valid_count >= static_cast<double>(len)) {
       tile.first = start;
       count = len;
@@ -226,16 +235,15 @@ struct tile_nll_sums_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
                                         const double* __restrict value, double* sums) {
-    double valid_sum = 0.0, inlier_sum = 0.0, inlier_count = 0.0;
+    double of_valid[tile_size], of_inliers[tile_size];
     for (std::size_t t = 0; t < cnt; ++t) {
       const double v = value[t];
-      valid_sum += tile.weight[t] != 0.0 ? v : 0.0;
-      inlier_sum += tile.inlier[t] != 0.0 ? v : 0.0;
-      inlier_count += tile.inlier[t];
+      of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
+      of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
     }
-    sums[0] += inlier_sum;
-    sums[1] += valid_sum;
-    sums[2] += inlier_count;
+    sums[0] += sum_by_lanes(of_inliers, cnt);
+    sums[1] += sum_by_lanes(of_valid, cnt);
+    sums[2] += sum_by_lanes(tile.inlier, cnt);
   }
 };
 
@@ -410,32 +418,17 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const int threads = options.threads;
   auto no_workspace = [] { return 0; };
 
-  // Pass 1: per block the count, Σε and (a second sweep over the block, from cache)
-  // Σ(ε − μ_b)² about the block's own mean μ_b; the finiteness of each input (the first bad
-  // index is searched only on failure).
-  constexpr std::size_t per_block = 4;  // per block: count, Σε, Σ(ε − μ_b), Σ(ε − μ_b)²
-  std::vector<double> partials(per_block * blocks.count);
-  std::vector<std::uint8_t> block_finite(blocks.count);
+  // Pass 1: per block the count, Σε and the squares about a reference (block_moments), and
+  // the finiteness of each input (the first bad index is searched only on failure).
+  std::vector<detail::block_moments> block_stats(blocks.count);
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
-    const std::size_t begin = blocks.begin(b), end = blocks.end(b);
-    bool finite = true;
-    detail::dispatch<detail::inputs_finite_kernel>(inputs, begin, end, finite);
-    block_finite[b] = finite;
-    double* part = partials.data() + per_block * b;
-    std::fill_n(part, per_block, 0.0);
-    detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, 0.0, false, part);
-    if (part[0] > 0.0) {
-      double centred[3] = {0.0, 0.0, 0.0};
-      detail::dispatch<detail::error_moments_kernel>(inputs, begin, end, part[1] / part[0], true,
-                                                     centred);
-      part[2] = centred[1];
-      part[3] = centred[2];
-    }
+    detail::dispatch<detail::error_moments_kernel>(inputs, blocks.begin(b), blocks.end(b),
+                                                   block_stats[b]);
   });
   const span<const Scalar> arrays[3] = {pred, gt, log_sigma};
   const char* names[3] = {"pred", "gt", "log_sigma"};
   for (std::size_t b = 0; b < blocks.count; ++b) {
-    if (block_finite[b]) continue;
+    if (block_stats[b].finite) continue;
     for (std::size_t a = 0; a < (has_sigma ? 3u : 2u); ++a) {
       const std::size_t bad =
           detail::first_non_finite(arrays[a].data(), blocks.begin(b), blocks.end(b));
@@ -443,9 +436,11 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                     "sed_loss_scale: argument '" << names[a] << "' is not finite at index " << bad);
     }
   }
-  double block_sums[per_block];
-  detail::sum_partials(partials, blocks.count, per_block, block_sums);
-  double stage1[2] = {block_sums[0], block_sums[1]};
+  double stage1[2] = {0.0, 0.0};
+  for (const detail::block_moments& stats_b : block_stats) {
+    stage1[0] += stats_b.count;
+    stage1[1] += stats_b.sum;
+  }
   all_reduce(stage1, 2);
 
   scale_breakdown out;
@@ -459,15 +454,14 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const double mean = stage1[1] / n;
   out.mean = mean;
 
-  // Σ(ε − μ)² = Σ_b [Σ(ε − μ_b)² + 2(μ_b − μ) Σ(ε − μ_b) + n_b (μ_b − μ)²], in block order:
-  // exact for any μ_b, so the rounding of the block means cancels (the middle term, ≈ 0,
-  // carries it).
+  // Σ(ε − μ)² = Σ_b [Σ(ε − K_b)² + 2(K_b − μ) Σ(ε − K_b) + n_b (K_b − μ)²], in block order:
+  // exact for any K_b.
   double squares = 0.0;
-  for (std::size_t b = 0; b < blocks.count; ++b) {
-    const double* part = partials.data() + per_block * b;
-    if (part[0] == 0.0) continue;
-    const double shift = part[1] / part[0] - mean;
-    squares += part[3] + 2.0 * shift * part[2] + part[0] * shift * shift;
+  for (const detail::block_moments& stats_b : block_stats) {
+    if (stats_b.count == 0.0) continue;
+    const double shift = stats_b.reference - mean;
+    squares += stats_b.shifted_squares + 2.0 * shift * stats_b.shifted_sum +
+               stats_b.count * shift * shift;
   }
   all_reduce(&squares, 1);
   const double std_dev = out.n_valid >= 2 ? std::sqrt(squares / (n - 1.0)) : 0.0;
@@ -542,7 +536,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
 
   // Pass 2: histogram sums, likelihood sums, inlier count.
   const std::size_t width = 2 * m + 3;
-  partials.assign(width * blocks.count, 0.0);
+  std::vector<double> partials(width * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* part = partials.data() + b * width;
     auto tile = [&](std::size_t cnt) {
