@@ -12,7 +12,9 @@
 ///      → loss;
 ///   3. (gradients) per-pixel gradients, recomputing the histogram weights (or interpolating),
 ///      and Σ_i ∂L/∂C_j;
-///   4. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt).
+///   4. (grad_pred) add the μ/b path ∂L/∂ε_i += A + B(ε_i − μ) and apply sign(pred − gt); in
+///      pass 3 instead where A and B are known before it (tabulated histograms, or no gradient
+///      through the centres).
 
 #include <algorithm>
 #include <atomic>
@@ -247,9 +249,20 @@ struct tile_nll_sums_kernel {
   }
 };
 
+/// The path from ε into pred through μ and b, ∂L/∂ε_i += constant + slope·(ε_i − mean), and the
+/// sign of pred − gt, for pass 3 to apply when it is known before pass 3 (tabulated
+/// histograms, or no gradient through the centres); else pass 4 applies it.
+template <class Scalar>
+struct error_to_pred {
+  const Scalar* pred;
+  const Scalar* gt;
+  double constant, slope, mean;
+};
+
 /// The per-pixel gradients of a tile: grad_error += coef·∂ℓ/∂ε and grad_sigma (∂L/∂σ from the
 /// histogram) becomes ∂L/∂s = ∂L/∂σ·σ + coef·∂ℓ/∂s, where selected[t] ≠ 0 (the pixels that
-/// take part in ℓ); 0·∞ guarded where σ overflowed. Then both are stored, saturated, into
+/// take part in ℓ); 0·∞ guarded where σ overflowed. With `path` (else null) grad_error then
+/// becomes ∂L/∂pred, as pred_gradient_kernel computes it. Then both are stored, saturated, into
 /// grad_pred and grad_log_sigma (each may be null): contiguously for a dense tile (0 where
 /// invalid), else to the tile's pixel indices.
 struct tile_gradient_kernel {
@@ -259,7 +272,8 @@ struct tile_gradient_kernel {
                                         const double* __restrict d_error,
                                         const double* __restrict d_log_sigma,
                                         double* __restrict grad_error,
-                                        double* __restrict grad_sigma, Scalar* grad_pred,
+                                        double* __restrict grad_sigma,
+                                        const error_to_pred<Scalar>* path, Scalar* grad_pred,
                                         Scalar* grad_log_sigma) {
     for (std::size_t t = 0; t < cnt; ++t) {
       const double e = coef * d_error[t], s = coef * d_log_sigma[t];
@@ -267,6 +281,25 @@ struct tile_gradient_kernel {
       const bool in = selected[t] != 0.0;
       grad_error[t] += in ? e : 0.0;
       grad_sigma[t] = (grad_sigma[t] == 0.0 ? 0.0 : through_sigma) + (in ? s : 0.0);
+    }
+    if (path != nullptr) {
+      double sign[tile_size];
+      if (tile.first != pixel_tile::none) {
+        const Scalar* __restrict pred = path->pred + tile.first;
+        const Scalar* __restrict gt = path->gt + tile.first;
+        for (std::size_t t = 0; t < cnt; ++t)
+          sign[t] = (pred[t] > gt[t] ? 1.0 : 0.0) - (pred[t] < gt[t] ? 1.0 : 0.0);
+      } else {
+        for (std::size_t t = 0; t < cnt; ++t) {
+          const Scalar p = path->pred[tile.index[t]], g = path->gt[tile.index[t]];
+          sign[t] = (p > g ? 1.0 : 0.0) - (p < g ? 1.0 : 0.0);
+        }
+      }
+      const double constant = path->constant, slope = path->slope, mean = path->mean;
+      for (std::size_t t = 0; t < cnt; ++t) {  // as pred_gradient_kernel
+        const double g = grad_error[t] + constant + slope * (tile.error[t] - mean);
+        grad_error[t] = tile.weight[t] * (sign[t] * g) + 0.0;
+      }
     }
     if (tile.first != pixel_tile::none) {
       if (grad_pred != nullptr) saturate_into(grad_error, cnt, grad_pred + tile.first);
@@ -615,6 +648,17 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                             grad_hists.data(), merged.data(), gradient_tables,
                             tabulated_centres.d_loss_d_mean, tabulated_centres.d_loss_d_std);
   }
+  // The μ/b path: known now unless it goes through the centre gradient of the exact kernels,
+  // which pass 3 sums.
+  moments_vjp path;
+  const bool path_in_pass3 = want_pred && (tabulated || !centre_path);
+  if (path_in_pass3 && centre_path) {
+    double sums[2] = {tabulated_centres.d_loss_d_mean, tabulated_centres.d_loss_d_std};
+    all_reduce(sums, 2);
+    path = moments_vjp_coefficients(stats, sums[0], sums[1]);
+  }
+  const detail::error_to_pred<Scalar> to_pred{pred.data(), gt.data(), path.constant, path.slope,
+                                              mean};
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* centre_part = partials.data() + b * m;
@@ -641,8 +685,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
         std::fill_n(grad_sigma, cnt, 0.0);
       detail::dispatch<detail::tile_gradient_kernel>(
           tv, cnt, no_inlier ? tv.weight : tv.inlier, nll_coef, ws.d_error, ws.d_log_sigma,
-          grad_error, grad_sigma, want_pred ? grad_pred.data() : nullptr,
-          want_sigma ? grad_log_sigma.data() : nullptr);
+          grad_error, grad_sigma, path_in_pass3 ? &to_pred : nullptr,
+          want_pred ? grad_pred.data() : nullptr, want_sigma ? grad_log_sigma.data() : nullptr);
     };
     // Dense tiles store every pixel (0 where invalid); a compacted chunk's invalid pixels are
     // zeroed here, before its valid ones are stored by a later tile.
@@ -652,24 +696,15 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     };
     for_each_tile(b, ws, tile, compacted);
   });
-  if (!want_pred) return out;
+  if (!want_pred || path_in_pass3) return out;
 
-  // Pass 4: the μ/b path and the sign of pred − gt (invalid pixels keep their 0).
-  moments_vjp path;
-  if (centre_path) {
-    centre_gradient g;
-    if (tabulated) {
-      double sums[2] = {tabulated_centres.d_loss_d_mean, tabulated_centres.d_loss_d_std};
-      all_reduce(sums, 2);
-      g = {sums[0], sums[1]};
-    } else {
-      std::vector<double> grad_centres(m);
-      detail::sum_partials(partials, blocks.count, m, grad_centres.data());
-      all_reduce(grad_centres.data(), m);
-      g = bin_centres_backward(alpha, grad_centres);
-    }
-    path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
-  }
+  // Pass 4 (exact kernels with the centre path): the μ/b path and the sign of pred − gt
+  // (invalid pixels keep their 0).
+  std::vector<double> grad_centres(m);
+  detail::sum_partials(partials, blocks.count, m, grad_centres.data());
+  all_reduce(grad_centres.data(), m);
+  const centre_gradient g = bin_centres_backward(alpha, grad_centres);
+  path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
     detail::dispatch<detail::pred_gradient_kernel>(
         inputs, blocks.begin(b), blocks.end(b), path.constant, path.slope, mean, grad_pred.data());
