@@ -181,3 +181,22 @@ TEST_CASE("tabulated: far outliers and extreme log sigma") {
   CHECK(max_rel_diff(f.grad_pred, d.grad_pred) <= 1e-5);
   CHECK(max_rel_diff(f.grad_log_sigma, d.grad_log_sigma) <= 1e-5);
 }
+
+TEST_CASE("tabulated: sparse validity (compacted tiles)") {
+  // Half of the image dense, half 75 % invalid: the second half's chunks are compacted, so
+  // pass 3 stores ∂L/∂pred, μ/b path and sign included, through the tiles' pixel indices.
+  auto s = test_data::make(400000, 11);
+  for (std::size_t i = s.gt.size() / 2; i < s.gt.size(); ++i)
+    if (i % 4 != 0) s.gt[i] = 0.0;
+  for (bool detach : {false, true}) {
+    CAPTURE(detach);
+    sedloss::sed_loss_options o;
+    o.detach_centres = detach;
+    const run d = loss_of<double>(s, o);
+    REQUIRE(tabulates(d.out, o));
+    const run f = loss_of<float>(s, o);
+    check_close(f, d);
+    for (std::size_t i = s.gt.size() / 2; i < s.gt.size(); ++i)
+      if (i % 4 != 0) REQUIRE(f.grad_pred[i] == 0.0);
+  }
+}
