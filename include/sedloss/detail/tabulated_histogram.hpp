@@ -151,17 +151,20 @@ void for_each_node(const histogram_grid& grid, const double* centres, std::size_
 /// Scratch of one thread for the tabulated kernels.
 struct stencil_workspace {
   double grid_position[tile_size];  ///< (x − origin)/spacing, clamped to [0, cells]
-  std::int32_t first[tile_size];    ///< first node of each sample's stencil
-  float position[tile_size];        ///< where in its cell, [0, 1]
-  float scale[tile_size];           ///< the sample's weight
+  double offset[tile_size];         ///< where in its cell, [0, 1]
+  float position[tile_size];        ///< the same as a float
+  std::int32_t first[tile_size];    ///< first node of each sample's stencil, or `unweighted`
 };
 
-/// Cells of samples x[0, cnt) with their sample weights. Branch-free loops over the tile, so
-/// that they vectorise (GCC, with the default -ftrapping-math, vectorises a clamp and a
-/// conversion apart, not together); x in double, so that its position in a cell is exact to
-/// float's precision for any x.
+/// Cells of samples x[0, cnt) with their weights (1 or 0). A sample of weight 0 gets the first
+/// node `unweighted` instead of its own, where the kernels' results do not count: so that they
+/// need no multiplication by the weight. Branch-free loops over the tile, so that they
+/// vectorise (GCC, with the default -ftrapping-math, vectorises a clamp and a conversion apart,
+/// not together); x in double, so that its position in a cell is exact to float's precision for
+/// any x.
 SEDLOSS_ALWAYS_INLINE void cell_positions(const histogram_grid& grid, const double* x,
                                           const double* weight, std::size_t cnt,
+                                          std::int32_t unweighted,
                                           stencil_workspace& ws) noexcept {
   const double last = static_cast<double>(grid.cells);
   const double origin = grid.origin, inv_spacing = grid.inv_spacing;
@@ -173,9 +176,9 @@ SEDLOSS_ALWAYS_INLINE void cell_positions(const histogram_grid& grid, const doub
   for (std::size_t t = 0; t < cnt; ++t) {
     const double u = ws.grid_position[t];
     const std::int32_t q = static_cast<std::int32_t>(u);
-    ws.first[t] = q;
-    ws.position[t] = static_cast<float>(u - static_cast<double>(q));
-    ws.scale[t] = static_cast<float>(weight[t]);
+    ws.first[t] = weight[t] != 0.0 ? q : unweighted;
+    ws.offset[t] = u - static_cast<double>(q);
+    ws.position[t] = static_cast<float>(ws.offset[t]);
   }
 }
 
@@ -205,9 +208,12 @@ inline const std::array<std::array<double, stencil_points>, stencil_points>& lag
 /// the previous sample's store.
 inline constexpr std::size_t deposit_copies = 2;
 
-/// Deposits of one copy: the nodes and 2 more, the unused lanes of the last stencils (which add
-/// zeros).
-inline std::size_t deposit_stride(const histogram_grid& grid) noexcept { return grid.nodes() + 2; }
+/// Deposits of one copy: the nodes, 2 more for the unused lanes of the last stencils (which add
+/// zeros), and 8 where the samples of weight 0 go (deposit_trash).
+inline std::size_t deposit_stride(const histogram_grid& grid) noexcept { return grid.nodes() + 10; }
+inline std::int32_t deposit_trash(const histogram_grid& grid) noexcept {
+  return static_cast<std::int32_t>(grid.nodes() + 2);
+}
 
 /// The stencil's weights as polynomials in s, one lane per node of the stencil (6 of 8 lanes),
 /// in units of 2^-32: lagrange_monomials transposed.
@@ -225,9 +231,10 @@ inline const stencil_polynomials& deposit_polynomials() {
   return polynomials;
 }
 
-/// Pass 2: adds weight_t L_a(x_t) in units of 2^-32 to deposits[(t mod copies)·stride +
-/// first_t + a], a < 6 (stride = deposit_stride), for x[0, cnt). One vector of the six weights
-/// per sample: Horner's rule in double, one integer conversion, one load-add-store.
+/// Pass 2: adds L_a(x_t) in units of 2^-32 to deposits[(t mod copies)·stride + first_t + a],
+/// a < 6 (stride = deposit_stride), for x[0, cnt) of weight 1 (weight 0: to the copy's
+/// deposit_trash). One vector of the six weights per sample: Horner's rule in double, one
+/// integer conversion, one load-add-store.
 struct deposit_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(const histogram_grid& grid, const double* x,
@@ -235,7 +242,7 @@ struct deposit_kernel {
                                         stencil_workspace& ws, std::int64_t* deposits) {
     constexpr std::size_t C = deposit_copies;
     const std::size_t stride = deposit_stride(grid);
-    cell_positions(grid, x, weight, cnt, ws);
+    cell_positions(grid, x, weight, cnt, deposit_trash(grid), ws);
     const stencil_polynomials& poly = deposit_polynomials();
 #if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
     using lanes = double __attribute__((vector_size(64)));
@@ -243,9 +250,8 @@ struct deposit_kernel {
     lanes c[stencil_points];
     for (std::size_t d = 0; d < stencil_points; ++d) load(c[d], poly.coefficient[d]);
     for (std::size_t t = 0; t < cnt; ++t) {
-      const double s = ws.grid_position[t] - static_cast<double>(ws.first[t]);
-      lanes v = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
-      v *= static_cast<double>(ws.scale[t]);  // the sample weight
+      const double s = ws.offset[t];
+      const lanes v = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
       std::int64_t* target = deposits + (t % C) * stride + static_cast<std::size_t>(ws.first[t]);
       fixed sum;
       load(sum, target);
@@ -254,12 +260,12 @@ struct deposit_kernel {
     }
 #else
     for (std::size_t t = 0; t < cnt; ++t) {
-      const double s = ws.grid_position[t] - static_cast<double>(ws.first[t]);
+      const double s = ws.offset[t];
       std::int64_t* target = deposits + (t % C) * stride + static_cast<std::size_t>(ws.first[t]);
       for (std::size_t a = 0; a < stencil_points; ++a) {
         double v = poly.coefficient[stencil_points - 1][a];
         for (std::size_t d = stencil_points - 1; d-- > 0;) v = v * s + poly.coefficient[d][a];
-        target[a] += static_cast<std::int64_t>(v * static_cast<double>(ws.scale[t]));
+        target[a] += static_cast<std::int64_t>(v);
       }
     }
 #endif
@@ -267,18 +273,19 @@ struct deposit_kernel {
 };
 
 /// Pass 3: out[t] = weight_t f̃(x_t) for x[0, cnt), f̃ on cell q the polynomial
-/// Σ_d coefficients[6q + d] s^d (gradient_tables), by Horner's rule.
+/// Σ_d coefficients[6q + d] s^d (gradient_tables), by Horner's rule. Samples of weight 0 read
+/// the last cell, whose coefficients are 0.
 struct interpolate_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(const histogram_grid& grid, const float* coefficients,
                                         const double* x, const double* weight, std::size_t cnt,
                                         stencil_workspace& ws, double* out) {
-    cell_positions(grid, x, weight, cnt, ws);
+    cell_positions(grid, x, weight, cnt, static_cast<std::int32_t>(grid.nodes() - 1), ws);
     for (std::size_t t = 0; t < cnt; ++t) {
       const float* c = coefficients + stencil_points * static_cast<std::size_t>(ws.first[t]);
       const float s = ws.position[t];
       const float value = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
-      out[t] = static_cast<double>(value * ws.scale[t]);
+      out[t] = static_cast<double>(value);
     }
   }
 };
