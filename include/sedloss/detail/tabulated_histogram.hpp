@@ -272,17 +272,58 @@ struct deposit_kernel {
   }
 };
 
+/// Floats per cell of a gradient table: the 6 coefficients and 2 zeros, so that a cell is one
+/// aligned 32-byte row.
+inline constexpr std::size_t table_row = 8;
+
 /// Pass 3: out[t] = weight_t f̃(x_t) for x[0, cnt), f̃ on cell q the polynomial
-/// Σ_d coefficients[6q + d] s^d (gradient_tables), by Horner's rule. Samples of weight 0 read
-/// the last cell, whose coefficients are 0.
+/// Σ_d coefficients[8q + d] s^d (gradient_tables), by Horner's rule. Samples of weight 0 read
+/// the last cell, whose coefficients are 0. Eight samples at a time: their eight rows are
+/// loaded and transposed (22 lane shuffles), so that Horner's rule runs on vectors of eight
+/// samples instead of once per sample; the rest one by one, with the same operations.
 struct interpolate_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(const histogram_grid& grid, const float* coefficients,
                                         const double* x, const double* weight, std::size_t cnt,
                                         stencil_workspace& ws, double* out) {
     cell_positions(grid, x, weight, cnt, static_cast<std::int32_t>(grid.nodes() - 1), ws);
-    for (std::size_t t = 0; t < cnt; ++t) {
-      const float* c = coefficients + stencil_points * static_cast<std::size_t>(ws.first[t]);
+    std::size_t t = 0;
+#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+    using row = float __attribute__((vector_size(32)));
+    using index = std::int32_t __attribute__((vector_size(32)));
+    using wide = double __attribute__((vector_size(64)));
+    // (a, b) → pairs of lanes 0, 1 (and 4, 5) / 2, 3 (and 6, 7) of a and b, interleaved; then
+    // quadruples; then 128-bit halves.
+    const index pairs_low{0, 8, 1, 9, 4, 12, 5, 13}, pairs_high{2, 10, 3, 11, 6, 14, 7, 15};
+    const index quads_low{0, 1, 8, 9, 4, 5, 12, 13}, quads_high{2, 3, 10, 11, 6, 7, 14, 15};
+    const index halves_low{0, 1, 2, 3, 8, 9, 10, 11}, halves_high{4, 5, 6, 7, 12, 13, 14, 15};
+    for (; t + 8 <= cnt; t += 8) {
+      row r[8];
+      for (std::size_t k = 0; k < 8; ++k)
+        load(r[k], coefficients + table_row * static_cast<std::size_t>(ws.first[t + k]));
+      row p[8], u[8];
+      for (std::size_t k = 0; k < 8; k += 2) {
+        p[k] = __builtin_shuffle(r[k], r[k + 1], pairs_low);
+        p[k + 1] = __builtin_shuffle(r[k], r[k + 1], pairs_high);
+      }
+      for (std::size_t k = 0; k < 8; k += 4) {  // u[k + d'] holds d' and d' + 4 of 4 rows
+        u[k] = __builtin_shuffle(p[k], p[k + 2], quads_low);
+        u[k + 1] = __builtin_shuffle(p[k], p[k + 2], quads_high);
+        u[k + 2] = __builtin_shuffle(p[k + 1], p[k + 3], quads_low);
+        u[k + 3] = __builtin_shuffle(p[k + 1], p[k + 3], quads_high);
+      }
+      row c[stencil_points];  // c[d] = coefficient d of the 8 samples
+      for (std::size_t d = 0; d < 4; ++d) c[d] = __builtin_shuffle(u[d], u[d + 4], halves_low);
+      for (std::size_t d = 4; d < stencil_points; ++d)
+        c[d] = __builtin_shuffle(u[d - 4], u[d], halves_high);
+      row s;
+      load(s, ws.position + t);
+      const row value = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
+      store(out + t, __builtin_convertvector(value, wide));
+    }
+#endif
+    for (; t < cnt; ++t) {
+      const float* c = coefficients + table_row * static_cast<std::size_t>(ws.first[t]);
       const float s = ws.position[t];
       const float value = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
       out[t] = static_cast<double>(value);
@@ -322,7 +363,7 @@ inline void deposited_histograms(const histogram_grid& grid, const double* centr
 }
 
 /// Before pass 3: for upstream gradients grad[h·m + j] = ∂L/∂(Σ_i p^h_ij) of the two
-/// histograms h, the per-cell polynomials of F̃^h (coefficients[h·6·nodes + 6q + d], floats; see
+/// histograms h, the per-cell polynomials of F̃^h (coefficients[(h·nodes + q)·8 + d], floats; see
 /// interpolate_kernel), and ∂L/∂μ, ∂L/∂b through the centres, Σ_q W_q (−F, B)(node_q), from
 /// the merged deposits.
 inline void gradient_tables(const histogram_grid& grid, const double* centres, std::size_t m,
@@ -356,13 +397,13 @@ inline void gradient_tables(const histogram_grid& grid, const double* centres, s
                   }
                 });
   const auto& l = lagrange_monomials();
-  coefficients.assign(2 * stencil_points * nodes, 0.0f);
+  coefficients.assign(2 * table_row * nodes, 0.0f);
   for (std::size_t h = 0; h < 2; ++h)
     for (std::size_t q = 0; q + stencil_points <= nodes; ++q)
       for (std::size_t d = 0; d < stencil_points; ++d) {
         double c = 0.0;
         for (std::size_t a = 0; a < stencil_points; ++a) c += l[a][d] * values[h * nodes + q + a];
-        coefficients[(h * nodes + q) * stencil_points + d] = static_cast<float>(c);
+        coefficients[(h * nodes + q) * table_row + d] = static_cast<float>(c);
       }
 }
 

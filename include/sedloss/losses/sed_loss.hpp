@@ -676,7 +676,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
         std::fill_n(grad_error, cnt, 0.0);
       if (sigma_backward && tabulated)
         detail::dispatch<detail::interpolate_kernel>(
-            grid, gradient_tables.data() + detail::stencil_points * nodes, tv.sigma, tv.weight, cnt,
+            grid, gradient_tables.data() + detail::table_row * nodes, tv.sigma, tv.weight, cnt,
             ws.stencil, grad_sigma);
       else if (sigma_backward)
         detail::soft_histogram_tile_backward(kernel, centred_sigma.data(), tv.sigma, tv.weight, cnt,
