@@ -33,7 +33,8 @@
 ///
 /// Memory, independent of n: in pass 2, 32 bytes per node and thread (two copies of the
 /// deposits of both histograms); then 16 per node (their sum), 16 (F at the nodes, while the
-/// polynomials are built) and 48 (the per-cell polynomials of both histograms).
+/// polynomials are built) and 64 (the per-cell polynomials of both histograms, in rows of 8
+/// floats).
 
 #include <algorithm>
 #include <array>

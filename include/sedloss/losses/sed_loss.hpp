@@ -6,8 +6,8 @@
 /// nodes for tabulated histograms); no n×m or n-sized buffer.
 ///
 /// Passes over the pixels (each a deterministic block reduction, see detail/blocks.hpp):
-///   1. per block: valid count, Σε and Σ(ε − μ_b)² (a second sweep of the block, in cache)
-///      → μ and b (and the finiteness checks);
+///   1. per block: valid count, Σε and the squares about a reference (block_moments, one
+///      sweep) → μ and b (and the finiteness checks);
 ///   2. both soft histograms (or their deposits on the grid), likelihood sums, inlier count
 ///      → loss;
 ///   3. (gradients) per-pixel gradients, recomputing the histogram weights (or interpolating),
@@ -355,15 +355,15 @@ enum class loss_type { uc, kg, smooth_l1 };
 ///   node of the grid (detail/tabulated_histogram.hpp; a few thousand nodes, up to b ≈ 20 px at
 ///   the defaults), p_j(x) and the backward's per-sample functions are tabulated in double and
 ///   interpolated (≤ 2e-8 relative from the exact softmax: below float's rounding; closer to the
-///   double loss than the exact float kernels), ≈ 1.5× faster for the whole loss at 2^20
+///   double loss than the exact float kernels), ≈ 2× faster for the whole loss at 2^20
 ///   pixels (bench/README.md). Else as exact.
 /// - exact: every (sample, bin) pair by its two exponentials, in the precision of the inputs.
 enum class histogram_evaluation { automatic, exact };
 
 /// automatic evaluation tabulates when n_valid ≥ this × the grid's nodes (each node costs ≈ 4m
 /// double exponentials: about as much as 16–24 pixels of the exact kernels, measured) and the grid
-/// has at most tabulation_max_nodes nodes (32 bytes each per thread in pass 2, then 80: at most
-/// 0.63 MiB). Neither depends on the thread count or the process, so every process of a reducer
+/// has at most tabulation_max_nodes nodes (32 bytes each per thread in pass 2, then 96: at most
+/// 0.75 MiB). Neither depends on the thread count or the process, so every process of a reducer
 /// takes the same path.
 inline constexpr std::size_t tabulation_samples_per_node = 32;
 inline constexpr std::size_t tabulation_max_nodes = 8192;
