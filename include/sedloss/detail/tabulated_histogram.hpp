@@ -165,8 +165,7 @@ struct stencil_workspace {
 /// any x.
 SEDLOSS_ALWAYS_INLINE void cell_positions(const histogram_grid& grid, const double* x,
                                           const double* weight, std::size_t cnt,
-                                          std::int32_t unweighted,
-                                          stencil_workspace& ws) noexcept {
+                                          std::int32_t unweighted, stencil_workspace& ws) noexcept {
   const double last = static_cast<double>(grid.cells);
   const double origin = grid.origin, inv_spacing = grid.inv_spacing;
   for (std::size_t t = 0; t < cnt; ++t) {

@@ -267,14 +267,11 @@ struct error_to_pred {
 /// invalid), else to the tile's pixel indices.
 struct tile_gradient_kernel {
   template <std::size_t Bytes, class Scalar>
-  SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
-                                        const double* __restrict selected, double coef,
-                                        const double* __restrict d_error,
-                                        const double* __restrict d_log_sigma,
-                                        double* __restrict grad_error,
-                                        double* __restrict grad_sigma,
-                                        const error_to_pred<Scalar>* path, Scalar* grad_pred,
-                                        Scalar* grad_log_sigma) {
+  SEDLOSS_ALWAYS_INLINE static void run(
+      const pixel_tile& tile, std::size_t cnt, const double* __restrict selected, double coef,
+      const double* __restrict d_error, const double* __restrict d_log_sigma,
+      double* __restrict grad_error, double* __restrict grad_sigma,
+      const error_to_pred<Scalar>* path, Scalar* grad_pred, Scalar* grad_log_sigma) {
     for (std::size_t t = 0; t < cnt; ++t) {
       const double e = coef * d_error[t], s = coef * d_log_sigma[t];
       const double through_sigma = grad_sigma[t] * tile.sigma[t];
@@ -355,8 +352,8 @@ enum class loss_type { uc, kg, smooth_l1 };
 ///   node of the grid (detail/tabulated_histogram.hpp; a few thousand nodes, up to b ≈ 20 px at
 ///   the defaults), p_j(x) and the backward's per-sample functions are tabulated in double and
 ///   interpolated (≤ 2e-8 relative from the exact softmax: below float's rounding; closer to the
-///   double loss than the exact float kernels), ≈ 2× faster for the whole loss at 2^20
-///   pixels (bench/README.md). Else as exact.
+///   double loss than the exact float kernels), and much faster at large n (no exponential per
+///   sample and bin; bench/README.md). Else as exact.
 /// - exact: every (sample, bin) pair by its two exponentials, in the precision of the inputs.
 enum class histogram_evaluation { automatic, exact };
 
@@ -493,8 +490,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   for (const detail::block_moments& stats_b : block_stats) {
     if (stats_b.count == 0.0) continue;
     const double shift = stats_b.reference - mean;
-    squares += stats_b.shifted_squares + 2.0 * shift * stats_b.shifted_sum +
-               stats_b.count * shift * shift;
+    squares +=
+        stats_b.shifted_squares + 2.0 * shift * stats_b.shifted_sum + stats_b.count * shift * shift;
   }
   all_reduce(&squares, 1);
   const double std_dev = out.n_valid >= 2 ? std::sqrt(squares / (n - 1.0)) : 0.0;
