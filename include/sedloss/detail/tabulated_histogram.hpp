@@ -86,6 +86,10 @@ inline histogram_grid make_histogram_grid(const double* centres, std::size_t m, 
 
 /// Fixed-point unit of the deposits: 2^-32.
 inline constexpr double deposit_scale = 4294967296.0;
+/// A deposit as a weight.
+inline double deposited_weight(std::int64_t deposit) noexcept {
+  return static_cast<double>(deposit) / deposit_scale;
+}
 
 /// Softmax values p_j and centre slopes v_j = ∂w_j/∂C_j (j < m) at a batch of nodes, in double
 /// (the reference arithmetic), through the library's vexp: layout [node][bin].
@@ -356,7 +360,7 @@ inline void deposited_histograms(const histogram_grid& grid, const double* centr
   for_each_node(grid, centres, m, lambda1, lambda2,
                 [&](std::size_t q, const double* p, const double*) {
                   for (std::size_t h = 0; h < 2; ++h) {
-                    const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+                    const double w = deposited_weight(deposits[h * nodes + q]);
                     for (std::size_t j = 0; j < m; ++j) sums[h * m + j] += w * p[j];
                   }
                 });
@@ -391,7 +395,7 @@ inline void gradient_tables(const histogram_grid& grid, const double* centres, s
                       b += alpha[j] * c;
                     }
                     values[h * nodes + q] = f;
-                    const double w = static_cast<double>(deposits[h * nodes + q]) / deposit_scale;
+                    const double w = deposited_weight(deposits[h * nodes + q]);
                     d_mean -= w * f;
                     d_std += w * b;
                   }

@@ -85,6 +85,14 @@ SEDLOSS_ALWAYS_INLINE void valid_errors(const pixel_inputs<Scalar>& in, std::siz
     error[t] = std::fabs(static_cast<double>(pred[t]) - static_cast<double>(gt[t]));
 }
 
+/// Σ(x − K)² of a group from its Σ(x − c)² and Σ(x − c) about any c, shift = c − K:
+///   Σ(x − K)² = Σ(x − c)² + 2(c − K)·Σ(x − c) + n (c − K)²,
+/// exact for any c, so the rounding of c cancels (the middle term, ≈ 0, carries it).
+inline double shifted_squares(double squares, double deviation, double count,
+                              double shift) noexcept {
+  return squares + 2.0 * shift * deviation + count * shift * shift;
+}
+
 /// Pass 1 over one block: the valid pixels' count n, Σε and, about a reference K (the mean of
 /// the block's first tile with a valid pixel), Σ(ε − K) and Σ(ε − K)²; and whether every
 /// pred, gt (and log σ, where used) is finite.
@@ -94,9 +102,8 @@ struct block_moments {
 };
 
 /// block_moments of [begin, end), in one sweep of memory: each tile's squares are summed about
-/// the tile's own mean μ_t (a second loop, over the tile in L1) and moved to K exactly,
-///   Σ_tile (ε − K)² = Σ_tile (ε − μ_t)² + 2(μ_t − K)·Σ_tile (ε − μ_t) + n_t (μ_t − K)²,
-/// for any rounding of μ_t (the middle term, ≈ 0, carries it).
+/// the tile's own mean μ_t (a second loop, over the tile in L1) and moved to K exactly
+/// (shifted_squares).
 struct error_moments_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
@@ -125,7 +132,7 @@ struct error_moments_kernel {
       out.count += count;
       out.sum += sum;
       out.shifted_sum += deviation + count * shift;
-      out.shifted_squares += squares + 2.0 * shift * deviation + count * shift * shift;
+      out.shifted_squares += shifted_squares(squares, deviation, count, shift);
     }
     out.finite = finite;
   }
@@ -250,13 +257,24 @@ struct tile_nll_sums_kernel {
 };
 
 /// The path from ε into pred through μ and b, ∂L/∂ε_i += constant + slope·(ε_i − mean), and the
-/// sign of pred − gt, for pass 3 to apply when it is known before pass 3 (tabulated
-/// histograms, or no gradient through the centres); else pass 4 applies it.
+/// sign of pred − gt: applied by pass 3 when it is known before pass 3 (tabulated histograms,
+/// or no gradient through the centres), else by pass 4.
 template <class Scalar>
 struct error_to_pred {
   const Scalar* pred;
   const Scalar* gt;
   double constant, slope, mean;
+
+  SEDLOSS_ALWAYS_INLINE static double sign(Scalar p, Scalar g) noexcept {
+    return (p > g ? 1.0 : 0.0) - (p < g ? 1.0 : 0.0);
+  }
+  /// ∂L/∂pred from ∂L/∂ε = grad, valid ∈ {0, 1}. valid·(…) + 0 rather than a select (GCC with
+  /// -ftrapping-math sinks the arithmetic into a branch and does not vectorise); invalid pixels
+  /// get an exact +0 (grad is finite).
+  SEDLOSS_ALWAYS_INLINE double operator()(double grad, double error, double sign,
+                                          double valid) const noexcept {
+    return valid * (sign * (grad + constant + slope * (error - mean))) + 0.0;
+  }
 };
 
 /// The per-pixel gradients of a tile: grad_error += coef·∂ℓ/∂ε and grad_sigma (∂L/∂σ from the
@@ -284,19 +302,14 @@ struct tile_gradient_kernel {
       if (tile.first != pixel_tile::none) {
         const Scalar* __restrict pred = path->pred + tile.first;
         const Scalar* __restrict gt = path->gt + tile.first;
-        for (std::size_t t = 0; t < cnt; ++t)
-          sign[t] = (pred[t] > gt[t] ? 1.0 : 0.0) - (pred[t] < gt[t] ? 1.0 : 0.0);
+        for (std::size_t t = 0; t < cnt; ++t) sign[t] = path->sign(pred[t], gt[t]);
       } else {
-        for (std::size_t t = 0; t < cnt; ++t) {
-          const Scalar p = path->pred[tile.index[t]], g = path->gt[tile.index[t]];
-          sign[t] = (p > g ? 1.0 : 0.0) - (p < g ? 1.0 : 0.0);
-        }
+        for (std::size_t t = 0; t < cnt; ++t)
+          sign[t] = path->sign(path->pred[tile.index[t]], path->gt[tile.index[t]]);
       }
-      const double constant = path->constant, slope = path->slope, mean = path->mean;
-      for (std::size_t t = 0; t < cnt; ++t) {  // as pred_gradient_kernel
-        const double g = grad_error[t] + constant + slope * (tile.error[t] - mean);
-        grad_error[t] = tile.weight[t] * (sign[t] * g) + 0.0;
-      }
+      const error_to_pred<Scalar> to_pred = *path;
+      for (std::size_t t = 0; t < cnt; ++t)
+        grad_error[t] = to_pred(grad_error[t], tile.error[t], sign[t], tile.weight[t]);
     }
     if (tile.first != pixel_tile::none) {
       if (grad_pred != nullptr) saturate_into(grad_error, cnt, grad_pred + tile.first);
@@ -312,12 +325,11 @@ struct tile_gradient_kernel {
   }
 };
 
-/// The μ/b path and the sign of pred − gt on the valid pixels of [begin, end):
-/// grad = saturate(sign(pred − gt)·(grad + constant + slope·(|pred − gt| − mean))).
+/// Pass 4: grad = saturate(path(grad)) on [begin, end) (error_to_pred; 0 where invalid).
 struct pred_gradient_kernel {
   template <std::size_t Bytes, class Scalar>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
-                                        std::size_t end, double constant, double slope, double mean,
+                                        std::size_t end, const error_to_pred<Scalar>& path,
                                         Scalar* grad_pred) {
     constexpr std::size_t N = tile_size;
     double valid[N], error[N];
@@ -328,13 +340,9 @@ struct pred_gradient_kernel {
       const Scalar* __restrict gt = in.gt + start;
       Scalar* __restrict grad = grad_pred + start;
       double value[N];
-      for (std::size_t t = 0; t < len; ++t) {
-        // valid·(…) + 0 rather than a select (GCC with -ftrapping-math sinks the arithmetic
-        // into a branch and does not vectorise); invalid pixels keep an exact +0 (g is finite).
-        const double sign = (pred[t] > gt[t] ? 1.0 : 0.0) - (pred[t] < gt[t] ? 1.0 : 0.0);
-        const double g = static_cast<double>(grad[t]) + constant + slope * (error[t] - mean);
-        value[t] = valid[t] * (sign * g) + 0.0;
-      }
+      for (std::size_t t = 0; t < len; ++t)
+        value[t] =
+            path(static_cast<double>(grad[t]), error[t], path.sign(pred[t], gt[t]), valid[t]);
       saturate_into(value, len, grad);
     }
   }
@@ -484,15 +492,12 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   const double mean = stage1[1] / n;
   out.mean = mean;
 
-  // Σ(ε − μ)² = Σ_b [Σ(ε − K_b)² + 2(K_b − μ) Σ(ε − K_b) + n_b (K_b − μ)²], in block order:
-  // exact for any K_b.
+  // Σ(ε − μ)², the blocks' squares moved from K_b to μ (shifted_squares), in block order.
   double squares = 0.0;
-  for (const detail::block_moments& stats_b : block_stats) {
-    if (stats_b.count == 0.0) continue;
-    const double shift = stats_b.reference - mean;
-    squares +=
-        stats_b.shifted_squares + 2.0 * shift * stats_b.shifted_sum + stats_b.count * shift * shift;
-  }
+  for (const detail::block_moments& stats_b : block_stats)
+    if (stats_b.count > 0.0)
+      squares += detail::shifted_squares(stats_b.shifted_squares, stats_b.shifted_sum,
+                                         stats_b.count, stats_b.reference - mean);
   all_reduce(&squares, 1);
   const double std_dev = out.n_valid >= 2 ? std::sqrt(squares / (n - 1.0)) : 0.0;
   out.std = std_dev;
@@ -654,8 +659,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     all_reduce(sums, 2);
     path = moments_vjp_coefficients(stats, sums[0], sums[1]);
   }
-  const detail::error_to_pred<Scalar> to_pred{pred.data(), gt.data(), path.constant, path.slope,
-                                              mean};
+  detail::error_to_pred<Scalar> to_pred{pred.data(), gt.data(), path.constant, path.slope, mean};
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* centre_part = partials.data() + b * m;
@@ -702,9 +706,11 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   all_reduce(grad_centres.data(), m);
   const centre_gradient g = bin_centres_backward(alpha, grad_centres);
   path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
+  to_pred.constant = path.constant;
+  to_pred.slope = path.slope;
   detail::for_each_block(blocks, threads, no_workspace, [&](std::size_t b, int) {
-    detail::dispatch<detail::pred_gradient_kernel>(
-        inputs, blocks.begin(b), blocks.end(b), path.constant, path.slope, mean, grad_pred.data());
+    detail::dispatch<detail::pred_gradient_kernel>(inputs, blocks.begin(b), blocks.end(b), to_pred,
+                                                   grad_pred.data());
   });
   return out;
 }
