@@ -5,8 +5,8 @@ if(TARGET sednet_lib)
     get_filename_component(stem ${src} NAME_WE)
     sedloss_add_test(sednet_${stem} ${src} LIBS sednet_lib LABELS sednet)
     target_compile_definitions(sednet_${stem} PRIVATE
-      SEDNET_REFERENCE_DIR="${PROJECT_SOURCE_DIR}/../shared/reference"
-      SEDNET_DEMO_DIR="${PROJECT_SOURCE_DIR}/../shared/data/sednet-demo")
+      SEDNET_REFERENCE_DIR="${PROJECT_SOURCE_DIR}/tests/data/state_dicts"
+      SEDNET_DEMO_DIR="${PROJECT_SOURCE_DIR}/data/sednet-demo")
     if(TARGET sednet)
       target_compile_definitions(sednet_${stem} PRIVATE SEDNET_CLI="$<TARGET_FILE:sednet>")
     endif()
