@@ -2,6 +2,7 @@
 //   sednet train --model gwcnet-gcs --dataset synthetic --logdir runs/demo ...
 //   sednet eval  --loadckpt runs/demo/final.ckpt --dataset synthetic --out report
 //   sednet infer --loadckpt model.ckpt --left L.png --right R.png --out out/
+//   sednet compare --out report        (GwcNet, GwcNet + LAF, KG, SEDNet: the paper's Table 1)
 // Flags mirror the reference trainer (lly00412/SEDNet main.py); see examples/sednet/README.md.
 
 #include <unistd.h>
@@ -19,10 +20,18 @@
 
 namespace {
 
-void add_model_flags(CLI::App& app, sednet::model_options& net) {
-  app.add_option("--model", net.model, "network: gwcnet-g, gwcnet-gc or gwcnet-gcs (SEDNet)")
-      ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}))
-      ->capture_default_str();
+void add_model_flags(CLI::App& app, sednet::model_options& net, bool with_lafnet = false) {
+  if (with_lafnet) {
+    app.add_option("--model", net.model,
+                   "network: gwcnet-g, gwcnet-gc, gwcnet-gcs (SEDNet) or lafnet (LAF-Net on a "
+                   "frozen --disp_model)")
+        ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs", "lafnet"}))
+        ->capture_default_str();
+  } else {
+    app.add_option("--model", net.model, "network: gwcnet-g, gwcnet-gc or gwcnet-gcs (SEDNet)")
+        ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}))
+        ->capture_default_str();
+  }
   app.add_option("--maxdisp", net.maxdisp, "maximum disparity (before --zoom)")
       ->capture_default_str();
   app.add_option("--width_divisor", net.width_divisor,
@@ -60,15 +69,23 @@ int main(int argc, char** argv) {
   sednet::train_options t;
   int launch = 0;
   auto* train = app.add_subcommand("train", "train a network (reference main.py --training)");
-  add_model_flags(*train, t.net);
+  add_model_flags(*train, t.net, /*with_lafnet=*/true);
+  train
+      ->add_option("--disp_model", t.disp_model,
+                   "lafnet: the frozen disparity network (maxdisp, width as given)")
+      ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}))
+      ->capture_default_str();
+  train->add_option("--disp_ckpt", t.disp_ckpt, "lafnet: the frozen disparity network's weights");
   train->add_option("--loss_type", t.loss_type, "smooth_l1 (GwcNet), KG (L_log) or UC (SEDNet)")
       ->check(CLI::IsMember({"smooth_l1", "KG", "UC"}))
       ->capture_default_str();
   train
       ->add_option("--inliers", t.inliers, "k of the inlier rule (std units for soft, px for hard)")
       ->capture_default_str();
-  train->add_option("--mask", t.mask, "inlier rule: soft (|e - mean| < k std) or hard (e < k)")
-      ->check(CLI::IsMember({"soft", "hard"}))
+  train
+      ->add_option("--mask", t.mask,
+                   "inlier rule: soft (|e - mean| < k std), hard (e < k) or none (all pixels)")
+      ->check(CLI::IsMember({"soft", "hard", "none"}))
       ->capture_default_str();
   train->add_option("--bin_scale", t.bin_scale, "histogram bin schedule: line or log")
       ->check(CLI::IsMember({"line", "log"}))
@@ -141,6 +158,8 @@ int main(int argc, char** argv) {
   add_model_flags(*eval, e.net);
   eval->add_option("--loadckpt", e.loadckpt,
                    "checkpoint (omit: the untrained network, as a baseline)");
+  eval->add_option("--laf_ckpt", e.laf_ckpt,
+                   "LAF-Net weights: evaluate its confidence on the model's outputs");
   eval->add_option("--dataset", e.dataset, "dataset")->capture_default_str();
   eval->add_option("--datapath", e.datapath, "data root");
   eval->add_option("--testlist", e.testlist, "test split file");
@@ -155,16 +174,84 @@ int main(int argc, char** argv) {
   eval->add_option("--sample_images", e.sample_images, "images to write")->capture_default_str();
   eval->add_option("--threads", e.threads, "intra-op threads (0 = all cores)");
   eval->add_flag("!--no_progress", e.progress, "no progress bar");
+  eval->add_option("--max_memory_gb", e.max_memory_gb,
+                   "refuse batches estimated to need more (0 = the memory available)");
 
   // ------------------------------------------------------------ infer
   sednet::infer_options f;
   auto* infer = app.add_subcommand("infer", "disparity and uncertainty of one stereo pair");
   add_model_flags(*infer, f.net);
   infer->add_option("--loadckpt", f.loadckpt, "checkpoint (omit: an untrained network)");
+  infer->add_option("--laf_ckpt", f.laf_ckpt,
+                    "LAF-Net weights: also write the confidence (confidence.npy, .png)");
   infer->add_option("--left", f.left, "left image (PNG)")->required();
   infer->add_option("--right", f.right, "right image (PNG)")->required();
   infer->add_option("--out", f.out, "output folder")->capture_default_str();
   infer->add_option("--threads", f.threads, "intra-op threads (0 = all cores)");
+  infer->add_option("--max_memory_gb", f.max_memory_gb,
+                    "refuse pairs estimated to need more (0 = the memory available)");
+
+  // ------------------------------------------------------------ compare
+  sednet::compare_options c;
+  // Defaults: the reduced-width networks on 128x64 synthetic pairs with disparities below 32 px,
+  // 600 steps each: the four systems train and evaluate in about 20 minutes on two cores.
+  c.train.net.width_divisor = 4;
+  c.train.net.maxdisp = 32;
+  c.train.crop_w = 128;
+  c.train.crop_h = 64;
+  c.train.synthetic_train = 4000;
+  c.train.synthetic_test = 16;
+  c.train.epochs = 1;
+  c.train.lrepochs = "100:2";
+  c.train.seed = 1;
+  c.train.summary_freq = 25;
+  auto* compare = app.add_subcommand(
+      "compare", "train GwcNet, GwcNet + LAF, KG and SEDNet alike and compare them (Table 1)");
+  compare->add_option("--out", c.out, "report folder")->capture_default_str();
+  compare->add_option("--steps", c.steps, "training steps per system")->capture_default_str();
+  compare
+      ->add_option("--ablation", c.ablations,
+                   "extra SEDNet rows: bins (20, 50), scale (the other bin scale), inliers (none, "
+                   "fixed 3 px); repeatable")
+      ->check(CLI::IsMember({"bins", "scale", "inliers"}));
+  compare->add_option("--maxdisp", c.train.net.maxdisp, "maximum disparity (before --zoom)")
+      ->capture_default_str();
+  compare
+      ->add_option("--width_divisor", c.train.net.width_divisor,
+                   "divide every channel width by this (1 = published network)")
+      ->check(CLI::IsMember({1, 2, 4, 8}))
+      ->capture_default_str();
+  compare->add_option("--dataset", c.train.dataset, "synthetic, sceneflow, kitti, vkitti2 or drivingstereo")
+      ->capture_default_str();
+  compare->add_option("--datapath", c.train.datapath, "data root of the split files");
+  compare->add_option("--trainlist", c.train.trainlist, "training split file");
+  compare->add_option("--testlist", c.train.testlist, "test split file (the evaluation)");
+  compare->add_option("--zoom", c.train.zoom, "resize factor (0 = dataset default)");
+  compare->add_option("--crop_w", c.train.crop_w, "training crop width")->capture_default_str();
+  compare->add_option("--crop_h", c.train.crop_h, "training crop height")->capture_default_str();
+  compare->add_option("--synthetic_train", c.train.synthetic_train, "synthetic: training pairs")
+      ->capture_default_str();
+  compare->add_option("--synthetic_test", c.train.synthetic_test, "synthetic: test pairs")
+      ->capture_default_str();
+  compare->add_option("--test_w", c.train.synthetic_test_w, "synthetic: test width (0 = crop_w)");
+  compare->add_option("--test_h", c.train.synthetic_test_h, "synthetic: test height (0 = crop_h)");
+  compare->add_option("--batch_size", c.train.batch_size, "batch size")->capture_default_str();
+  compare->add_option("--lr", c.train.lr, "base learning rate")->capture_default_str();
+  compare->add_option("--lrepochs", c.train.lrepochs, "lr schedule 'e1,e2,...:d'")
+      ->capture_default_str();
+  compare->add_option("--seed", c.train.seed, "random seed of every run")->capture_default_str();
+  compare->add_option("--n_bins", c.train.n_bins, "SEDNet: histogram bins")->capture_default_str();
+  compare->add_option("--bin_scale", c.train.bin_scale, "SEDNet: line or log")
+      ->check(CLI::IsMember({"line", "log"}))
+      ->capture_default_str();
+  compare->add_option("--mask", c.train.mask, "SEDNet: inlier rule soft, hard or none")
+      ->check(CLI::IsMember({"soft", "hard", "none"}))
+      ->capture_default_str();
+  compare->add_option("--inliers", c.train.inliers, "SEDNet: k of the inlier rule")
+      ->capture_default_str();
+  compare->add_option("--threads", c.train.threads, "intra-op threads (0 = all cores)");
+  compare->add_option("--workers", c.train.workers, "data loading threads")->capture_default_str();
+  compare->add_flag("!--no_progress", c.train.progress, "no progress bars");
 
   CLI11_PARSE(app, argc, argv);
   try {
@@ -185,6 +272,7 @@ int main(int argc, char** argv) {
     }
     if (*eval) return sednet::run_eval(e);
     if (*infer) return sednet::run_infer(f);
+    if (*compare) return sednet::run_compare(c);
   } catch (const std::exception& ex) {
     std::cerr << "sednet: " << ex.what() << std::endl;
     return 1;

@@ -25,13 +25,15 @@ dtype_info parse_descr(const std::string& path, const std::string& d, bool& big_
     const char* name;
     npy_dtype type;
     std::size_t size;
-  } table[] = {{"f4", npy_dtype::float32, 4}, {"f8", npy_dtype::float64, 8}, {"u1", npy_dtype::uint8, 1},
-               {"i1", npy_dtype::int8, 1},    {"u2", npy_dtype::uint16, 2},  {"i2", npy_dtype::int16, 2},
-               {"u4", npy_dtype::uint32, 4},  {"i4", npy_dtype::int32, 4},   {"u8", npy_dtype::uint64, 8},
-               {"i8", npy_dtype::int64, 8},   {"b1", npy_dtype::boolean, 1}};
+  } table[] = {
+      {"f4", npy_dtype::float32, 4}, {"f8", npy_dtype::float64, 8}, {"u1", npy_dtype::uint8, 1},
+      {"i1", npy_dtype::int8, 1},    {"u2", npy_dtype::uint16, 2},  {"i2", npy_dtype::int16, 2},
+      {"u4", npy_dtype::uint32, 4},  {"i4", npy_dtype::int32, 4},   {"u8", npy_dtype::uint64, 8},
+      {"i8", npy_dtype::int64, 8},   {"b1", npy_dtype::boolean, 1}};
   for (const auto& e : table)
     if (t == e.name) return {e.type, e.size};
-  detail::fail(path, "NPY header: unsupported dtype '" + d + "' (need a float, integer or bool type)");
+  detail::fail(path,
+               "NPY header: unsupported dtype '" + d + "' (need a float, integer or bool type)");
 }
 
 /// Value of `key` in the header dict text, up to the next top-level ',' or '}'.
@@ -72,9 +74,12 @@ std::vector<std::size_t> parse_shape(const std::string& path, const std::string&
   };
   for (std::size_t i = 1; i + 1 < v.size(); ++i) {
     const char c = v[i];
-    if (c >= '0' && c <= '9') num.push_back(c);
-    else if (c == ',' || c == ' ' || c == 'L') flush();
-    else detail::fail(path, "NPY header: shape '" + v + "' is not a tuple of integers");
+    if (c >= '0' && c <= '9')
+      num.push_back(c);
+    else if (c == ',' || c == ' ' || c == 'L')
+      flush();
+    else
+      detail::fail(path, "NPY header: shape '" + v + "' is not a tuple of integers");
   }
   flush();
   if (shape.size() > 8) detail::fail(path, "NPY header: more than 8 dimensions");
@@ -93,25 +98,45 @@ T load(const std::uint8_t* p, bool swap) {
 
 double element(const std::uint8_t* p, npy_dtype t, bool swap) {
   switch (t) {
-    case npy_dtype::float32: return static_cast<double>(load<float>(p, swap));
-    case npy_dtype::float64: return load<double>(p, swap);
-    case npy_dtype::uint8: return static_cast<double>(*p);
-    case npy_dtype::int8: return static_cast<double>(static_cast<std::int8_t>(*p));
-    case npy_dtype::boolean: return *p ? 1.0 : 0.0;
-    case npy_dtype::uint16: return static_cast<double>(load<std::uint16_t>(p, swap));
-    case npy_dtype::int16: return static_cast<double>(load<std::int16_t>(p, swap));
-    case npy_dtype::uint32: return static_cast<double>(load<std::uint32_t>(p, swap));
-    case npy_dtype::int32: return static_cast<double>(load<std::int32_t>(p, swap));
-    case npy_dtype::uint64: return static_cast<double>(load<std::uint64_t>(p, swap));
-    case npy_dtype::int64: return static_cast<double>(load<std::int64_t>(p, swap));
+    case npy_dtype::float32:
+      return static_cast<double>(load<float>(p, swap));
+    case npy_dtype::float64:
+      return load<double>(p, swap);
+    case npy_dtype::uint8:
+      return static_cast<double>(*p);
+    case npy_dtype::int8:
+      return static_cast<double>(static_cast<std::int8_t>(*p));
+    case npy_dtype::boolean:
+      return *p ? 1.0 : 0.0;
+    case npy_dtype::uint16:
+      return static_cast<double>(load<std::uint16_t>(p, swap));
+    case npy_dtype::int16:
+      return static_cast<double>(load<std::int16_t>(p, swap));
+    case npy_dtype::uint32:
+      return static_cast<double>(load<std::uint32_t>(p, swap));
+    case npy_dtype::int32:
+      return static_cast<double>(load<std::int32_t>(p, swap));
+    case npy_dtype::uint64:
+      return static_cast<double>(load<std::uint64_t>(p, swap));
+    case npy_dtype::int64:
+      return static_cast<double>(load<std::int64_t>(p, swap));
   }
   return 0.0;
 }
 
-}  // namespace
+/// What the header of an NPY file says, checked against the limits (against the file size:
+/// require_data).
+struct npy_layout {
+  std::vector<std::size_t> shape;
+  dtype_info info{npy_dtype::float64, 8};
+  bool swap = false;     ///< the file's byte order is not the host's
+  bool fortran = false;  ///< first index fastest
+  std::size_t count = 0;
+  const std::uint8_t* data = nullptr;
+  std::size_t available = 0;  ///< bytes after the header
+};
 
-npy_array read_npy(const std::string& path) {
-  const std::vector<std::uint8_t> b = detail::read_file(path, max_image_values * 8 + 65536 + 16);
+npy_layout parse_npy(const std::string& path, const std::vector<std::uint8_t>& b) {
   static const std::uint8_t magic[6] = {0x93, 'N', 'U', 'M', 'P', 'Y'};
   if (b.size() < 10 || !std::equal(magic, magic + 6, b.begin()))
     detail::fail(path, "not an NPY file (bad magic)");
@@ -134,69 +159,105 @@ npy_array read_npy(const std::string& path) {
                       b.begin() + static_cast<std::ptrdiff_t>(at + header_len));
   at += header_len;
   std::string descr = dict_value(path, h, "descr");
-  if (descr.size() < 2 || (descr.front() != '\'' && descr.front() != '"') || descr.back() != descr.front())
+  if (descr.size() < 2 || (descr.front() != '\'' && descr.front() != '"') ||
+      descr.back() != descr.front())
     detail::fail(path, "NPY header: descr " + descr + " is not a simple dtype string");
   descr = descr.substr(1, descr.size() - 2);
   bool big_endian = false;
-  const dtype_info info = parse_descr(path, descr, big_endian);
+  npy_layout l;
+  l.info = parse_descr(path, descr, big_endian);
   const std::string fortran = dict_value(path, h, "fortran_order");
   if (fortran != "False" && fortran != "True")
     detail::fail(path, "NPY header: fortran_order '" + fortran + "' is not True or False");
-  npy_array a;
-  a.shape = parse_shape(path, dict_value(path, h, "shape"));
-  a.dtype = info.type;
+  l.fortran = fortran == "True";
+  l.shape = parse_shape(path, dict_value(path, h, "shape"));
   unsigned long long count = 1;
-  for (std::size_t d : a.shape) {
+  for (std::size_t d : l.shape) {
     if (d > static_cast<std::size_t>(max_image_values) || (d != 0 && count > max_image_values / d))
-      detail::fail(path, "NPY array too large (limit " + std::to_string(max_image_values) + " values)");
+      detail::fail(path,
+                   "NPY array too large (limit " + std::to_string(max_image_values) + " values)");
     count *= d;
   }
   if (count > max_image_values)
-    detail::fail(path, "NPY array too large (limit " + std::to_string(max_image_values) + " values)");
-  const std::size_t need = static_cast<std::size_t>(count) * info.size;
-  if (b.size() - at < need)
-    detail::fail(path, "truncated NPY data: " + std::to_string(b.size() - at) + " bytes, expected " +
+    detail::fail(path,
+                 "NPY array too large (limit " + std::to_string(max_image_values) + " values)");
+  l.swap = l.info.size > 1 && big_endian == detail::host_is_little_endian();
+  l.count = static_cast<std::size_t>(count);
+  l.data = b.data() + at;
+  l.available = b.size() - at;
+  return l;
+}
+
+/// Refuses a file with fewer data bytes than its header declares (before any allocation).
+void require_data(const std::string& path, const npy_layout& l) {
+  const std::size_t need = l.count * l.info.size;
+  if (l.available < need)
+    detail::fail(path, "truncated NPY data: " + std::to_string(l.available) + " bytes, expected " +
                            std::to_string(need));
-  const bool swap = info.size > 1 && big_endian == detail::host_is_little_endian();
-  a.data.resize(static_cast<std::size_t>(count));
-  const std::uint8_t* src = b.data() + at;
-  if (fortran == "False" || a.shape.size() < 2) {
-    for (std::size_t i = 0; i < a.data.size(); ++i) a.data[i] = element(src + i * info.size, info.type, swap);
-  } else {
-    // Fortran order: the first index varies fastest. Map each C-order index to its F offset.
-    const std::size_t nd = a.shape.size();
-    std::vector<std::size_t> index(nd, 0), f_stride(nd, 1);
-    for (std::size_t d = 1; d < nd; ++d) f_stride[d] = f_stride[d - 1] * a.shape[d - 1];
-    for (std::size_t i = 0; i < a.data.size(); ++i) {
-      std::size_t off = 0;
-      for (std::size_t d = 0; d < nd; ++d) off += index[d] * f_stride[d];
-      a.data[i] = element(src + off * info.size, info.type, swap);
-      for (std::size_t d = nd; d-- > 0;) {  // C-order increment
-        if (++index[d] < a.shape[d]) break;
-        index[d] = 0;
-      }
+}
+
+/// out[i] = element i in C order, converted through double, for i < l.count.
+template <class Out>
+void convert(const npy_layout& l, Out* out) {
+  const std::uint8_t* src = l.data;
+  const dtype_info info = l.info;
+  if (!l.fortran || l.shape.size() < 2) {
+    for (std::size_t i = 0; i < l.count; ++i)
+      out[i] = static_cast<Out>(element(src + i * info.size, info.type, l.swap));
+    return;
+  }
+  // Fortran order: the first index varies fastest. Map each C-order index to its F offset.
+  const std::size_t nd = l.shape.size();
+  std::vector<std::size_t> index(nd, 0), f_stride(nd, 1);
+  for (std::size_t d = 1; d < nd; ++d) f_stride[d] = f_stride[d - 1] * l.shape[d - 1];
+  for (std::size_t i = 0; i < l.count; ++i) {
+    std::size_t off = 0;
+    for (std::size_t d = 0; d < nd; ++d) off += index[d] * f_stride[d];
+    out[i] = static_cast<Out>(element(src + off * info.size, info.type, l.swap));
+    for (std::size_t d = nd; d-- > 0;) {  // C-order increment
+      if (++index[d] < l.shape[d]) break;
+      index[d] = 0;
     }
   }
+}
+
+}  // namespace
+
+npy_array read_npy(const std::string& path) {
+  const std::vector<std::uint8_t> b = detail::read_file(path, max_image_values * 8 + 65536 + 16);
+  const npy_layout l = parse_npy(path, b);
+  require_data(path, l);
+  npy_array a;
+  a.shape = l.shape;
+  a.dtype = l.info.type;
+  a.data.resize(l.count);
+  convert(l, a.data.data());
   return a;
 }
 
-image<float> read_npy_image(const std::string& path) {
-  npy_array a = read_npy(path);
-  std::vector<std::size_t> s = a.shape;
+image<float> read_npy_image(const std::string& path, const expected_size& expected) {
+  const std::vector<std::uint8_t> b = detail::read_file(path, max_image_values * 8 + 65536 + 16);
+  const npy_layout l = parse_npy(path, b);
+  std::vector<std::size_t> s = l.shape;
   while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
   if (s.size() != 2 && s.size() != 3) {
     std::string text;
-    for (std::size_t d : a.shape) text += (text.empty() ? "" : ", ") + std::to_string(d);
-    detail::fail(path, "NPY array of shape (" + text + ") is not an image (need (H, W) or (H, W, C))");
+    for (std::size_t d : l.shape) text += (text.empty() ? "" : ", ") + std::to_string(d);
+    detail::fail(path,
+                 "NPY array of shape (" + text + ") is not an image (need (H, W) or (H, W, C))");
   }
-  image<float> img;
   const long long channels = s.size() == 3 ? static_cast<long long>(s[2]) : 1;
-  detail::checked_value_count(path, static_cast<long long>(s[0]), static_cast<long long>(s[1]), channels);
+  detail::checked_value_count(path, static_cast<long long>(s[1]), static_cast<long long>(s[0]),
+                              channels);
+  detail::check_expected_size(path, static_cast<long long>(s[1]), static_cast<long long>(s[0]),
+                              expected);
+  require_data(path, l);
+  image<float> img;
   img.height = static_cast<int>(s[0]);
   img.width = static_cast<int>(s[1]);
   img.channels = static_cast<int>(channels);
-  img.data.resize(a.data.size());
-  std::transform(a.data.begin(), a.data.end(), img.data.begin(), [](double v) { return static_cast<float>(v); });
+  img.data.resize(l.count);
+  convert(l, img.data.data());
   return img;
 }
 
@@ -205,10 +266,10 @@ void write_npy(const std::string& path, const image<float>& img) {
   if (img.data.size() != values)
     detail::fail(path, "image data has " + std::to_string(img.data.size()) + " values, expected " +
                            std::to_string(values));
-  std::string dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(img.height) +
-                     ", " + std::to_string(img.width) +
-                     (img.channels == 1 ? std::string(")") : ", " + std::to_string(img.channels) + ")") +
-                     ", }";
+  std::string dict =
+      "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(img.height) + ", " +
+      std::to_string(img.width) +
+      (img.channels == 1 ? std::string(")") : ", " + std::to_string(img.channels) + ")") + ", }";
   // magic (6) + version (2) + length (2) + dict + padding + '\n' is a multiple of 64
   const std::size_t unpadded = 10 + dict.size() + 1;
   dict.append((64 - unpadded % 64) % 64, ' ');

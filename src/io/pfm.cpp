@@ -1,7 +1,9 @@
 // PFM reader / writer (SceneFlow disparity): text header, float32 rows bottom-up.
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "file_bytes.hpp"
 #include "sedloss/io/formats.hpp"
@@ -9,24 +11,48 @@
 namespace sedloss::io {
 namespace {
 
-bool is_space(std::uint8_t c) { return c == ' ' || c == '\n' || c == '\r' || c == '\t'; }
+/// Whitespace as Python's str.split() and rstrip() see it in an ASCII header.
+bool is_space(std::uint8_t c) {
+  return c == ' ' || c == '\n' || c == '\r' || c == '\t' || c == '\v' || c == '\f';
+}
 
-/// Next whitespace-separated header token starting at `at`; at most 64 characters.
-std::string next_token(const std::string& path, const std::vector<std::uint8_t>& b, std::size_t& at,
-                       const char* what) {
-  while (at < b.size() && is_space(b[at])) ++at;
-  std::string token;
-  while (at < b.size() && !is_space(b[at])) {
-    token.push_back(static_cast<char>(b[at++]));
-    if (token.size() > 64) detail::fail(path, std::string("PFM header: ") + what + " is not a number");
+/// Header lines longer than this are refused (a header line holds at most two numbers).
+constexpr std::size_t max_header_line = 256;
+
+/// The header line that starts at `at`, split at whitespace, as Python's
+/// readline().split(); `at` moves past its '\n' (so a '\r' before it is whitespace).
+std::vector<std::string> header_line(const std::string& path, const std::vector<std::uint8_t>& b,
+                                     std::size_t& at, const char* what) {
+  const std::size_t start = at;
+  while (at < b.size() && b[at] != '\n') {
+    if (at - start >= max_header_line)
+      detail::fail(path, std::string("PFM header: the ") + what + " line is longer than " +
+                             std::to_string(max_header_line) + " bytes");
+    ++at;
   }
-  if (token.empty()) detail::fail(path, std::string("truncated PFM header: missing ") + what);
-  return token;
+  if (at >= b.size())
+    detail::fail(path, std::string("truncated PFM header: the ") + what + " line has no end");
+  std::vector<std::string> fields;
+  for (std::size_t i = start; i < at; ++i) {
+    if (is_space(b[i])) continue;
+    if (i == start || is_space(b[i - 1])) fields.emplace_back();
+    fields.back().push_back(static_cast<char>(b[i]));
+  }
+  ++at;  // the '\n'
+  return fields;
+}
+
+/// A header field for a message: printable ASCII, others as '?', at most 32 characters.
+std::string printable(const std::string& field) {
+  std::string out;
+  for (char c : field.substr(0, 32)) out.push_back(c >= 0x20 && c < 0x7f ? c : '?');
+  return field.size() > 32 ? out + "..." : out;
 }
 
 long long parse_int(const std::string& path, const std::string& t, const char* what) {
   if (t.empty() || t.find_first_not_of("0123456789") != std::string::npos || t.size() > 9)
-    detail::fail(path, std::string("PFM header: ") + what + " '" + t + "' is not a positive integer");
+    detail::fail(path, std::string("PFM header: ") + what + " '" + printable(t) +
+                           "' is not a positive integer");
   return std::stoll(t);
 }
 
@@ -36,29 +62,42 @@ std::uint32_t byte_swap(std::uint32_t v) {
 
 }  // namespace
 
-image<float> read_pfm(const std::string& path) {
+image<float> read_pfm(const std::string& path, const expected_size& expected) {
   const std::vector<std::uint8_t> b =
-      detail::read_file(path, max_image_values * sizeof(float) + 4096);
+      detail::read_file(path, max_image_values * sizeof(float) + 3 * max_header_line);
   if (b.size() < 2 || b[0] != 'P' || (b[1] != 'F' && b[1] != 'f'))
     detail::fail(path, "not a PFM file (expected 'PF' or 'Pf' magic)");
-  const int channels = b[1] == 'F' ? 3 : 1;
-  std::size_t at = 2;
-  if (at >= b.size() || !is_space(b[at])) detail::fail(path, "not a PFM file (bad magic line)");
-  const long long width = parse_int(path, next_token(path, b, at, "width"), "width");
-  const long long height = parse_int(path, next_token(path, b, at, "height"), "height");
-  const std::string scale_text = next_token(path, b, at, "scale");
+  // Three lines, as Python's readline-based readers take them: "PF" or "Pf", "W H", the
+  // scale; the data starts right after the third '\n'.
+  std::size_t at = 0;
+  const std::vector<std::string> magic = header_line(path, b, at, "magic");
+  if (magic.size() != 1 || (magic[0] != "PF" && magic[0] != "Pf"))
+    detail::fail(path, "not a PFM file (bad magic line)");
+  const int channels = magic[0] == "PF" ? 3 : 1;
+  const std::vector<std::string> size = header_line(path, b, at, "size");
+  if (size.size() != 2)
+    detail::fail(path, "PFM header: the size line has " + std::to_string(size.size()) +
+                           " fields, expected 'width height'");
+  const long long width = parse_int(path, size[0], "width");
+  const long long height = parse_int(path, size[1], "height");
+  const std::vector<std::string> scale_line = header_line(path, b, at, "scale");
+  if (scale_line.size() != 1)
+    detail::fail(path, "PFM header: the scale line has " + std::to_string(scale_line.size()) +
+                           " fields, expected one number");
+  const std::string& scale_text = scale_line[0];
   char* end = nullptr;
   const double scale = std::strtod(scale_text.c_str(), &end);
   if (end != scale_text.c_str() + scale_text.size() || !std::isfinite(scale) || scale == 0.0)
-    detail::fail(path, "PFM header: scale '" + scale_text + "' is not a finite non-zero number");
-  if (at >= b.size()) detail::fail(path, "truncated PFM file: no data after the header");
-  ++at;  // exactly one whitespace character ends the header
+    detail::fail(
+        path, "PFM header: scale '" + printable(scale_text) + "' is not a finite non-zero number");
   const std::size_t values = detail::checked_value_count(path, width, height, channels);
+  detail::check_expected_size(path, width, height, expected);
   const std::size_t need = values * sizeof(float);
   if (b.size() - at < need)
-    detail::fail(path, "truncated PFM data: " + std::to_string(b.size() - at) + " bytes, expected " +
-                           std::to_string(need) + " for " + std::to_string(width) + " x " +
-                           std::to_string(height) + " x " + std::to_string(channels));
+    detail::fail(path, "truncated PFM data: " + std::to_string(b.size() - at) +
+                           " bytes, expected " + std::to_string(need) + " for " +
+                           std::to_string(width) + " x " + std::to_string(height) + " x " +
+                           std::to_string(channels));
   const bool file_little = scale < 0.0;
   const bool swap = file_little != detail::host_is_little_endian();
   image<float> img;
@@ -93,7 +132,8 @@ void write_pfm(const std::string& path, const image<float>& img, bool little_end
                              (little_endian ? "-1.0" : "1.0") + "\n";
   std::vector<std::uint8_t> out(header.begin(), header.end());
   const bool swap = little_endian != detail::host_is_little_endian();
-  const std::size_t row = static_cast<std::size_t>(img.width) * static_cast<std::size_t>(img.channels);
+  const std::size_t row =
+      static_cast<std::size_t>(img.width) * static_cast<std::size_t>(img.channels);
   out.reserve(out.size() + values * sizeof(float));
   for (std::size_t y = static_cast<std::size_t>(img.height); y-- > 0;) {
     for (std::size_t i = 0; i < row; ++i) {

@@ -27,6 +27,18 @@ extern "C" void on_png_error(png_structp png, png_const_charp message) {
 }
 extern "C" void on_png_warning(png_structp, png_const_charp) {}
 
+/// Writes go to the vector of png_get_io_ptr (the file is written whole afterwards, atomically);
+/// a failed allocation becomes a libpng error, so no exception crosses libpng's frames.
+extern "C" void on_png_write(png_structp png, png_bytep data, png_size_t length) {
+  auto* out = static_cast<std::vector<std::uint8_t>*>(png_get_io_ptr(png));
+  try {
+    out->insert(out->end(), data, data + length);
+  } catch (...) {
+    png_error(png, "out of memory");
+  }
+}
+extern "C" void on_png_flush(png_structp) {}
+
 struct file_closer {
   void operator()(std::FILE* f) const noexcept { std::fclose(f); }
 };
@@ -71,9 +83,9 @@ struct png_result {
   std::vector<std::uint8_t> bytes;
 };
 
-png_result read_png_file(const std::string& path, png_target target) {
-  file_ptr f(std::fopen(path.c_str(), "rb"));
-  if (!f) detail::fail(path, std::string("cannot open for reading (") + std::strerror(errno) + ")");
+png_result read_png_file(const std::string& path, png_target target,
+                         const expected_size& expected) {
+  file_ptr f(detail::open_for_reading(path));
   png_byte signature[8] = {0};
   if (std::fread(signature, 1, 8, f.get()) != 8 || png_sig_cmp(signature, 0, 8) != 0)
     detail::fail(path, "not a PNG file (bad signature)");
@@ -85,14 +97,17 @@ png_result read_png_file(const std::string& path, png_target target) {
   if (setjmp(png_jmpbuf(g.png))) {
     detail::fail(path, std::string("corrupt or truncated PNG: ") + state.message);
   }
-  png_set_user_limits(g.png, static_cast<png_uint_32>(max_image_side),
-                      static_cast<png_uint_32>(max_image_side));
+  // libpng's own size limit off: the header's size is checked below, before libpng allocates
+  // rows (png_read_update_info) or decodes anything, with a message that names it.
+  png_set_user_limits(g.png, PNG_UINT_31_MAX, PNG_UINT_31_MAX);
   png_set_chunk_malloc_max(g.png, 64u << 20);
   png_init_io(g.png, f.get());
   png_set_sig_bytes(g.png, 8);
   png_read_info(g.png, g.info);
   const png_uint_32 width = png_get_image_width(g.png, g.info);
   const png_uint_32 height = png_get_image_height(g.png, g.info);
+  detail::checked_value_count(path, width, height, 1);
+  detail::check_expected_size(path, width, height, expected);
   const int color = png_get_color_type(g.png, g.info);
   const int depth = png_get_bit_depth(g.png, g.info);
   if (target == png_target::gray16) {
@@ -137,10 +152,9 @@ void write_png_file(const std::string& path, int width, int height, int channels
                     const std::uint8_t* data) {
   static const int color_of[5] = {0, PNG_COLOR_TYPE_GRAY, PNG_COLOR_TYPE_GRAY_ALPHA,
                                   PNG_COLOR_TYPE_RGB, PNG_COLOR_TYPE_RGB_ALPHA};
-  file_ptr f(std::fopen(path.c_str(), "wb"));
-  if (!f) detail::fail(path, std::string("cannot open for writing (") + std::strerror(errno) + ")");
   png_error_state state;
   png_structs<png_direction::write> g(path, state);
+  std::vector<std::uint8_t> encoded;  // the whole file, then written atomically
   std::vector<png_bytep> rows(static_cast<std::size_t>(height));
   const std::size_t rowbytes = static_cast<std::size_t>(width) *
                                static_cast<std::size_t>(channels) * (bit_depth == 16 ? 2 : 1);
@@ -148,7 +162,7 @@ void write_png_file(const std::string& path, int width, int height, int channels
     rows[y] = const_cast<png_bytep>(data + y * rowbytes);
   if (setjmp(png_jmpbuf(g.png)))
     detail::fail(path, std::string("PNG write failed: ") + state.message);
-  png_init_io(g.png, f.get());
+  png_set_write_fn(g.png, &encoded, on_png_write, on_png_flush);
   png_set_IHDR(g.png, g.info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height),
                bit_depth, color_of[channels], PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
                PNG_FILTER_TYPE_DEFAULT);
@@ -156,14 +170,13 @@ void write_png_file(const std::string& path, int width, int height, int channels
   if (bit_depth == 16 && detail::host_is_little_endian()) png_set_swap(g.png);
   png_write_image(g.png, rows.data());
   png_write_end(g.png, nullptr);
-  std::FILE* raw = f.release();
-  if (std::fclose(raw) != 0) detail::fail(path, "write error on close");
+  write_file_atomically(path, encoded.data(), encoded.size());
 }
 
 }  // namespace
 
-image<std::uint16_t> read_png16(const std::string& path) {
-  png_result r = read_png_file(path, png_target::gray16);
+image<std::uint16_t> read_png16(const std::string& path, const expected_size& expected) {
+  png_result r = read_png_file(path, png_target::gray16, expected);
   image<std::uint16_t> img;
   img.width = r.width;
   img.height = r.height;
@@ -186,7 +199,7 @@ void write_png16(const std::string& path, const image<std::uint16_t>& img) {
 }
 
 image<std::uint8_t> read_png8(const std::string& path) {
-  png_result r = read_png_file(path, png_target::any8);
+  png_result r = read_png_file(path, png_target::any8, {});
   image<std::uint8_t> img;
   img.width = r.width;
   img.height = r.height;

@@ -1,7 +1,9 @@
 // File formats: round trips, on-disk layout, and rejection of corrupt / truncated / absurd files.
 #include <doctest/doctest.h>
+#include <sys/resource.h>
 
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -11,6 +13,7 @@
 #include <vector>
 
 #include "sedloss/io/formats.hpp"
+#include "support/png_header.hpp"
 #include "support/scratch_dir.hpp"
 
 namespace fs = std::filesystem;
@@ -99,7 +102,7 @@ TEST_CASE("PFM: corrupt, truncated and absurd files are rejected naming the file
   write_text(p, "Pf\n100000 100000\n-1.0\n");
   expect_io_error(
       p, [&] { read_pfm(p); }, "exceeds");
-  write_text(p, "Pf\n10000 10000\n-1.0\n");  // within the limits, but no data: no allocation
+  write_text(p, "Pf\n8000 8000\n-1.0\n");  // within the limits, but no data: no allocation
   expect_io_error(
       p, [&] { read_pfm(p); }, "truncated");
   write_text(p, "Pf\n2 x\n-1.0\n");
@@ -232,13 +235,11 @@ TEST_CASE("8-bit PNG: gray, RGB, RGBA round trips; 16-bit is scaled to 8 bits") 
   const std::string p16 = temp("sixteen.png");
   write_png16(p16, image<std::uint16_t>{2, 1, 1, {0, 65535}});
   CHECK(read_png8(p16).data == std::vector<std::uint8_t>{0, 255});
-  // the real demo image, if present
-  const std::string demo = "/work/shared/data/sednet-demo/left.png";
-  if (fs::exists(demo)) {
-    const image<std::uint8_t> left = read_png8(demo);
-    CHECK(left.width == 256);
-    CHECK(left.height == 128);
-  }
+  // the real demo image that ships with the repository
+  const image<std::uint8_t> left = read_png8(std::string(SEDLOSS_DEMO_DIR) + "/left.png");
+  CHECK(left.width == 256);
+  CHECK(left.height == 128);
+  CHECK(left.channels == 3);
 }
 
 TEST_CASE("PNG: corrupt and truncated files, wrong kinds") {
@@ -306,4 +307,148 @@ TEST_CASE("NPY and PFM agree with Debian's numpy (when /usr/bin/python3 has nump
   CHECK(t.width == 3);
   CHECK(t.at(2, 1) == 9.0f);  // transposed arange: element (1, 2) = 2·4 + 1
   CHECK(read_npy_image(temp("theirs_u16.npy")).data == std::vector<float>{0, 1, 2, 3, 4, 5});
+}
+
+TEST_CASE("PFM: header lines are read as Python's readline-based readers read them") {
+  // "\r\n" line ends: the '\r' belongs to the line, the data starts after the third '\n'
+  const image<float> img = ramp(5, 3, 1);
+  const auto with_header = [&](const std::string& header, const image<float>& im) {
+    std::vector<std::uint8_t> b(header.begin(), header.end());
+    const std::size_t row = static_cast<std::size_t>(im.width * im.channels);
+    for (std::size_t y = static_cast<std::size_t>(im.height); y-- > 0;)  // bottom row first
+      for (std::size_t i = 0; i < row; ++i) {
+        std::uint32_t u;
+        std::memcpy(&u, &im.data[y * row + i], 4);
+        for (int s = 0; s < 32; s += 8) b.push_back(static_cast<std::uint8_t>(u >> s));  // LE
+      }
+    return b;
+  };
+  const std::string p = temp("crlf.pfm");
+  for (const char* header :
+       {"Pf\r\n5 3\r\n-1\r\n", "Pf\n5 3\r\n-1.0 \r\n", "Pf \t\n 5\t3 \n-1\n"}) {
+    CAPTURE(header);
+    write_bytes(p, with_header(header, img));
+    const image<float> back = read_pfm(p);
+    REQUIRE(back.width == 5);
+    REQUIRE(back.height == 3);
+    REQUIRE(back.data.size() == img.data.size());
+    CHECK(std::memcmp(back.data.data(), img.data.data(), img.data.size() * 4) == 0);  // bit-exact
+  }
+  const image<float> rgb = ramp(2, 2, 3);
+  write_bytes(p, with_header("PF\r\n2 2\r\n-1\r\n", rgb));
+  CHECK(std::memcmp(read_pfm(p).data.data(), rgb.data.data(), rgb.data.size() * 4) == 0);
+  // malformed lines are refused with what is wrong
+  const std::vector<std::uint8_t> data(60, 0);
+  const auto refused = [&](const std::string& header, const std::string& why) {
+    CAPTURE(header);
+    std::vector<std::uint8_t> b(header.begin(), header.end());
+    b.insert(b.end(), data.begin(), data.end());
+    write_bytes(p, b);
+    expect_io_error(
+        p, [&] { read_pfm(p); }, why);
+  };
+  refused("Pf 5 3 -1\n", "bad magic line");
+  refused("Pf\r\n5 3 7\r\n-1\r\n", "the size line has 3 fields");
+  refused("Pf\r\n5\r\n3\r\n-1\r\n", "the size line has 1 fields");
+  refused("Pf\r\n5 3\r\n-1 2\r\n", "the scale line has 2 fields");
+  refused("Pf\r\n5 3\r\n\r\n", "the scale line has 0 fields");
+  refused("Pf\r\n5 3\r\n-1x\r\n", "scale '-1x'");
+  refused("Pf\n" + std::string(300, ' ') + "5 3\n-1\n", "longer than 256 bytes");
+  write_text(p, "Pf\r\n5 3\r\n-1");
+  expect_io_error(
+      p, [&] { read_pfm(p); }, "the scale line has no end");
+}
+
+TEST_CASE("declared sizes beyond the limits or other than expected are refused from the header") {
+  // A small PNG declaring 16384 x 16384 (2^28 pixels, 512 MiB of 16-bit values): refused before
+  // anything is allocated or decoded, naming the file and the declared size.
+  const std::string small = temp("small.png");
+  write_kitti_disparity(small, image<float>{64, 64, 1, std::vector<float>(64 * 64, 7.5f)});
+  const std::vector<std::uint8_t> png = bytes_of(small);
+  const std::string p = temp("declared.png");
+  write_bytes(p, png_header::with_declared_size(png, 16384, 16384));
+  expect_io_error(
+      p, [&] { read_kitti_disparity(p); }, "declared image size 16384 x 16384");
+  expect_io_error(
+      p, [&] { read_png8(p); }, "exceeds the limit of 67108864 pixels");
+  write_bytes(p, png_header::with_declared_size(png, 40000, 2));
+  expect_io_error(
+      p, [&] { read_png16(p); }, "40000 x 2 exceeds the limit of 32768 per side");
+  // a size the caller expects: checked from the header of every disparity format
+  const expected_size gt{5, 4, "the ground truth gt.pfm"};
+  expect_io_error(
+      small, [&] { read_kitti_disparity(small, gt); },
+      "declared image size 64 x 64 differs from the expected 5 x 4 of the ground "
+      "truth gt.pfm");
+  CHECK(read_kitti_disparity(small, {64, 64, "x"}).width == 64);
+  write_pfm(temp("e.pfm"), ramp(6, 4, 1));
+  expect_io_error(
+      temp("e.pfm"), [&] { read_disparity(temp("e.pfm"), disparity_format::pfm, gt); },
+      "6 x 4 differs from the expected 5 x 4");
+  write_npy(temp("e.npy"), ramp(6, 4, 1));
+  expect_io_error(
+      temp("e.npy"), [&] { read_disparity(temp("e.npy"), disparity_format::automatic, gt); },
+      "6 x 4 differs from the expected 5 x 4");
+  CHECK(read_npy_image(temp("e.npy"), {6, 4, ""}).data == ramp(6, 4, 1).data);
+  // NPY: an image shape beyond the pixel limit is named as such (before the data is looked at)
+  const std::string dict = "{'descr': '|u1', 'fortran_order': False, 'shape': (9000, 9000), }\n";
+  std::vector<std::uint8_t> b = {
+      0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, static_cast<std::uint8_t>(dict.size()), 0};
+  b.insert(b.end(), dict.begin(), dict.end());
+  write_bytes(temp("big.npy"), b);
+  expect_io_error(
+      temp("big.npy"), [&] { read_npy_image(temp("big.npy")); },
+      "declared image size 9000 x 9000 (81000000 pixels) exceeds the limit");
+  expect_io_error(
+      temp("big.npy"), [&] { read_npy(temp("big.npy")); }, "truncated NPY data");
+}
+
+TEST_CASE("write_file_atomically: the whole new file or the old one, never a part") {
+  const std::string p = temp("atomic.txt");
+  write_file_atomically(p, std::string("old content\n"));
+  fs::permissions(p, fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read);
+  write_file_atomically(p, std::string("new content\n"));
+  CHECK(bytes_of(p) ==
+        std::vector<std::uint8_t>{'n', 'e', 'w', ' ', 'c', 'o', 'n', 't', 'e', 'n', 't', '\n'});
+  CHECK((fs::status(p).permissions() & fs::perms::all) ==
+        (fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read));
+  const auto temporaries = [&] {
+    int count = 0;
+    for (const auto& e : fs::directory_iterator(temp_dir()))
+      count += e.path().filename().string().find(".tmp") != std::string::npos;
+    return count;
+  };
+  // a write that fails half-way (the file size limit, like a full disk) leaves the old file
+  struct rlimit old_limit {};
+  REQUIRE(getrlimit(RLIMIT_FSIZE, &old_limit) == 0);
+  struct rlimit small_limit = old_limit;
+  small_limit.rlim_cur = 4096;
+  void (*old_handler)(int) = std::signal(SIGXFSZ, SIG_IGN);
+  REQUIRE(setrlimit(RLIMIT_FSIZE, &small_limit) == 0);
+  bool failed = false;
+  try {
+    write_file_atomically(p, std::string(100000, 'x'));
+  } catch (const sedloss::io_error& e) {
+    failed = true;
+    CHECK(std::string(e.what()).find(p + ": write error") != std::string::npos);
+  }
+  REQUIRE(setrlimit(RLIMIT_FSIZE, &old_limit) == 0);
+  std::signal(SIGXFSZ, old_handler);
+  CHECK(failed);
+  CHECK(bytes_of(p).size() == 12);
+  CHECK(temporaries() == 0);
+  // a directory in the way, or no directory: io_error naming the path, nothing left behind
+  fs::create_directories(temp("a_directory"));
+  expect_io_error(
+      temp("a_directory"), [&] { write_file_atomically(temp("a_directory"), "x"); },
+      "cannot replace the file");
+  CHECK(fs::is_directory(temp("a_directory")));
+  expect_io_error(
+      temp("no/such/dir.txt"), [&] { write_file_atomically(temp("no/such/dir.txt"), "x"); },
+      "cannot create a temporary file");
+  CHECK(temporaries() == 0);
+  // the format writers go through it
+  write_pfm(p, ramp(2, 2, 1));
+  CHECK(read_pfm(p).data == ramp(2, 2, 1).data);
+  CHECK(temporaries() == 0);
 }

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <type_traits>
 #include <vector>
 
 #include "oracle.hpp"
@@ -227,4 +228,122 @@ TEST_CASE("μ and b over many blocks, with empty blocks and a large offset, matc
   CHECK(test_data::rel_diff(b.std, std_dev) <= 1e-14);  // without the cross term: 8.9e-13
   MESSAGE("μ rel diff " << test_data::rel_diff(b.mean, static_cast<double>(mean)) << ", b rel diff "
                         << test_data::rel_diff(b.std, std_dev) << " (b = " << b.std << ")");
+}
+
+TEST_CASE("float inputs with a large |λ1| give the double path's loss and gradients") {
+  // Beyond |λ1| ≈ 86 float cannot hold e^{−λ1}; the float kernels' gradients degrade well
+  // before (detail::float_kernel_max_lambda1), so those λ1 use double kernels.
+  const auto s = test_data::make(1000, 31);
+  const auto pred = test_data::cast<float>(s.pred), gt = test_data::cast<float>(s.gt),
+             ls = test_data::cast<float>(s.log_sigma);
+  const std::vector<double> pred_d(pred.begin(), pred.end()), gt_d(gt.begin(), gt.end()),
+      ls_d(ls.begin(), ls.end());
+  for (double lambda1 : {50.0, 88.0, 200.0, 400.0, -120.0}) {
+    CAPTURE(lambda1);
+    sedloss::sed_loss_options o;
+    o.histogram.lambda1 = lambda1;
+    std::vector<float> gp(1000), gs(1000);
+    std::vector<double> gp_d(1000), gs_d(1000);
+    const auto b = sedloss::sed_loss_scale<float>(pred, gt, ls, o, gp, gs);
+    const auto d = sedloss::sed_loss_scale<double>(pred_d, gt_d, ls_d, o, gp_d, gs_d);
+    CHECK(test_data::rel_diff(b.loss, d.loss) <= 1e-7);
+    CHECK(test_data::rel_diff(b.kl, d.kl) <= 1e-7);
+    CHECK(test_data::max_rel_diff(gp, gp_d) <= 1e-6);
+    CHECK(test_data::max_rel_diff(gs, gs_d) <= 1e-6);
+  }
+}
+
+TEST_CASE_TEMPLATE("a huge grad_scale saturates the gradients instead of making NaN", T, double,
+                   float) {
+  const auto s = test_data::make(200, 32);
+  const auto pred = test_data::cast<T>(s.pred), gt = test_data::cast<T>(s.gt),
+             ls = test_data::cast<T>(s.log_sigma);
+  std::vector<T> gp1(200), gs1(200);
+  sedloss::sed_loss_scale<T>(pred, gt, ls, {}, gp1, gs1);
+  // a power of two outside [2^-32, 2^32] scales every gradient exactly
+  std::vector<T> gp(200), gs(200);
+  sedloss::sed_loss_scale<T>(pred, gt, ls, {}, gp, gs, {}, 0x1p40);
+  for (std::size_t i = 0; i < 200; ++i) {
+    CHECK(gp[i] == gp1[i] * T(0x1p40));
+    CHECK(gs[i] == gs1[i] * T(0x1p40));
+  }
+  const double largest = static_cast<double>(std::numeric_limits<T>::max());
+  for (double scale : {1e38, 1e40, 1e300, -1e300, std::numeric_limits<double>::max()})
+    for (std::size_t n : {std::size_t{3}, std::size_t{200}}) {
+      CAPTURE(scale);
+      CAPTURE(n);
+      const span<const T> p(pred.data(), n), g(gt.data(), n), l(ls.data(), n);
+      std::vector<T> gp_big(n), gs_big(n);
+      std::vector<T> gp_one(n), gs_one(n);
+      sedloss::sed_loss_scale<T>(p, g, l, {}, gp_one, gs_one);
+      sedloss::sed_loss_scale<T>(p, g, l, {}, gp_big, gs_big, {}, scale);
+      for (std::size_t i = 0; i < n; ++i) {
+        CHECK(std::isfinite(gp_big[i]));
+        CHECK(std::isfinite(gs_big[i]));
+        // same sign as grad_scale · (the gradient at 1), magnitude scaled or saturated
+        const double expected = static_cast<double>(gp_one[i]) * scale;
+        if (gp_one[i] != T(0))
+          CHECK(static_cast<double>(gp_big[i]) ==
+                doctest::Approx(std::fmax(-largest, std::fmin(largest, expected))).epsilon(1e-4));
+      }
+    }
+}
+
+TEST_CASE("λ1 and λ2 outside the range of the input type are rejected, naming the option") {
+  const std::vector<float> a{1, 2, 3}, b{1.5f, 2.5f, 2.0f}, ls{0, 0, 0};
+  sedloss::sed_loss_options o;
+  o.histogram.lambda2 = 1e-100;  // 0 in float
+  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<float>(a, b, ls, o),
+                       doctest::Contains("option 'lambda2' is 1e-100"), sedloss::invalid_argument);
+  o.histogram.lambda2 = 1e300;
+  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<float>(a, b, ls, o), doctest::Contains("'lambda2'"),
+                       sedloss::invalid_argument);
+  o = {};
+  o.histogram.lambda1 = 1e39;
+  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<float>(a, b, ls, o),
+                       doctest::Contains("option 'lambda1' is 1e+39"), sedloss::invalid_argument);
+  std::vector<double> h(3);
+  const std::vector<double> centres{1, 2, 3};
+  CHECK_THROWS_WITH_AS(sedloss::soft_histogram<float>(a, centres, {1e39, 5.0}, h),
+                       doctest::Contains("soft_histogram: option 'lambda1'"),
+                       sedloss::invalid_argument);
+  // the same values are fine for double inputs, with finite gradients
+  const std::vector<double> ad{1, 2, 3}, bd{1.5, 2.5, 2.0}, lsd{0, 0, 0};
+  o = {};
+  o.histogram.lambda2 = 1e-100;
+  std::vector<double> gp(3), gs(3);
+  CHECK(std::isfinite(sedloss::sed_loss_scale<double>(ad, bd, lsd, o, gp, gs).loss));
+  CHECK(all_finite(gp));
+  CHECK(all_finite(gs));
+  o.histogram.lambda1 = 1e300;  // the kernel slope 2λ1/√(λ2 log2 e) overflows double
+  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<double>(ad, bd, lsd, o),
+                       doctest::Contains("'lambda1' = 1e+300 and 'lambda2' = 1e-100"),
+                       sedloss::invalid_argument);
+}
+
+TEST_CASE_TEMPLATE("errors beyond sed_loss_max_error are rejected naming 'pred' and the index", T,
+                   double, float) {
+  const T huge = std::numeric_limits<T>::max();
+  std::vector<T> pred{1, 2, 3, -huge, 5}, gt{1.5, 2.5, 2, 10, 4}, ls(5, T(0));
+  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<T>(pred, gt, ls, {}),
+                       doctest::Contains("argument 'pred' is"), sedloss::invalid_argument);
+  CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<T>(pred, gt, ls, {}),
+                       doctest::Contains("at index 3"), sedloss::invalid_argument);
+  if constexpr (std::is_same_v<T, double>) {
+    pred[3] = 1e200;  // ε² overflows double
+    CHECK_THROWS_WITH_AS(sedloss::sed_loss_scale<T>(pred, gt, ls, {}),
+                         doctest::Contains("at index 3"), sedloss::invalid_argument);
+  }
+  // an invalid pixel's error does not count
+  gt[3] = 0;
+  CHECK(std::isfinite(sedloss::sed_loss_scale<T>(pred, gt, ls, {}).loss));
+  // errors up to the limit are fine even when their sum is beyond it: μ and b stay finite
+  const std::vector<T> big_pred{T(1e19), T(5e18), T(1e19), T(2e18)}, big_gt(4, T(1)),
+      big_ls(4, T(0));
+  sedloss::sed_loss_options o;
+  o.max_disp = 1e30;
+  const auto b = sedloss::sed_loss_scale<T>(big_pred, big_gt, big_ls, o);
+  CHECK(std::isfinite(b.mean));
+  CHECK(std::isfinite(b.std));
+  CHECK(std::isfinite(b.loss));
 }

@@ -1,7 +1,9 @@
-// `sednet infer` end to end on the demo pair (SEDNET_DEMO_DIR): an untrained network and a
+// `sednet infer` end to end on the demo pair (data/sednet-demo): an untrained network and a
 // checkpoint written by `sednet train`; output files, shapes, padding to a multiple of 16 and
 // cropping back; clear errors for bad input.
 #include <doctest/doctest.h>
+
+#include <sys/stat.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -16,20 +18,11 @@ using namespace sednet_test;
 
 namespace {
 
+/// The demo pair ships with the repository (data/sednet-demo): its absence is a failure.
 std::string demo_dir() {
-  if (const char* env = std::getenv("SEDNET_DEMO_DIR")) return env;
-#ifdef SEDNET_DEMO_DIR
-  return SEDNET_DEMO_DIR;
-#else
-  return "";
-#endif
-}
-
-/// Whether the demo pair is in `demo`; when not, says that the test is skipped.
-bool demo_pair_found(const std::string& demo) {
-  if (fs::exists(demo + "/left.png")) return true;
-  MESSAGE("demo pair not found (set SEDNET_DEMO_DIR): skipped");
-  return false;
+  const std::string demo = SEDNET_DEMO_DIR;
+  REQUIRE_MESSAGE(fs::exists(demo + "/left.png"), "demo pair missing in " << demo);
+  return demo;
 }
 
 void check_map(const std::string& path, std::size_t height, std::size_t width) {
@@ -45,7 +38,6 @@ void check_map(const std::string& path, std::size_t height, std::size_t width) {
 
 TEST_CASE("sednet infer: untrained SEDNet on the demo pair") {
   const std::string demo = demo_dir();
-  if (!demo_pair_found(demo)) return;
   temp_dir dir("cli");
   const std::string cli = SEDNET_CLI;
   const std::string out = dir / "untrained";
@@ -66,7 +58,6 @@ TEST_CASE("sednet infer: untrained SEDNet on the demo pair") {
 
 TEST_CASE("sednet infer: a trained checkpoint, an image size that needs padding, GwcNet-gc") {
   const std::string demo = demo_dir();
-  if (!demo_pair_found(demo)) return;
   temp_dir dir("cli_ckpt");
   const std::string cli = SEDNET_CLI;
   // A 250x119 crop of the demo pair: padded to 256x128 (top and right), cropped back.
@@ -118,6 +109,36 @@ TEST_CASE("sednet infer: a missing image is a clear error") {
                         (dir / "nope.png") + " --out " + (dir / "o"),
                     dir / "log") == 1);
   CHECK(read_text(dir / "log").find("nope.png") != std::string::npos);
+}
+
+TEST_CASE("sednet infer: a FIFO as input is refused at once, not waited on") {
+  temp_dir dir("cli_fifo");
+  const std::string cli = SEDNET_CLI;
+  const std::string fifo = dir / "left.png";
+  REQUIRE(::mkfifo(fifo.c_str(), 0600) == 0);
+  // `timeout` turns a hang into status 124; the reader must fail on its own.
+  const std::string demo = demo_dir();
+  CHECK(run_command("timeout 60 " + cli + " infer --reduced --threads 1 --left " + fifo +
+                        " --right " + demo + "/right.png --out " + (dir / "o"),
+                    dir / "log") == 1);
+  const std::string log = read_text(dir / "log");
+  INFO(log);
+  CHECK(log.find(fifo + ": is not a regular file") != std::string::npos);
+}
+
+TEST_CASE("sednet infer: a pair above the memory limit is refused with the estimate") {
+  temp_dir dir("cli_memory");
+  const std::string cli = SEDNET_CLI;
+  const std::string demo = demo_dir();
+  // 256x128 at maxdisp 192: 256 MiB + 32 B x 192 x 256 x 128 = 0.44 GiB > 0.3 GiB.
+  CHECK(run_command(cli + " infer --threads 1 --max_memory_gb 0.3 --left " + demo +
+                        "/left.png --right " + demo + "/right.png --out " + (dir / "o"),
+                    dir / "log") == 1);
+  const std::string log = read_text(dir / "log");
+  INFO(log);
+  CHECK(log.find("needs about 0.4 GiB") != std::string::npos);
+  CHECK(log.find("0.3 GiB of --max_memory_gb") != std::string::npos);
+  CHECK(!fs::exists(dir / "o/disp.npy"));
 }
 
 #else

@@ -105,6 +105,41 @@ TEST_CASE("SIGINT finishes the step, saves the state and exits with 130") {
   CHECK(read_text(dir / "resumed.log").find("at step " + std::to_string(saved)) != std::string::npos);
 }
 
+TEST_CASE("--resume of a finished run trains nothing; a lost final model is rewritten") {
+  temp_dir dir("finished");
+  const std::string cli = SEDNET_CLI;
+  const std::string run = dir / "run";
+  REQUIRE(run_command(cli + common + " --max_steps 6 --logdir " + run, dir / "first.log") == 0);
+  REQUIRE(read_text(dir / "first.log").find("done: 6 steps") != std::string::npos);
+  const std::string final_model = read_text(run + "/final.ckpt");
+  REQUIRE(!final_model.empty());
+
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    REQUIRE(run_command(cli + common + " --resume --max_steps 6 --logdir " + run, dir / "again.log") == 0);
+    const std::string log = read_text(dir / "again.log");
+    INFO(log);
+    CHECK(log.find("nothing to do: the run finished at step 6") != std::string::npos);
+    CHECK(losses(run + "/scalars.csv").rbegin()->first == 6);
+  }
+  CHECK(read_text(run + "/final.ckpt") == final_model);
+
+  // A kill during the write of final.ckpt: the file is missing and temporaries are left behind.
+  fs::remove(run + "/final.ckpt");
+  for (const char* stale : {".final.ckpt.tmp.Ab12Cd", ".state.pt.tmp.x9Y8z7"})
+    std::ofstream(run + "/" + stale) << "partial";
+  std::ofstream(run + "/.keep.tmp.not-ours") << "kept";  // not the temporary pattern
+  REQUIRE(run_command(cli + common + " --resume --max_steps 6 --logdir " + run, dir / "recover.log") == 0);
+  CHECK(read_text(run + "/final.ckpt") == final_model);  // the 6-step model, not a 7th step
+  CHECK(!fs::exists(run + "/.final.ckpt.tmp.Ab12Cd"));
+  CHECK(!fs::exists(run + "/.state.pt.tmp.x9Y8z7"));
+  CHECK(fs::exists(run + "/.keep.tmp.not-ours"));
+
+  // Raising the budget continues the run.
+  REQUIRE(run_command(cli + common + " --resume --max_steps 8 --logdir " + run, dir / "more.log") == 0);
+  CHECK(read_text(dir / "more.log").find("done: 8 steps") != std::string::npos);
+  CHECK(losses(run + "/scalars.csv").rbegin()->first == 8);
+}
+
 #else
 TEST_CASE("resume tests need the sednet binary") { MESSAGE("SEDNET_CLI not defined: skipped"); }
 #endif

@@ -1,6 +1,7 @@
 // sedloss-eval end to end: files written here (NPY, PFM, KITTI PNG), the CLI run with
 // std::system, its JSON checked against metrics computed independently in this file.
 #include <doctest/doctest.h>
+#include <sys/wait.h>
 
 #include <algorithm>
 #include <cmath>
@@ -14,6 +15,7 @@
 #include <vector>
 
 #include "sedloss/io/formats.hpp"
+#include "support/png_header.hpp"
 #include "support/scratch_dir.hpp"
 
 namespace fs = std::filesystem;
@@ -64,6 +66,10 @@ int run(const std::string& args, const std::string& log = "cli.log") {
   const std::string cmd = std::string(SEDLOSS_EVAL_EXE) + " " + args + " > " + at(log) + " 2>&1";
   const int status = std::system(cmd.c_str());
   return status;
+}
+/// The exit status of a run(), or 128 + the signal that ended it.
+int exit_code(int status) {
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 std::string text_of(const std::string& path) {
   std::ifstream f(path);
@@ -336,4 +342,107 @@ TEST_CASE("sedloss-eval agrees with a numpy/torch re-statement of the reference 
                           at("ref.log") + " 2>&1";
   const int status = std::system(cmd.c_str());
   CHECK_MESSAGE(status == 0, text_of(at("ref.log")));
+}
+
+TEST_CASE(
+    "sedloss-eval: a --crop that overflows int is refused naming --crop, the map and the file") {
+  const scene s = make_scene(40, 30, 5);
+  sedloss::io::write_npy(at("crop_p.npy"), s.pred);
+  sedloss::io::write_npy(at("crop_g.npy"), s.gt);
+  for (const char* crop :
+       {"2147483647,0,2,2", "1,1,2147483647,2147483647", "0,2147483647,1,1", "2147483647,2"}) {
+    CAPTURE(crop);
+    CHECK(exit_code(
+              run("--disp " + at("crop_p.npy") + " --gt " + at("crop_g.npy") + " --crop " + crop,
+                  "crop.log")) == 1);
+    const std::string msg = text_of(at("crop.log"));
+    CHECK_MESSAGE(msg.find("crop_p.npy: --crop " + std::string(crop) +
+                           " does not fit the 40x30 map") != std::string::npos,
+                  msg);
+  }
+}
+
+TEST_CASE("sedloss-eval: file names that are not UTF-8 give valid JSON and CSV, bytes as \\xNN") {
+  const scene s = make_scene(40, 30, 6);
+  const std::string bad = "bad\xff\xfe", good = "gr\xc3\xbcn";  // not UTF-8, and UTF-8
+  sedloss::io::write_npy(at(bad + ".npy"), s.pred);
+  sedloss::io::write_npy(at(good + ".npy"), s.pred);
+  sedloss::io::write_npy(at("names_gt.npy"), s.gt);
+  {
+    std::ofstream list(at("names.txt"));
+    list << at(bad + ".npy") << " " << at("names_gt.npy") << "\n"
+         << at(good + ".npy") << " " << at("names_gt.npy") << "\n";
+  }
+  std::ofstream(at("names.json")) << "{\"an\": \"earlier run\"}\n";  // replaced by this run
+  REQUIRE(exit_code(run("--list " + at("names.txt") + " --per-image --quiet --json " +
+                        at("names.json") + " --csv " + at("names.csv"))) == 0);
+  const json j = json_of(at("names.json"));  // throws unless valid JSON (and valid UTF-8)
+  REQUIRE(j.at("images").size() == 2);
+  CHECK(j.at("images")[0].at("name") == "bad\\xff\\xfe");
+  CHECK(j.at("images")[0].at("prediction") == at("bad\\xff\\xfe.npy"));
+  CHECK(j.at("images")[1].at("name") == good);  // valid UTF-8 is kept as it is
+  const std::string csv = text_of(at("names.csv"));
+  CHECK(csv.find("\nbad\\xff\\xfe,") != std::string::npos);
+  CHECK(csv.find("\n" + good + ",") != std::string::npos);
+}
+
+TEST_CASE("sedloss-eval: a failed run leaves an existing JSON as it was") {
+  const scene s = make_scene(40, 30, 7);
+  sedloss::io::write_npy(at("keep_p.npy"), s.pred);
+  sedloss::io::write_npy(at("keep_g.npy"), s.gt);
+  sedloss::io::write_npy(at("keep_s.npy"), s.sigma);
+  const std::string before = "{\"an\": \"earlier run\"}\n";
+  std::ofstream(at("keep.json")) << before;
+  const std::string args = "--disp " + at("keep_p.npy") + " --gt " + at("keep_g.npy") +
+                           " --uncert " + at("keep_s.npy") + " --per-image --quiet --json " +
+                           at("keep.json");
+  // an input error: no output is written
+  CHECK(exit_code(run("--disp " + at("keep_p.npy") + " --gt " + at("missing.npy") + " --json " +
+                      at("keep.json"))) == 1);
+  CHECK(text_of(at("keep.json")) == before);
+  // a write that fails half-way (a file size limit of 2 KiB, like a full disk)
+  const std::string limited = "sh -c \"trap '' XFSZ; ulimit -f 4; exec " +
+                              std::string(SEDLOSS_EVAL_EXE) + " " + args + "\" > /dev/null 2> " +
+                              at("keep.log");
+  CHECK(exit_code(std::system(limited.c_str())) == 1);
+  const std::string msg = text_of(at("keep.log"));
+  CHECK_MESSAGE(msg.find(at("keep.json") + ": write error") != std::string::npos, msg);
+  CHECK(text_of(at("keep.json")) == before);
+  for (const auto& e : fs::directory_iterator(work_dir()))
+    CHECK_MESSAGE(e.path().filename().string().find("keep.json.tmp") == std::string::npos,
+                  e.path());
+  // and without the limit the same run replaces it whole
+  REQUIRE(exit_code(run(args)) == 0);
+  CHECK(json_of(at("keep.json")).at("n_pixels").get<std::size_t>() > 0);
+}
+
+TEST_CASE(
+    "sedloss-eval: a prediction declaring another size than the ground truth is refused "
+    "from its header") {
+  const scene s = make_scene(40, 30, 8);
+  sedloss::io::write_npy(at("hdr_g.npy"), s.gt);
+  sedloss::io::write_kitti_disparity(at("hdr_p.png"), s.pred);
+  // the same file declaring 4096 x 4096 (32 MiB of 16-bit values to decode): not decoded
+  std::ifstream in(at("hdr_p.png"), std::ios::binary);
+  const std::vector<std::uint8_t> png{std::istreambuf_iterator<char>(in),
+                                      std::istreambuf_iterator<char>()};
+  std::ofstream out(at("hdr_big.png"), std::ios::binary);
+  const std::vector<std::uint8_t> big = png_header::with_declared_size(png, 4096, 4096);
+  out.write(reinterpret_cast<const char*>(big.data()), static_cast<std::streamsize>(big.size()));
+  out.close();
+  CHECK(exit_code(run("--disp " + at("hdr_big.png") + " --gt " + at("hdr_g.npy"), "hdr.log")) == 1);
+  std::string msg = text_of(at("hdr.log"));
+  CHECK_MESSAGE(msg.find(at("hdr_big.png") +
+                         ": declared image size 4096 x 4096 differs from the expected 40 x 30 of "
+                         "the ground truth " +
+                         at("hdr_g.npy")) != std::string::npos,
+                msg);
+  // an uncertainty map is checked against the prediction
+  CHECK(exit_code(run("--disp " + at("hdr_p.png") + " --gt " + at("hdr_g.npy") + " --uncert " +
+                          at("hdr_big.png"),
+                      "hdr.log")) == 1);
+  msg = text_of(at("hdr.log"));
+  CHECK_MESSAGE(msg.find("differs from the expected 40 x 30 of the prediction " +
+                         at("hdr_p.png")) != std::string::npos,
+                msg);
 }

@@ -65,20 +65,32 @@ crop_window parse_crop(const std::string& text) {
   return c;
 }
 
+std::string crop_text(const crop_window& crop) {
+  const std::string size = std::to_string(crop.width) + "," + std::to_string(crop.height);
+  return crop.bottom_left ? size
+                          : std::to_string(crop.x) + "," + std::to_string(crop.y) + "," + size;
+}
+
 io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop,
                             const std::string& what) {
   if (!crop.enabled()) return img;
-  const int x0 = crop.x, y0 = crop.bottom_left ? img.height - crop.height : crop.y;
-  if (x0 < 0 || y0 < 0 || x0 + crop.width > img.width || y0 + crop.height > img.height)
+  // In long long: x + W and y + H overflow int for values near INT_MAX.
+  const long long x0 = crop.x;
+  const long long y0 = crop.bottom_left ? static_cast<long long>(img.height) - crop.height : crop.y;
+  const long long right = x0 + crop.width, bottom = y0 + crop.height;
+  if (x0 < 0 || y0 < 0 || right > img.width || bottom > img.height)
     ::sedloss::detail::throw_io_error(
-        what + ": the crop " + std::to_string(crop.width) + "x" + std::to_string(crop.height) +
-        " at (" + std::to_string(x0) + ", " + std::to_string(y0) + ") does not fit the " +
-        std::to_string(img.width) + "x" + std::to_string(img.height) + " map");
+        what + ": --crop " + crop_text(crop) + " does not fit the " + std::to_string(img.width) +
+        "x" + std::to_string(img.height) + " map (the " + std::to_string(crop.width) + "x" +
+        std::to_string(crop.height) + " window at (" + std::to_string(x0) + ", " +
+        std::to_string(y0) + ") ends at (" + std::to_string(right) + ", " + std::to_string(bottom) +
+        "))");
   io::image<float> out{crop.width, crop.height, img.channels, {}};
   out.data.reserve(out.pixel_count() * static_cast<std::size_t>(img.channels));
   for (int y = 0; y < crop.height; ++y)
     for (int x = 0; x < crop.width; ++x)
-      for (int c = 0; c < img.channels; ++c) out.data.push_back(img.at(x0 + x, y0 + y, c));
+      for (int c = 0; c < img.channels; ++c)
+        out.data.push_back(img.at(static_cast<int>(x0) + x, static_cast<int>(y0) + y, c));
   return out;
 }
 
@@ -167,10 +179,16 @@ const metrics_report& evaluator::add_files(const std::string& name, const std::s
                                            const std::string& ground_truth,
                                            const std::string& uncertainty,
                                            io::disparity_format gt_format) {
-  io::image<float> d = io::read_disparity(prediction);
+  // The ground truth first: a prediction of another size (without a crop) and an uncertainty
+  // map of another size than the prediction are refused from their headers, before decoding.
   io::image<float> g = io::read_disparity(ground_truth, gt_format);
+  io::expected_size like_gt;
+  if (!options_.crop.enabled()) like_gt = {g.width, g.height, "the ground truth " + ground_truth};
+  io::image<float> d = io::read_disparity(prediction, io::disparity_format::automatic, like_gt);
   io::image<float> u;
-  if (!uncertainty.empty()) u = io::read_disparity(uncertainty);
+  if (!uncertainty.empty())
+    u = io::read_disparity(uncertainty, io::disparity_format::automatic,
+                           {d.width, d.height, "the prediction " + prediction});
   return add(name, std::move(d), std::move(g), std::move(u), prediction, ground_truth, uncertainty);
 }
 
@@ -194,6 +212,48 @@ evaluation_report evaluator::report() const {
 namespace {
 
 using json = nlohmann::ordered_json;
+
+/// `s` as valid UTF-8: each byte that does not belong to a well-formed UTF-8 sequence (RFC 3629:
+/// no overlong forms, no surrogates, at most U+10FFFF) becomes the four characters \xNN, as
+/// Python's "backslashreplace" writes it. File names are bytes; the JSON and CSV stay valid
+/// UTF-8 whatever they hold.
+std::string utf8_escaped(const std::string& s) {
+  std::string out;
+  out.reserve(s.size());
+  const auto byte = [&](std::size_t i) { return static_cast<unsigned char>(s[i]); };
+  const auto continuation = [&](std::size_t i, unsigned lo = 0x80, unsigned hi = 0xbf) {
+    return i < s.size() && byte(i) >= lo && byte(i) <= hi;
+  };
+  for (std::size_t i = 0; i < s.size();) {
+    const unsigned c = byte(i);
+    std::size_t length = 0;  // of the well-formed sequence starting at i, 0 if none
+    if (c < 0x80)
+      length = 1;
+    else if (c >= 0xc2 && c <= 0xdf)
+      length = continuation(i + 1) ? 2 : 0;
+    else if (c >= 0xe0 && c <= 0xef)
+      length = continuation(i + 1, c == 0xe0 ? 0xa0 : 0x80, c == 0xed ? 0x9f : 0xbf) &&
+                       continuation(i + 2)
+                   ? 3
+                   : 0;
+    else if (c >= 0xf0 && c <= 0xf4)
+      length = continuation(i + 1, c == 0xf0 ? 0x90 : 0x80, c == 0xf4 ? 0x8f : 0xbf) &&
+                       continuation(i + 2) && continuation(i + 3)
+                   ? 4
+                   : 0;
+    if (length > 0) {
+      out.append(s, i, length);
+      i += length;
+    } else {
+      static const char hex[] = "0123456789abcdef";
+      out += "\\x";
+      out += hex[c >> 4];
+      out += hex[c & 0xf];
+      ++i;
+    }
+  }
+  return out;
+}
 
 double bad_at(const metrics_report& m, double k) {
   for (std::size_t i = 0; i < m.bad_thresholds.size(); ++i)
@@ -276,10 +336,10 @@ std::string to_json(const evaluation_report& r, bool per_image) {
     json images = json::array();
     for (const auto& im : r.images) {
       json e;
-      e["name"] = im.name;
-      if (!im.prediction.empty()) e["prediction"] = im.prediction;
-      if (!im.ground_truth.empty()) e["ground_truth"] = im.ground_truth;
-      if (!im.uncertainty.empty()) e["uncertainty"] = im.uncertainty;
+      e["name"] = utf8_escaped(im.name);
+      if (!im.prediction.empty()) e["prediction"] = utf8_escaped(im.prediction);
+      if (!im.ground_truth.empty()) e["ground_truth"] = utf8_escaped(im.ground_truth);
+      if (!im.uncertainty.empty()) e["uncertainty"] = utf8_escaped(im.uncertainty);
       const json metrics = metrics_json(im.report);  // (a named object: items() must not dangle)
       for (const auto& [k, v] : metrics.items()) e[k] = v;
       images.push_back(e);
@@ -290,20 +350,16 @@ std::string to_json(const evaluation_report& r, bool per_image) {
 }
 
 void write_json(const std::string& path, const evaluation_report& r, bool per_image) {
-  std::ofstream f(path);
-  if (!f) ::sedloss::detail::throw_io_error(path + ": cannot open for writing");
-  f << to_json(r, per_image) << "\n";
-  if (!f) ::sedloss::detail::throw_io_error(path + ": write error");
+  io::write_file_atomically(path, to_json(r, per_image) + "\n");
 }
 
 void write_csv(const std::string& path, const evaluation_report& r) {
-  std::ofstream f(path);
-  if (!f) ::sedloss::detail::throw_io_error(path + ": cannot open for writing");
+  std::ostringstream f;
   f << "name,n_pixels,epe,d1,thres1,thres2,thres3,ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,"
        "auc_d1_est,"
        "ause,aurg,pearson,kl\n";
   const auto row = [&](const std::string& name, const metrics_report& m) {
-    std::string quoted = name;
+    std::string quoted = utf8_escaped(name);
     if (quoted.find_first_of(",\"") != std::string::npos) {
       std::string q = "\"";
       for (char c : quoted) q += c == '"' ? std::string("\"\"") : std::string(1, c);
@@ -320,7 +376,7 @@ void write_csv(const std::string& path, const evaluation_report& r) {
   };
   for (const auto& im : r.images) row(im.name, im.report);
   row("ALL", r.pooled);
-  if (!f) ::sedloss::detail::throw_io_error(path + ": write error");
+  io::write_file_atomically(path, f.str());
 }
 
 std::string format_table(const evaluation_report& r) {

@@ -26,8 +26,12 @@ struct crop_window {
 };
 /// "X,Y,W,H" or "W,H" (bottom-left window). \throws sedloss::invalid_argument.
 crop_window parse_crop(const std::string& text);
-/// The window of `img` (io_error naming `what` if it does not fit).
-io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop, const std::string& what);
+/// The window as --crop takes it: "X,Y,W,H", or "W,H" for the bottom-left window.
+std::string crop_text(const crop_window& crop);
+/// The window of `img`; io_error naming `what`, --crop's values and the map's size if it does
+/// not fit (checked without overflow for any int values).
+io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop,
+                            const std::string& what);
 
 /// Counts of ε and σ in 60 log-spaced bins on [1e-3, 1e3] px (plus under/overflow): the
 /// error-vs-σ distribution picture, bounded in memory like the accumulator.
@@ -58,8 +62,8 @@ struct evaluation_report {
   metrics::uncertainty_kind kind = metrics::uncertainty_kind::none;
   metrics::accumulator_mode mode = metrics::accumulator_mode::exact;
   double max_disp = 192.0;
-  metrics::metrics_report pooled;          ///< over all valid pixels of all images
-  metrics::image_average per_image_mean;   ///< mean over images (10 % valid-fraction rule)
+  metrics::metrics_report pooled;         ///< over all valid pixels of all images
+  metrics::image_average per_image_mean;  ///< mean over images (10 % valid-fraction rule)
   std::vector<image_result> images;
   log_histogram distribution;
 };
@@ -74,14 +78,18 @@ class evaluator {
   /// what options().accumulator.kind says. The crop is applied first.
   /// \throws sedloss::invalid_argument on size mismatch (message names `name`), NaN, ...
   const metrics::metrics_report& add(const std::string& name, io::image<float> disparity,
-                                     io::image<float> ground_truth, io::image<float> uncertainty = {},
+                                     io::image<float> ground_truth,
+                                     io::image<float> uncertainty = {},
                                      const std::string& source_prediction = {},
                                      const std::string& source_ground_truth = {},
                                      const std::string& source_uncertainty = {});
-  /// Reads the files (ground truth in `gt_format`) and adds them; io_error names the file.
-  const metrics::metrics_report& add_files(const std::string& name, const std::string& prediction,
-                                           const std::string& ground_truth, const std::string& uncertainty,
-                                           io::disparity_format gt_format = io::disparity_format::automatic);
+  /// Reads the files (ground truth in `gt_format`) and adds them; io_error names the file. The
+  /// ground truth is read first: without a crop, a prediction of another size is refused from
+  /// its header, as is an uncertainty map of another size than the prediction.
+  const metrics::metrics_report& add_files(
+      const std::string& name, const std::string& prediction, const std::string& ground_truth,
+      const std::string& uncertainty,
+      io::disparity_format gt_format = io::disparity_format::automatic);
   std::size_t image_count() const noexcept { return images_.size(); }
   evaluation_report report() const;
 
@@ -93,6 +101,10 @@ class evaluator {
 };
 
 // ------------------------------------------------------------------------------ outputs
+// Every file below is written whole or not at all (io::write_file_atomically): a failed run
+// leaves an existing output as it was. Names and file names that are not valid UTF-8 are
+// written with each invalid byte as the four characters \xNN (Python's "backslashreplace"), so
+// that the JSON and CSV are always valid UTF-8.
 std::string format_table(const evaluation_report& r);
 std::string to_json(const evaluation_report& r, bool per_image);
 void write_json(const std::string& path, const evaluation_report& r, bool per_image);
@@ -104,9 +116,10 @@ void write_csv(const std::string& path, const evaluation_report& r);
 bool write_plots(const std::string& dir, const evaluation_report& r);
 /// Colour-mapped disparity, ground truth, KITTI-colour error and uncertainty PNGs of one image,
 /// plus DIR/<name>_overview.png stacking them.
-void write_image_maps(const std::string& dir, const std::string& name, const io::image<float>& disparity,
-                      const io::image<float>& ground_truth, const io::image<float>& uncertainty,
-                      metrics::uncertainty_kind kind, double max_disp);
+void write_image_maps(const std::string& dir, const std::string& name,
+                      const io::image<float>& disparity, const io::image<float>& ground_truth,
+                      const io::image<float>& uncertainty, metrics::uncertainty_kind kind,
+                      double max_disp);
 
 // ------------------------------------------------------------------------------ inputs
 struct input_files {
@@ -115,7 +128,8 @@ struct input_files {
 /// Files or directories: a directory pairs each prediction with the ground truth (and
 /// uncertainty) of the same file name, or else of the same stem (name without extension).
 /// \throws sedloss::io_error naming the directory / missing counterpart.
-std::vector<input_files> match_inputs(const std::string& prediction, const std::string& ground_truth,
+std::vector<input_files> match_inputs(const std::string& prediction,
+                                      const std::string& ground_truth,
                                       const std::string& uncertainty);
 /// A list file: one "prediction ground_truth [uncertainty]" per line; '#' starts a comment;
 /// relative paths are relative to `root` (if non-empty).

@@ -3,7 +3,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 
 #include "evaluation.hpp"
@@ -21,12 +20,13 @@ using metrics::uncertainty_kind;
 
 namespace {
 
-std::ofstream open_out(const fs::path& p) {
-  std::ofstream f(p);
-  if (!f) ::sedloss::detail::throw_io_error(p.string() + ": cannot open for writing");
-  f.precision(10);
-  return f;
-}
+/// A data file or gnuplot script, built in memory and written whole by save()
+/// (io::write_file_atomically): a failed run leaves the previous one as it was.
+struct text_file : std::ostringstream {
+  explicit text_file(fs::path p) : path(std::move(p)) { precision(10); }
+  void save() const { io::write_file_atomically(path.string(), str()); }
+  fs::path path;
+};
 
 std::string num(double v) {
   if (!std::isfinite(v)) return "NaN";
@@ -73,7 +73,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
                                     ? "Est. (sorted by confidence)"
                                     : "Est. (sorted by {/Symbol s})";
   {  // density curves: EPE and D1
-    std::ofstream f = open_out(d / "density.dat");
+    text_file f(d / "density.dat");
     f << "# density_percent epe_opt epe_est d1_opt_percent d1_est_percent d1_optimal_percent\n";
     for (std::size_t i = 0; i < points; ++i) {
       const double p = points > 1 ? static_cast<double>(i) / static_cast<double>(points - 1) : 0.0;
@@ -83,7 +83,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
         << " " << num(100 * m.curve_d1_opt[i]) << " " << num(est ? 100 * m.curve_d1_est[i] : NAN)
         << " " << num(100 * optimal) << "\n";
     }
-    std::ofstream g = open_out(d / "density_epe.gp");
+    text_file g(d / "density_epe.gp");
     g << terminal << style << "set output 'density_epe.png'\n"
       << "set title \"Density-EPE curves (" << m.n_pixels << " px)\"\n"
       << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'EPE of the kept "
@@ -95,7 +95,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       g << ", '' u 1:3 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_est)
         << ")";
     g << "\n";
-    std::ofstream h = open_out(d / "density_d1.gp");
+    text_file h(d / "density_d1.gp");
     h << terminal << style << "set output 'density_d1.png'\n"
       << "set title \"Density-D1 curves (D1 = " << num(std::round(1e4 * m.d1) / 100) << " %)\"\n"
       << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'D1 of the kept "
@@ -111,15 +111,18 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       h << ", '' u 1:5 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_d1_est)
         << ")";
     h << "\n";
+    f.save();
+    g.save();
+    h.save();
   }
   {  // error vs σ distributions (paper Fig. 5): soft histograms at the KL bins, and log-binned
      // counts
-    std::ofstream f = open_out(d / "distribution_bins.dat");
+    text_file f(d / "distribution_bins.dat");
     f << "# bin centre H_error H_sigma\n";
     for (std::size_t j = 0; j < m.kl.centres.size(); ++j)
       f << j << " " << num(m.kl.centres[j]) << " " << num(m.kl.hist_error[j]) << " "
         << num(m.kl.hist_sigma[j]) << "\n";
-    std::ofstream c = open_out(d / "distribution_log.dat");
+    text_file c(d / "distribution_log.dat");
     c << "# lower upper centre fraction_error fraction_sigma\n";
     double ne = 0, ns = 0;
     for (int i = 0; i < log_histogram::bins + 2; ++i) {
@@ -132,7 +135,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
         << num(ne > 0 ? r.distribution.error[static_cast<std::size_t>(i)] / ne : 0.0) << " "
         << num(ns > 0 ? r.distribution.sigma[static_cast<std::size_t>(i)] / ns : 0.0) << "\n";
     }
-    std::ofstream g = open_out(d / "distribution.gp");
+    text_file g(d / "distribution.gp");
     g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n"
       << style
       << "set output 'distribution.png'\nset multiplot layout 1,2 title \"Distribution of error "
@@ -170,10 +173,13 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       g << ", '' u 3:5 w fillsteps lc rgb '#ff7f0e' notitle, '' u 3:5 w steps ls 2 t 'uncertainty "
            "{/Symbol s}'";
     g << "\nunset multiplot\n";
+    f.save();
+    c.save();
+    g.save();
   }
   const bool sparsification = est && !m.sparsification_epe.curve.empty();
   if (sparsification) {
-    std::ofstream f = open_out(d / "sparsification.dat");
+    text_file f(d / "sparsification.dat");
     f << "# removed_fraction epe_curve epe_oracle d1_curve_percent d1_oracle_percent\n";
     const std::size_t n = m.sparsification_epe.curve.size();
     for (std::size_t t = 0; t < n; ++t)
@@ -181,7 +187,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
         << num(m.sparsification_epe.curve[t]) << " " << num(m.sparsification_epe.oracle[t]) << " "
         << num(100 * m.sparsification_d1.curve[t]) << " "
         << num(100 * m.sparsification_d1.oracle[t]) << "\n";
-    std::ofstream g = open_out(d / "sparsification.gp");
+    text_file g(d / "sparsification.gp");
     g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n"
       << style
       << "set output 'sparsification.png'\nset multiplot layout 1,2 title 'Sparsification curves "
@@ -201,6 +207,8 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       << "'sparsification.dat' u 1:5 w l ls 1 t 'oracle (by error)', '' u 1:4 w l ls 2 t 'by "
          "uncertainty'\n"
       << "unset multiplot\n";
+    f.save();
+    g.save();
   }
   bool ok = true;
   for (const char* script :

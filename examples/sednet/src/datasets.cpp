@@ -169,6 +169,11 @@ std::vector<split_entry> read_split_file(const std::string& path) {
   return entries;
 }
 
+double default_zoom(const std::string& dataset, double zoom) {
+  if (zoom > 0) return zoom;
+  return parse_dataset_kind(dataset) == dataset_kind::sceneflow ? 0.5 : 1.0;
+}
+
 dataset_kind parse_dataset_kind(const std::string& name) {
   if (name == "synthetic") return dataset_kind::synthetic;
   if (name == "sceneflow") return dataset_kind::sceneflow;

@@ -61,6 +61,10 @@ enum class dataset_kind { synthetic, sceneflow, kitti, vkitti2, drivingstereo };
 /// \throws sedloss::invalid_argument listing the accepted names.
 dataset_kind parse_dataset_kind(const std::string& name);
 
+/// The resize factor to use: `zoom` when > 0, else the dataset's default (0.5 for SceneFlow, as
+/// the reference trains it; 1 for the others).
+double default_zoom(const std::string& dataset, double zoom);
+
 /// Reads a ground-truth disparity file of the given dataset (PFM for SceneFlow, KITTI PNG for
 /// KITTI/DrivingStereo, VK2 depth PNG for vkitti2), 0 = invalid.
 float_image read_ground_truth(dataset_kind kind, const std::string& path);

@@ -41,6 +41,13 @@ GwcNet make_model(const model_options& net, double zoom) {
   return GwcNet(config);
 }
 
+LafNet load_lafnet(const std::string& path) {
+  LafNet laf;
+  load_model_weights(*laf, path);
+  laf->eval();
+  return laf;
+}
+
 torch::Tensor as_tensor(std::vector<float>& data, std::int64_t b, std::int64_t c, std::int64_t h,
                         std::int64_t w) {
   SEDLOSS_CHECK(static_cast<std::int64_t>(data.size()) == b * c * h * w,
@@ -63,7 +70,62 @@ std::vector<float> crop_back(const float* data, int width, int height, int top, 
 
 }  // namespace
 
-std::vector<prediction> predict(GwcNet& model, stereo_batch& batch) {
+std::uint64_t estimated_inference_bytes(std::int64_t maxdisp, std::int64_t batch,
+                                        std::int64_t height, std::int64_t width) {
+  const double cells = static_cast<double>(maxdisp) * static_cast<double>(batch) *
+                       static_cast<double>(height) * static_cast<double>(width);
+  return static_cast<std::uint64_t>(std::min(256.0 * (1 << 20) + 32.0 * cells, 1.8e19));
+}
+
+namespace {
+
+/// MemAvailable of /proc/meminfo in bytes (0 when unknown).
+std::uint64_t available_memory_bytes() {
+  std::ifstream meminfo("/proc/meminfo");
+  std::string key;
+  std::uint64_t kib = 0;
+  std::string unit;
+  while (meminfo >> key >> kib >> unit) {
+    if (key == "MemAvailable:") return kib * 1024;
+  }
+  return 0;
+}
+
+void check_memory(const GwcNet& model, const stereo_batch& batch, double max_memory_gib) {
+  const std::uint64_t needed =
+      estimated_inference_bytes(model->config().maxdisp, batch.batch, batch.height, batch.width);
+  const std::uint64_t limit = max_memory_gib > 0
+                                  ? static_cast<std::uint64_t>(max_memory_gib * (1ull << 30))
+                                  : available_memory_bytes();
+  if (limit == 0 || needed <= limit) return;
+  auto gib = [](std::uint64_t bytes) {
+    std::ostringstream s;
+    s << std::fixed << std::setprecision(1) << static_cast<double>(bytes) / (1ull << 30);
+    return s.str();
+  };
+  SEDLOSS_CHECK(false, "a batch of " << batch.batch << " x " << batch.width << "x" << batch.height
+                                     << " (padded) at maxdisp " << model->config().maxdisp
+                                     << " needs about " << gib(needed)
+                                     << " GiB (estimate: 256 MiB + 32 bytes per pixel and "
+                                        "disparity), more than the "
+                                     << gib(limit)
+                                     << (max_memory_gib > 0 ? " GiB of --max_memory_gb"
+                                                            : " GiB available now")
+                                     << "; crop or downscale the images, lower --maxdisp, or "
+                                        "raise --max_memory_gb");
+}
+
+}  // namespace
+
+sedloss::metrics::uncertainty_kind uncertainty_of(const GwcNet& model, bool with_confidence) {
+  using sedloss::metrics::uncertainty_kind;
+  if (with_confidence) return uncertainty_kind::confidence;
+  return model->has_uncertainty() ? uncertainty_kind::log_sigma : uncertainty_kind::none;
+}
+
+std::vector<prediction> predict(GwcNet& model, stereo_batch& batch, double max_memory_gib,
+                                LafNet* laf) {
+  check_memory(model, batch, max_memory_gib);
   torch::NoGradGuard no_grad;
   const bool was_training = model->is_training();
   model->eval();
@@ -73,6 +135,19 @@ std::vector<prediction> predict(GwcNet& model, stereo_batch& batch) {
   auto right = as_tensor(batch.right, batch.batch, 3, batch.height, batch.width).to(dtype);
   ModelOutput out = model->forward(left, right);
   if (was_training) model->train();
+  torch::Tensor confidence;
+  if (laf != nullptr) {
+    const bool laf_was_training = (*laf)->is_training();
+    (*laf)->eval();
+    confidence = (*laf)
+                     ->forward(make_laf_input(out.cost, out.disparities.back(), left,
+                                              model->config().maxdisp))
+                     .squeeze(1)
+                     .to(torch::kFloat32)
+                     .contiguous();
+    if (laf_was_training) (*laf)->train();
+  }
+  out.cost = torch::Tensor();  // the volume is the largest tensor: free it before the copies
   const auto disp = out.disparities.back().to(torch::kFloat32).contiguous();
   torch::Tensor log_sigma;
   if (!out.log_sigmas.empty()) log_sigma = out.log_sigmas.back().to(torch::kFloat32).contiguous();
@@ -88,6 +163,9 @@ std::vector<prediction> predict(GwcNet& model, stereo_batch& batch) {
     if (log_sigma.defined())
       p.log_sigma = crop_back(log_sigma.data_ptr<float>() + i * n, batch.width, batch.height,
                               s.top_pad, s.right_pad);
+    if (confidence.defined())
+      p.confidence = crop_back(confidence.data_ptr<float>() + i * n, batch.width, batch.height,
+                               s.top_pad, s.right_pad);
     if (batch.has_disparity)
       p.gt = crop_back(batch.disparity.data() + i * n, batch.width, batch.height, s.top_pad,
                        s.right_pad);
@@ -107,26 +185,38 @@ sedloss::io::image<float> as_map(const std::vector<float>& data, int width, int 
   return img;
 }
 
-sedloss::evaluation::evaluation_options evaluator_options(double max_disp, bool has_uncertainty) {
+sedloss::evaluation::evaluation_options evaluator_options(
+    double max_disp, sedloss::metrics::uncertainty_kind kind) {
   sedloss::evaluation::evaluation_options o;
-  o.accumulator.kind = has_uncertainty ? sedloss::metrics::uncertainty_kind::log_sigma
-                                       : sedloss::metrics::uncertainty_kind::none;
+  o.accumulator.kind = kind;
   o.accumulator.metrics.max_disp = max_disp;
   return o;
 }
 
+/// The map of `p` that `kind` names (empty for none).
+const std::vector<float>& uncertainty_map(const prediction& p,
+                                          sedloss::metrics::uncertainty_kind kind) {
+  static const std::vector<float> none;
+  switch (kind) {
+    case sedloss::metrics::uncertainty_kind::confidence:
+      return p.confidence;
+    case sedloss::metrics::uncertainty_kind::log_sigma:
+      return p.log_sigma;
+    default:
+      return none;
+  }
+}
+
 }  // namespace
 
-evaluation_accumulator::evaluation_accumulator(double max_disp, bool has_uncertainty)
-    : max_disp_(max_disp),
-      kind_(has_uncertainty ? sedloss::metrics::uncertainty_kind::log_sigma
-                            : sedloss::metrics::uncertainty_kind::none),
-      evaluator_(evaluator_options(max_disp, has_uncertainty)) {}
+evaluation_accumulator::evaluation_accumulator(double max_disp,
+                                               sedloss::metrics::uncertainty_kind kind)
+    : max_disp_(max_disp), kind_(kind), evaluator_(evaluator_options(max_disp, kind)) {}
 
 void evaluation_accumulator::add(const std::string& name, const prediction& p) {
   if (p.gt.empty()) return;
   evaluator_.add(name, as_map(p.disparity, p.width, p.height), as_map(p.gt, p.width, p.height),
-                 as_map(p.log_sigma, p.width, p.height));
+                 as_map(uncertainty_map(p, kind_), p.width, p.height));
 }
 
 evaluation_summary evaluation_accumulator::summarise() const {
@@ -153,24 +243,21 @@ void write_evaluation(const std::string& dir, const evaluation_summary& summary)
 
 void write_sample_images(const std::string& dir, const std::string& name, const prediction& p,
                          double max_disp) {
-  const auto kind = p.log_sigma.empty() ? sedloss::metrics::uncertainty_kind::none
-                                        : sedloss::metrics::uncertainty_kind::log_sigma;
+  using sedloss::metrics::uncertainty_kind;
+  const auto kind = !p.confidence.empty()  ? uncertainty_kind::confidence
+                    : !p.log_sigma.empty() ? uncertainty_kind::log_sigma
+                                           : uncertainty_kind::none;
   sedloss::evaluation::write_image_maps(dir, name, as_map(p.disparity, p.width, p.height),
                                         as_map(p.gt, p.width, p.height),
-                                        as_map(p.log_sigma, p.width, p.height), kind, max_disp);
+                                        as_map(uncertainty_map(p, kind), p.width, p.height), kind,
+                                        max_disp);
 }
 
 // ---------------------------------------------------------------- sednet eval
 
-int run_eval(const eval_options& o) {
-  configure_threads(o.threads);
-  const double zoom =
-      o.zoom > 0 ? o.zoom : (parse_dataset_kind(o.dataset) == dataset_kind::sceneflow ? 0.5 : 1.0);
+evaluation_summary evaluate_test_set(const eval_options& o, GwcNet& model, LafNet* laf) {
+  const double zoom = default_zoom(o.dataset, o.zoom);
   const double max_disp = std::floor(o.net.maxdisp * zoom);
-  GwcNet model = make_model(o.net, zoom);
-  if (!o.loadckpt.empty()) load_model_weights(*model, o.loadckpt);
-  model->eval();
-
   dataset_options d;
   d.kind = parse_dataset_kind(o.dataset);
   d.datapath = o.datapath;
@@ -190,16 +277,15 @@ int run_eval(const eval_options& o) {
   loader.start_epoch(0);
 
   fs::create_directories(o.out + "/images");
-  evaluation_accumulator acc(max_disp, model->has_uncertainty());
+  evaluation_accumulator acc(max_disp, uncertainty_of(model, laf != nullptr));
   sedloss::progress_bar bar(static_cast<std::size_t>(loader.steps()), "eval", o.progress);
   stereo_batch b;
   int written = 0;
   for (std::int64_t i = 0; loader.next(b); ++i) {
-    const auto predictions = predict(model, b);
+    const auto predictions = predict(model, b, o.max_memory_gb, laf);
     for (std::size_t k = 0; k < predictions.size(); ++k) {
       const prediction& p = predictions[k];
-      const std::string name = b.samples[k].name;
-      acc.add(name, p);
+      acc.add(b.samples[k].name, p);
       if (written < o.sample_images && !p.gt.empty()) {
         write_sample_images(o.out + "/images", std::to_string(written++), p, max_disp);
       }
@@ -207,7 +293,17 @@ int run_eval(const eval_options& o) {
     if (o.progress) bar.update(static_cast<std::size_t>(i + 1), "");
   }
   if (o.progress) bar.finish();
-  const evaluation_summary s = acc.summarise();
+  return acc.summarise();
+}
+
+int run_eval(const eval_options& o) {
+  configure_threads(o.threads);
+  const double zoom = default_zoom(o.dataset, o.zoom);
+  GwcNet model = make_model(o.net, zoom);
+  if (!o.loadckpt.empty()) load_model_weights(*model, o.loadckpt);
+  model->eval();
+  LafNet laf = o.laf_ckpt.empty() ? LafNet(nullptr) : load_lafnet(o.laf_ckpt);
+  const evaluation_summary s = evaluate_test_set(o, model, laf.is_empty() ? nullptr : &laf);
   write_evaluation(o.out, s);
   std::cout << sedloss::evaluation::format_table(s.report);
   if (s.report.pooled.has_sigma)
@@ -223,6 +319,7 @@ int run_infer(const infer_options& o) {
   GwcNet model = make_model(o.net);
   if (!o.loadckpt.empty()) load_model_weights(*model, o.loadckpt);
   model->eval();
+  LafNet laf = o.laf_ckpt.empty() ? LafNet(nullptr) : load_lafnet(o.laf_ckpt);
   const float_image left = read_rgb(o.left);
   const float_image right = read_rgb(o.right);
   SEDLOSS_CHECK(left.width == right.width && left.height == right.height,
@@ -248,7 +345,7 @@ int run_infer(const infer_options& o) {
   b.left = pad(left);
   b.right = pad(right);
   b.samples.push_back(s);
-  const prediction p = predict(model, b).front();
+  const prediction p = predict(model, b, o.max_memory_gb, laf.is_empty() ? nullptr : &laf).front();
   fs::create_directories(o.out);
   write_npy_image(o.out + "/disp.npy", p.disparity, p.width, p.height);
   write_disparity_png(o.out + "/disp.png", p.disparity, p.width, p.height, o.net.maxdisp);
@@ -256,7 +353,12 @@ int run_infer(const infer_options& o) {
     write_npy_image(o.out + "/log_sigma.npy", p.log_sigma, p.width, p.height);
     write_uncertainty_png(o.out + "/uncertainty.png", p.log_sigma, p.width, p.height);
   }
+  if (!p.confidence.empty()) {
+    write_npy_image(o.out + "/confidence.npy", p.confidence, p.width, p.height);
+    write_confidence_png(o.out + "/confidence.png", p.confidence, p.width, p.height);
+  }
   std::cout << "wrote " << o.out << "/disp.npy" << (p.log_sigma.empty() ? "" : ", log_sigma.npy")
+            << (p.confidence.empty() ? "" : ", confidence.npy")
             << " (" << p.height << "x" << p.width << ")" << std::endl;
   return 0;
 }

@@ -13,6 +13,7 @@
 
 #include "datasets.hpp"
 #include "evaluation.hpp"  // tools/sedloss_eval (sedloss::evaluation)
+#include "lafnet.hpp"
 #include "model.hpp"
 #include "train.hpp"
 
@@ -25,21 +26,42 @@ void configure_threads(int threads, int share = 1);
 /// The network of `net` with the effective maxdisp int(maxdisp·zoom).
 GwcNet make_model(const model_options& net, double zoom = 1.0);
 
+/// LAF-Net with the weights of `path` (a plain state-dict file), in eval mode.
+LafNet load_lafnet(const std::string& path);
+
 /// [B,C,H,W] float tensor viewing (not copying) `data`.
 torch::Tensor as_tensor(std::vector<float>& data, std::int64_t b, std::int64_t c, std::int64_t h,
                         std::int64_t w);
 
-/// Finest disparity and log σ of one image, cropped back to the unpadded size.
+/// Finest disparity and its uncertainty (SEDNet's log σ or LAF-Net's confidence) of one image,
+/// cropped back to the unpadded size.
 struct prediction {
   int width = 0, height = 0;
-  std::vector<float> disparity;  ///< H·W
-  std::vector<float> log_sigma;  ///< H·W, empty without uncertainty
-  std::vector<float> gt;         ///< H·W, empty without ground truth
+  std::vector<float> disparity;   ///< H·W
+  std::vector<float> log_sigma;   ///< H·W, empty without an uncertainty output
+  std::vector<float> confidence;  ///< H·W, in (0, 1), empty without a confidence network
+  std::vector<float> gt;          ///< H·W, empty without ground truth
 };
 
+/// What the evaluation ranks pixels by for a network: its confidence when a LAF-Net is on top,
+/// else its log σ, else nothing.
+sedloss::metrics::uncertainty_kind uncertainty_of(const GwcNet& model, bool with_confidence);
+
+/// Upper estimate of the host memory the network needs in eval mode for a batch of
+/// `batch` × `height` × `width` (padded) images: 256 MiB + 32 bytes per pixel and disparity of
+/// the cost volume. Measured peaks (full-width SEDNet, maxdisp 96–192, 256×128 to 512×512) stay
+/// below it; the volumes at maxdisp × H × W dominate.
+std::uint64_t estimated_inference_bytes(std::int64_t maxdisp, std::int64_t batch,
+                                        std::int64_t height, std::int64_t width);
+
 /// Runs the model in eval mode (no grad) on a batch; one prediction per sample, with the
-/// sample's top/right padding removed.
-std::vector<prediction> predict(GwcNet& model, stereo_batch& batch);
+/// sample's top/right padding removed. Refuses (sedloss::invalid_argument, with the estimate)
+/// a batch whose estimated memory exceeds `max_memory_gib` GiB, or, when that is 0, the memory
+/// the system has available now: a pair too large is refused at once instead of swapping.
+/// With `laf`, the confidence network also runs on the model's cost volume, disparity and left
+/// image (make_laf_input).
+std::vector<prediction> predict(GwcNet& model, stereo_batch& batch, double max_memory_gib = 0,
+                                LafNet* laf = nullptr);
 
 /// Test-set evaluation through the sedloss-eval library (sedloss::evaluation): pooled and
 /// per-image metrics, and the AUC an uninformative uncertainty would get.
@@ -50,10 +72,10 @@ struct evaluation_summary {
   double auc_random = 0.0;
 };
 
-/// Accumulates predictions (kind log σ when the model has an uncertainty output).
+/// Accumulates predictions with the uncertainty `kind` (see uncertainty_of).
 class evaluation_accumulator {
  public:
-  evaluation_accumulator(double max_disp, bool has_uncertainty);
+  evaluation_accumulator(double max_disp, sedloss::metrics::uncertainty_kind kind);
   /// Adds one prediction with ground truth (predictions without ground truth are ignored).
   void add(const std::string& name, const prediction& p);
   evaluation_summary summarise() const;
@@ -64,6 +86,10 @@ class evaluation_accumulator {
   sedloss::metrics::uncertainty_kind kind_;
   sedloss::evaluation::evaluator evaluator_;
 };
+
+/// The test set of `o` (dataset, split or synthetic stream, zoom) through `model` (and `laf`
+/// when given): pooled and per-image metrics, the first o.sample_images maps in `o.out/images`.
+evaluation_summary evaluate_test_set(const eval_options& o, GwcNet& model, LafNet* laf = nullptr);
 
 /// `metrics.json` (the sedloss-eval JSON plus "auc_random"), `metrics.csv` and `plots/`.
 void write_evaluation(const std::string& dir, const evaluation_summary& summary);

@@ -249,16 +249,25 @@ void initialise_weights(torch::nn::Module& root) {
 
 // Soft-argmax of one head: upsample (D/4,H/4,W/4) -> (maxdisp,H,W), softmax over disparity,
 // regress.
+torch::Tensor upsample_cost(const torch::Tensor& cost, int64_t maxdisp, int64_t height,
+                            int64_t width) {
+  return F::interpolate(cost, F::InterpolateFuncOptions()
+                                  .size(std::vector<int64_t>{maxdisp, height, width})
+                                  .mode(torch::kTrilinear)
+                                  .align_corners(false))
+      .squeeze(1);
+}
+
+torch::Tensor soft_argmax(const torch::Tensor& up) {
+  torch::Tensor probability = torch::softmax(up, 1);
+  torch::Tensor values =
+      torch::arange(0, up.size(1), probability.options()).view({1, up.size(1), 1, 1});
+  return torch::sum(probability * values, 1);
+}
+
 torch::Tensor regress_disparity(const torch::Tensor& cost, int64_t maxdisp, int64_t height,
                                 int64_t width) {
-  torch::Tensor up = F::interpolate(cost, F::InterpolateFuncOptions()
-                                              .size(std::vector<int64_t>{maxdisp, height, width})
-                                              .mode(torch::kTrilinear)
-                                              .align_corners(false))
-                         .squeeze(1);
-  torch::Tensor probability = torch::softmax(up, 1);
-  torch::Tensor values = torch::arange(0, maxdisp, probability.options()).view({1, maxdisp, 1, 1});
-  return torch::sum(probability * values, 1);
+  return soft_argmax(upsample_cost(cost, maxdisp, height, width));
 }
 
 }  // namespace
@@ -332,11 +341,11 @@ ModelOutput GwcNetImpl::forward(torch::Tensor left, torch::Tensor right) {
     // The decoder needs all four maps even at test time.
     output.disparities = {regress_disparity(classif0_->forward(cost0), maxdisp, height, width),
                           regress_disparity(classif1_->forward(out1), maxdisp, height, width),
-                          regress_disparity(classif2_->forward(out2), maxdisp, height, width),
-                          regress_disparity(classif3_->forward(out3), maxdisp, height, width)};
-  } else {
-    output.disparities = {regress_disparity(classif3_->forward(out3), maxdisp, height, width)};
+                          regress_disparity(classif2_->forward(out2), maxdisp, height, width)};
   }
+  torch::Tensor cost3 = upsample_cost(classif3_->forward(out3), maxdisp, height, width);
+  output.disparities.push_back(soft_argmax(cost3));
+  if (!is_training()) output.cost = std::move(cost3);
   if (uncertdec_) output.log_sigmas = uncertdec_->forward(output.disparities);
   if (!is_training()) {
     output.disparities = {output.disparities.back()};

@@ -3,7 +3,7 @@
 /// GwcNet-g, GwcNet-gc (Guo et al., CVPR 2019) and SEDNet (= GwcNet-gc + the uncertainty decoder
 /// over the pairwise differences vector, paper §3.3) in LibTorch, with the reference
 /// implementation's module tree so that `state_dict` names and shapes are identical to the
-/// reference checkpoints (`shared/reference/gwcnet_gc_state_dict.tsv`,
+/// reference checkpoints (`tests/data/state_dicts/gwcnet_gc_state_dict.tsv`,
 /// `gwcnet_gcs_state_dict.tsv`).
 
 #include <torch/torch.h>
@@ -43,6 +43,9 @@ struct ModelOutput {
   std::vector<torch::Tensor> disparities;  ///< each [B,H,W], in pixels, in [0, maxdisp - 1]
   std::vector<torch::Tensor> log_sigmas;   ///< same count as disparities when the model has
                                            ///< uncertainty (log σ per pixel, [B,H,W]), else empty
+  /// Eval mode only: the finest head's cost volume upsampled to [B,maxdisp,H,W], before the
+  /// softmax (the reference's `cost3`, what LAF-Net reads); undefined in training mode.
+  torch::Tensor cost;
 };
 
 /// convbn / convbn_3d: Conv2d or Conv3d (D = 2, 3; no bias) followed by BatchNorm, children named

@@ -16,6 +16,7 @@
 #include <sedloss/progress.hpp>
 #include <sedloss/torch/sed_loss.hpp>
 #include <sstream>
+#include <tuple>
 
 #include "checkpoint.hpp"
 #include "distributed.hpp"
@@ -72,14 +73,10 @@ dataset_options make_dataset_options(const train_options& o, bool training, doub
   return d;
 }
 
-double default_zoom(const std::string& dataset, double zoom) {
-  if (zoom > 0) return zoom;
-  return parse_dataset_kind(dataset) == dataset_kind::sceneflow ? 0.5 : 1.0;
-}
-
-std::string checkpoint_name(const std::string& logdir, std::int64_t epoch) {
+std::string checkpoint_name(const std::string& logdir, std::int64_t epoch,
+                            const std::string& extension) {
   std::ostringstream s;
-  s << logdir << "/checkpoint_" << std::setw(6) << std::setfill('0') << epoch << ".ckpt";
+  s << logdir << "/checkpoint_" << std::setw(6) << std::setfill('0') << epoch << extension;
   return s.str();
 }
 
@@ -227,8 +224,8 @@ int run_train(const train_options& o) {
   SEDLOSS_CHECK(o.epochs > 0, "train: --epochs " << o.epochs << " must be > 0");
   SEDLOSS_CHECK(o.summary_freq > 0 && o.save_freq > 0,
                 "train: --summary_freq and --save_freq must be > 0");
-  SEDLOSS_CHECK(o.mask == "soft" || o.mask == "hard",
-                "train: --mask '" << o.mask << "' must be soft or hard");
+  SEDLOSS_CHECK(o.mask == "soft" || o.mask == "hard" || o.mask == "none",
+                "train: --mask '" << o.mask << "' must be soft, hard or none");
   const lr_schedule schedule = parse_lrepochs(o.lrepochs);
   const double zoom = default_zoom(o.dataset, o.zoom);
   const double max_disp = std::floor(o.net.maxdisp * zoom);
@@ -236,31 +233,52 @@ int run_train(const train_options& o) {
 
   process_group group(o.world_size, o.rank, o.dist_url);
   configure_threads(o.threads, o.world_size);
-  if (main_rank) fs::create_directories(o.logdir);
+  if (main_rank) {
+    fs::create_directories(o.logdir);
+    remove_stale_temporaries(o.logdir);  // left by a kill during an atomic write
+  }
   group.barrier();
 
   // Same initial weights on every rank: same seed, then rank 0's values broadcast.
   torch::manual_seed(o.seed);
-  GwcNet model = make_model(o.net, zoom);
-  SEDLOSS_CHECK(model->has_uncertainty() || o.loss_type == "smooth_l1",
-                "train: --loss_type " << o.loss_type
-                                      << " needs an uncertainty output; use --model gwcnet-gcs");
-  if (!o.loadckpt.empty() && !o.resume) load_model_weights(*model, o.loadckpt);
+  // LAF-Net trains on the outputs of a frozen disparity network (paper §4, the "+LAF" rows).
+  const bool train_laf = o.net.model == "lafnet";
+  model_options disparity_net = o.net;
+  if (train_laf) disparity_net.model = o.disp_model;
+  GwcNet model = make_model(disparity_net, zoom);
+  LafNet laf{nullptr};
+  if (train_laf) {
+    SEDLOSS_CHECK(!o.disp_ckpt.empty(),
+                  "train: --model lafnet needs the weights of the frozen disparity network "
+                  "(--disp_ckpt FILE, a checkpoint of --disp_model "
+                      << o.disp_model << ")");
+    load_model_weights(*model, o.disp_ckpt);
+    model->eval();
+    for (auto& p : model->parameters()) p.set_requires_grad(false);
+    laf = LafNet();
+  } else {
+    SEDLOSS_CHECK(model->has_uncertainty() || o.loss_type == "smooth_l1",
+                  "train: --loss_type " << o.loss_type
+                                        << " needs an uncertainty output; use --model gwcnet-gcs");
+  }
+  torch::nn::Module& trained = train_laf ? static_cast<torch::nn::Module&>(*laf) : *model;
+  if (!o.loadckpt.empty() && !o.resume) load_model_weights(trained, o.loadckpt);
   const auto dtype = o.float64 ? torch::kFloat64 : torch::kFloat32;
   model->to(dtype);  // before the optimizer takes the parameters
-  torch::optim::Adam optimizer(model->parameters(),
+  if (train_laf) laf->to(dtype);
+  torch::optim::Adam optimizer(trained.parameters(),
                                torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
 
   std::int64_t global_step = 0;
   const std::string state_path = o.logdir + "/state.pt";
   if (o.resume) {
     const std::string path = o.loadckpt.empty() ? state_path : o.loadckpt;
-    const TrainingState st = load_training_state(path, *model, optimizer);
+    const TrainingState st = load_training_state(path, trained, optimizer);
     global_step = st.step;
     if (main_rank) std::cout << "resumed from " << path << " at step " << global_step << "\n";
   }
-  group.broadcast_from_rank0(model->parameters());
-  group.broadcast_from_rank0(model->buffers());
+  group.broadcast_from_rank0(trained.parameters());
+  group.broadcast_from_rank0(trained.buffers());
   // Dropout masks differ per rank (as with one process they differ per sample). After a resume,
   // rank 0 continues with the restored generator state; the other ranks derive theirs.
   if (!o.resume)
@@ -301,10 +319,29 @@ int run_train(const train_options& o) {
                                << o.batch_size * o.world_size);
   const std::int64_t total_steps =
       o.max_steps > 0 ? std::min<std::int64_t>(o.max_steps, steps * o.epochs) : steps * o.epochs;
+  // LAF-Net weights are plain state-dict files, as the reference's LAF code writes them.
+  auto save_weights = [&](const std::string& path, std::int64_t epoch) {
+    if (train_laf)
+      save_state_dict_file(path, *laf);
+    else
+      save_model_checkpoint(path, *model, epoch);
+  };
+  const std::string final_path = o.logdir + (train_laf ? "/final.pth" : "/final.ckpt");
+  if (global_step >= total_steps) {
+    // A finished run resumes to nothing. Its final model is written again only when it is
+    // missing (the run was killed while writing it); the state holds the same weights.
+    if (main_rank) {
+      if (!fs::exists(final_path)) save_weights(final_path, global_step / steps);
+      std::cout << "nothing to do: the run finished at step " << global_step << " of "
+                << total_steps << "; final model " << final_path << std::endl;
+    }
+    return 0;
+  }
 
   scalar_log log(o.logdir, main_rank);
   signal_guard signals;
   json options_json = {{"model", o.net.model},
+                       {"disp_model", train_laf ? o.disp_model : std::string()},
                        {"maxdisp", o.net.maxdisp},
                        {"width_divisor", o.net.width_divisor},
                        {"loss_type", o.loss_type},
@@ -320,13 +357,12 @@ int run_train(const train_options& o) {
     st.epoch = epoch_next;
     st.step = global_step;
     st.extra_json = options_json.dump();
-    save_training_state(state_path, *model, optimizer, st);
+    save_training_state(state_path, trained, optimizer, st);
   };
 
   auto evaluate = [&](std::int64_t epoch) {
     if (!test_set || !main_rank) return;
-    model->eval();
-    evaluation_accumulator acc(max_disp, model->has_uncertainty());
+    evaluation_accumulator acc(max_disp, uncertainty_of(model, train_laf));
     sampler_options ts;
     ts.shuffle = false;
     ts.drop_last = false;
@@ -342,7 +378,7 @@ int run_train(const train_options& o) {
     const std::string sample_dir = o.logdir + "/samples";
     fs::create_directories(sample_dir);
     for (std::int64_t i = 0; i < n_batches && test_loader.next(b); ++i) {
-      const auto predictions = predict(model, b);
+      const auto predictions = predict(model, b, 0, train_laf ? &laf : nullptr);
       for (std::size_t k = 0; k < predictions.size(); ++k) {
         acc.add(b.samples[k].name, predictions[k]);
         if (written < o.sample_images) {
@@ -363,18 +399,19 @@ int run_train(const train_options& o) {
     std::cout << "eval epoch " << epoch << ": EPE " << std::fixed << std::setprecision(3) << r.epe
               << "  D1 " << 100 * r.d1 << " %  Thres1-3 " << 100 * r.bad[0] << " / "
               << 100 * r.bad[1] << " / " << 100 * r.bad[2] << " %";
-    if (r.has_sigma)
-      std::cout << "  APE " << r.ape_mean << "  AUC opt " << r.auc_opt << " est " << r.auc_est
-                << " (random " << s.auc_random << ")";
+    if (r.has_sigma) std::cout << "  APE " << r.ape_mean;
+    if (r.has_uncertainty)
+      std::cout << "  AUC opt " << r.auc_opt << " est " << r.auc_est << " (random "
+                << s.auc_random << ")";
     std::cout << std::defaultfloat << std::endl;
-    model->train();
   };
 
   std::int64_t start_epoch = global_step / steps;
   bool interrupted = false;
   if (main_rank)
-    std::cout << "sednet train: " << o.net.model << " (" << count_parameters(*model)
-              << " parameters), " << o.dataset << ", maxdisp " << max_disp << ", " << steps
+    std::cout << "sednet train: " << o.net.model << " (" << count_parameters(trained)
+              << " parameters" << (train_laf ? ", BCE on a frozen " + o.disp_model : std::string())
+              << "), " << o.dataset << ", maxdisp " << max_disp << ", " << steps
               << " steps/epoch, " << o.world_size << " process(es), " << torch::get_num_threads()
               << " thread(s) each" << std::endl;
 
@@ -384,9 +421,9 @@ int run_train(const train_options& o) {
     const double lr = schedule.rate(o.lr, static_cast<int>(epoch));
     for (auto& group_options : optimizer.param_groups())
       static_cast<torch::optim::AdamOptions&>(group_options.options()).lr(lr);
-    model->train();
+    trained.train();
     if (o.bn_eval)
-      for (auto& m : model->modules(false))
+      for (auto& m : trained.modules(false))
         if (m->as<torch::nn::BatchNorm2d>() || m->as<torch::nn::BatchNorm3d>()) m->eval();
 
     const std::int64_t first = global_step - epoch * steps;
@@ -403,14 +440,21 @@ int run_train(const train_options& o) {
       auto gt = as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1).to(dtype);
 
       optimizer.zero_grad();
-      ModelOutput out = model->forward(left, right);
-      const auto valid = (gt > 0) & (gt < max_disp);  // the reference trainer's mask
-      auto loss = loss_fn->forward(out.disparities, out.log_sigmas, gt, valid);
+      torch::Tensor disparity;  // the finest prediction, for the training metrics
+      sedloss::torch::SEDLossOutput loss;
+      if (train_laf) {
+        std::tie(loss.total, disparity) = laf_training_loss(model, laf, left, right, gt);
+      } else {
+        ModelOutput out = model->forward(left, right);
+        const auto valid = (gt > 0) & (gt < max_disp);  // the reference trainer's mask
+        loss = loss_fn->forward(out.disparities, out.log_sigmas, gt, valid);
+        disparity = out.disparities.back();
+      }
       loss.total.backward();
-      group.all_reduce_gradients(model->parameters(), gradient_scale);
+      group.all_reduce_gradients(trained.parameters(), gradient_scale);
       if (!o.dump_step.empty() && steps_this_run == 0 && main_rank) {
         std::vector<torch::Tensor> grads;
-        for (const auto& p : model->parameters())
+        for (const auto& p : trained.parameters())
           grads.push_back(p.grad().reshape({-1}).to(torch::kFloat64));
         auto flat = torch::cat(grads).contiguous();
         std::ofstream dump(o.dump_step, std::ios::binary);
@@ -433,7 +477,7 @@ int run_train(const train_options& o) {
       const bool summary = global_step % o.summary_freq == 0 || i + 1 == steps;
       if (summary || o.progress) {
         const double loss_value = loss.total.item<double>();
-        const batch_metrics m = training_metrics(out.disparities.back(), gt, max_disp);
+        const batch_metrics m = training_metrics(disparity, gt, max_disp);
         if (summary) {
           json j{{"step", global_step},
                  {"epoch", epoch},
@@ -477,7 +521,7 @@ int run_train(const train_options& o) {
     const bool epoch_done = global_step >= (epoch + 1) * steps;
     if (interrupted) break;
     if (epoch_done && (epoch + 1) % o.save_freq == 0 && main_rank)
-      save_model_checkpoint(checkpoint_name(o.logdir, epoch), *model, epoch);
+      save_weights(checkpoint_name(o.logdir, epoch, train_laf ? ".pth" : ".ckpt"), epoch);
     save_state(epoch + 1);
     if (epoch_done || (o.max_steps > 0 && global_step >= o.max_steps)) evaluate(epoch);
     group.barrier();
@@ -491,9 +535,8 @@ int run_train(const train_options& o) {
     return 130;
   }
   if (main_rank) {
-    save_model_checkpoint(o.logdir + "/final.ckpt", *model, global_step / steps);
-    std::cout << "done: " << global_step << " steps, final model " << o.logdir << "/final.ckpt"
-              << std::endl;
+    save_weights(final_path, global_step / steps);
+    std::cout << "done: " << global_step << " steps, final model " << final_path << std::endl;
   }
   return 0;
 }

@@ -14,7 +14,9 @@ namespace sednet {
 
 /// Model, data and loss settings shared by train, eval and infer.
 struct model_options {
-  std::string model = "gwcnet-gcs";  ///< gwcnet-g | gwcnet-gc | gwcnet-gcs (SEDNet)
+  /// gwcnet-g | gwcnet-gc | gwcnet-gcs (SEDNet); `train` also takes lafnet (LAF-Net on a frozen
+  /// disparity network: then maxdisp and width_divisor describe that network)
+  std::string model = "gwcnet-gcs";
   int maxdisp = 192;                 ///< before zoom (the effective value is int(maxdisp·zoom))
   int width_divisor = 1;             ///< 1 = published width; 4 = the reduced CPU model
   double dropout = 0.2;              ///< uncertainty decoder dropout
@@ -26,10 +28,13 @@ struct train_options {
   // loss (reference flags)
   std::string loss_type = "UC";   ///< smooth_l1 | KG | UC
   double inliers = 3.0;           ///< k of the inlier rule
-  std::string mask = "soft";      ///< soft (|ε−μ| < k·b) | hard (ε < k)
+  std::string mask = "soft";      ///< soft (|ε−μ| < k·b) | hard (ε < k) | none (every pixel)
   std::string bin_scale = "log";  ///< line | log
   int n_bins = 11;
   bool per_rank_statistics = false;  ///< distributed: loss statistics per process (not global)
+  // LAF-Net (model "lafnet"): the frozen disparity network it reads
+  std::string disp_model = "gwcnet-gc";
+  std::string disp_ckpt;
   // data
   std::string dataset = "synthetic";
   std::string datapath, trainlist, testlist;
@@ -83,10 +88,24 @@ struct lr_schedule {
 };
 lr_schedule parse_lrepochs(const std::string& text);
 
+/// `sednet compare`: the paper's comparison (Table 1) — GwcNet (smooth-L1), GwcNet + LAF-Net,
+/// KG and SEDNet trained on identical data, seeds and step budgets, evaluated on the same test
+/// pairs; `out` gets table.md / table.csv / results.json, density_epe.png and
+/// distributions.png, and one folder per system (its training logs, weights and evaluation).
+/// Rerunning it continues where it stopped. Returns 0, or 130 when interrupted.
+struct compare_options {
+  train_options train;  ///< shared by every system (SEDNet's loss settings included)
+  std::string out = "compare";
+  std::int64_t steps = 600;             ///< training steps per system
+  std::vector<std::string> ablations;  ///< extra SEDNet rows: "bins", "scale", "inliers"
+};
+int run_compare(const compare_options& options);
+
 /// `sednet eval`: a checkpoint on a test list → sedloss-eval JSON, plots, images in `out`.
 struct eval_options {
   model_options net;
   std::string loadckpt;
+  std::string laf_ckpt;  ///< LAF-Net weights: evaluate its confidence instead of log σ
   std::string dataset = "synthetic";
   std::string datapath, testlist;
   double zoom = 0.0;
@@ -97,15 +116,19 @@ struct eval_options {
   int sample_images = 4;
   int threads = 0;
   bool progress = true;
+  double max_memory_gb = 0;  ///< refuse batches estimated above this (0 = the memory available)
 };
 int run_eval(const eval_options& options);
 
-/// `sednet infer`: one stereo pair → disp.npy, log_sigma.npy, colour-mapped PNGs in `out`.
+/// `sednet infer`: one stereo pair → disp.npy, log_sigma.npy (SEDNet) or confidence.npy (with
+/// LAF-Net), colour-mapped PNGs in `out`.
 struct infer_options {
   model_options net;
   std::string loadckpt;  ///< empty: an untrained network (for tests)
+  std::string laf_ckpt;  ///< LAF-Net weights: also write confidence.npy / confidence.png
   std::string left, right, out = "infer";
   int threads = 0;
+  double max_memory_gb = 0;  ///< refuse pairs estimated above this (0 = the memory available)
 };
 int run_infer(const infer_options& options);
 

@@ -41,4 +41,11 @@ void write_uncertainty_png(const std::string& path, const std::vector<float>& lo
   sedloss::io::write_png8(path, sedloss::io::colorize_uncertainty(sigma));
 }
 
+void write_confidence_png(const std::string& path, const std::vector<float>& confidence, int width,
+                          int height) {
+  auto doubt = as_image(confidence, width, height);
+  for (float& v : doubt.data) v = 1.0f - v;
+  sedloss::io::write_png8(path, sedloss::io::colorize_uncertainty(doubt, 1.0));
+}
+
 }  // namespace sednet

@@ -21,4 +21,9 @@ void write_disparity_png(const std::string& path, const std::vector<float>& disp
 void write_uncertainty_png(const std::string& path, const std::vector<float>& log_sigma, int width,
                            int height);
 
+/// The same colour map for a confidence c in (0, 1), showing 1 − c over [0, 1]: bright = doubtful,
+/// as in the σ maps.
+void write_confidence_png(const std::string& path, const std::vector<float>& confidence, int width,
+                          int height);
+
 }  // namespace sednet

@@ -86,6 +86,34 @@ inline constexpr std::size_t max_lanes = 64 / sizeof(T);
 // Every tile has tile_size sample slots; slots past the tile's count are padding: a copy of
 // its first sample with weight 0, so they add exact zeros to every sum.
 
+/// Scaled centres C_j·q and samples x_t·q are clamped to ±this: σ = e^s that overflowed T (or
+/// double) stays finite, and so do C_j·q and x_t·q in float for a tiny λ2 (q = √(log2 e/λ2)), so
+/// that hi + lo never forms ∞ − ∞. Clamped values are ≥ 1e30 kernel widths from 0.
+inline constexpr double scaled_clamp = 1e30;
+
+/// C_j·q or x_t·q clamped to ±scaled_clamp (selects: vectorises).
+SEDLOSS_ALWAYS_INLINE double clamp_scaled(double v) noexcept {
+  v = v < -scaled_clamp ? -scaled_clamp : v;
+  return v > scaled_clamp ? scaled_clamp : v;
+}
+
+/// Largest |λ1| at which float inputs use float histogram kernels. The bins far from a sample
+/// weigh e^{−|λ1|} next to 1, and float keeps fewer of the gradients' digits as |λ1| grows: the
+/// error relative to the largest gradient, against double, is 3e-7 at |λ1| = 10, 1.3e-6 at 20,
+/// 2e-4 at 50 and 0.1 at 86; beyond 86, e^{−|λ1|} leaves float's exponent range. Above this
+/// bound the kernels compute in double (with_kernel_precision).
+inline constexpr double float_kernel_max_lambda1 = 20.0;
+
+/// Calls body(K{}) with K the arithmetic type of the histogram kernels for inputs of type
+/// Scalar: Scalar, except double for float inputs with |λ1| > float_kernel_max_lambda1.
+template <class Scalar, class Body>
+decltype(auto) with_kernel_precision(double lambda1, Body&& body) {
+  if constexpr (std::is_same_v<Scalar, float>) {
+    if (!(std::fabs(lambda1) <= float_kernel_max_lambda1)) return body(double{});
+  }
+  return body(Scalar{});
+}
+
 /// Per-call constants of the kernels (bin geometry, λ1, λ2), computed once from double inputs.
 template <class T>
 struct histogram_kernel {
@@ -95,15 +123,19 @@ struct histogram_kernel {
         centre_hi(bins),
         centre_lo(bins),
         softmax_scale(static_cast<T>(lambda1 * 1.4426950408889634)),
-        constant_shift(lambda1 >= 0.0 && lambda1 * 1.4426950408889634 <= -exp2_floor<double>),
+        // in T's floor: the shifted exponents (w − λ1)·log2 e ≥ −λ1·log2 e must stay in the
+        // domain of exp2_nonpositive (λ1 ≤ 86 for float, ≤ 707 for double)
+        constant_shift(lambda1 >= 0.0 && lambda1 * 1.4426950408889634 <= -exp2_floor<T>),
         slope(static_cast<T>(2.0 * lambda1 / (lambda2 * scale))) {
     double largest = 1.0;
-    for (std::size_t j = 0; j < m; ++j) largest = std::max(largest, std::fabs(centres[j] * scale));
+    for (std::size_t j = 0; j < m; ++j)
+      largest = std::max(largest, std::fabs(clamp_scaled(centres[j] * scale)));
     const int e = std::ilogb(largest) + 1;  // every |C_j q| < 2^e
     grid = std::ldexp(1.0, e - 12);
     inv_grid = std::ldexp(1.0, 12 - e);
     grid_range = std::ldexp(1.0, e + 11);
-    for (std::size_t j = 0; j < m; ++j) split(centres[j] * scale, centre_hi[j], centre_lo[j]);
+    for (std::size_t j = 0; j < m; ++j)
+      split(clamp_scaled(centres[j] * scale), centre_hi[j], centre_lo[j]);
     if (constant_shift) {
       base = static_cast<T>(std::exp2(-static_cast<double>(softmax_scale)));
       base_total = static_cast<T>(static_cast<double>(m) * static_cast<double>(base));
@@ -152,6 +184,20 @@ std::vector<T> centred_gradient(const double* grad_hist, std::size_t m) {
   std::vector<T> g(m);
   for (std::size_t j = 0; j < m; ++j) g[j] = static_cast<T>(grad_hist[j] - mean);
   return g;
+}
+
+/// A power of two u to divide the upstream gradient ∂L/∂(Σ_t p_jt) by before the backward kernels
+/// (their results are multiplied by u in double): 1 while max_j |g_j|·max(1, |slope|) ≤ 2^64, so
+/// that no intermediate of the float kernels (≤ m·|g|·slope) nor of the float gradient tables
+/// overflows, else the power that brings that bound to about 2^64. Scaling by a power of two
+/// commutes with rounding: results change only where they would have overflowed.
+inline double histogram_gradient_unit(const double* g, std::size_t count, double slope) noexcept {
+  double largest = 0.0;
+  for (std::size_t j = 0; j < count; ++j) largest = std::max(largest, std::fabs(g[j]));
+  const double steepness = std::max(1.0, std::fabs(slope));
+  if (!(largest * steepness > 0x1p64) || !std::isfinite(largest) || !std::isfinite(steepness))
+    return 1.0;
+  return std::ldexp(1.0, std::ilogb(largest) + std::ilogb(steepness) - 63);
 }
 
 /// Vectors of samples processed together: independent dependency chains through the two
@@ -217,20 +263,15 @@ SEDLOSS_ALWAYS_INLINE double sum_in_order(const T* p, std::size_t count) noexcep
 }
 
 /// ws.hi/lo/weight for samples x[0, cnt), 0 < cnt ≤ tile_size, with weight[t] ∈ {0, 1} (null:
-/// all 1). The clamp keeps σ = e^s that overflowed T (or double) finite, so hi + lo never
-/// forms ∞ − ∞.
+/// all 1), x·q clamped (clamp_scaled).
 template <class T>
 SEDLOSS_ALWAYS_INLINE void split_samples(const histogram_kernel<T>& kernel, const double* x,
                                          const double* weight, std::size_t cnt,
                                          tile_workspace<T>& ws) noexcept {
-  constexpr double big = 1e30;
   for (std::size_t t = 0; t < cnt; ++t) ws.x[t] = x[t];
   for (std::size_t t = cnt; t < tile_size; ++t) ws.x[t] = x[0];
   for (std::size_t t = 0; t < tile_size; ++t) {  // branch-free: vectorises
-    double v = ws.x[t] * kernel.scale;
-    v = v < -big ? -big : v;
-    v = v > big ? big : v;
-    kernel.split(v, ws.hi[t], ws.lo[t]);
+    kernel.split(clamp_scaled(ws.x[t] * kernel.scale), ws.hi[t], ws.lo[t]);
     ws.weight[t] = t < cnt ? T(1) : T(0);
   }
   if (weight != nullptr)

@@ -20,19 +20,25 @@ struct image {
     return static_cast<std::size_t>(width) * static_cast<std::size_t>(height);
   }
   T& at(int x, int y, int c = 0) {
-    return data[(static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x)) *
-                    static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)];
+    return data[(static_cast<std::size_t>(y) * static_cast<std::size_t>(width) +
+                 static_cast<std::size_t>(x)) *
+                    static_cast<std::size_t>(channels) +
+                static_cast<std::size_t>(c)];
   }
   const T& at(int x, int y, int c = 0) const {
-    return data[(static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x)) *
-                    static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)];
+    return data[(static_cast<std::size_t>(y) * static_cast<std::size_t>(width) +
+                 static_cast<std::size_t>(x)) *
+                    static_cast<std::size_t>(channels) +
+                static_cast<std::size_t>(c)];
   }
 };
 
-/// Readers refuse images larger than this many values (width · height · channels) before
-/// allocating anything, and any side longer than max_image_side: a corrupt header can never
-/// make them allocate gigabytes.
-inline constexpr std::size_t max_image_values = std::size_t{1} << 28;  // 256 Mi values (1 GiB of float)
-inline constexpr int max_image_side = 1 << 16;
+/// Limits of every reader, checked on the header's declared size before anything is allocated
+/// or decoded (docs/limits.md): a corrupt or hostile header, or a small PNG declaring a huge
+/// image, can never make them allocate gigabytes. The largest stereo datasets hold ≈ 12 Mpx
+/// images (4112 × 3008); the limits leave a wide margin.
+inline constexpr int max_image_side = 1 << 15;                         ///< 32768 per side
+inline constexpr std::size_t max_image_pixels = std::size_t{1} << 26;  ///< 64 Mi px (8192²)
+inline constexpr std::size_t max_image_values = std::size_t{1} << 28;  ///< w·h·c: 1 GiB of float
 
 }  // namespace sedloss::io

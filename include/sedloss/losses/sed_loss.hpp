@@ -138,6 +138,29 @@ struct error_moments_kernel {
   }
 };
 
+/// The first valid pixel of [begin, end) whose error |pred − gt| is not ≤ limit (end if none).
+template <class Scalar>
+std::size_t first_large_error(const pixel_inputs<Scalar>& in, std::size_t begin, std::size_t end,
+                              double limit) noexcept {
+  double valid[tile_size], error[tile_size];
+  for (std::size_t start = begin; start < end; start += tile_size) {
+    const std::size_t len = std::min(tile_size, end - start);
+    valid_errors(in, start, len, valid, error);
+    for (std::size_t t = 0; t < len; ++t)
+      if (valid[t] != 0.0 && !(error[t] <= limit)) return start + t;
+  }
+  return end;
+}
+
+/// The power of two of grad_scale that sed_loss_scale leaves out of its passes and applies
+/// where it stores the gradients: 1 for |grad_scale| in [2^-32, 2^32] (and 0), else
+/// 2^ilogb(grad_scale), so that the passes run at grad_scale / it ∈ [1, 2).
+inline double outer_grad_scale(double grad_scale) noexcept {
+  const double magnitude = std::fabs(grad_scale);
+  if (magnitude == 0.0 || (magnitude >= 0x1p-32 && magnitude <= 0x1p32)) return 1.0;
+  return std::ldexp(1.0, std::ilogb(grad_scale));
+}
+
 /// A tile of pixels for the tile kernels, of one of two kinds:
 /// - dense (first = its first index): a chunk of consecutive pixels, at least half of them valid,
 ///   weight 1 for the valid ones and 0 for the others (they add exact zeros everywhere);
@@ -258,38 +281,45 @@ struct tile_nll_sums_kernel {
 
 /// The path from ε into pred through μ and b, ∂L/∂ε_i += constant + slope·(ε_i − mean), and the
 /// sign of pred − gt: applied by pass 3 when it is known before pass 3 (tabulated histograms,
-/// or no gradient through the centres), else by pass 4.
+/// or no gradient through the centres), else by pass 4. The result is multiplied by `scale`, the
+/// power of two of grad_scale that the passes leave out (outer_grad_scale).
 template <class Scalar>
 struct error_to_pred {
   const Scalar* pred;
   const Scalar* gt;
   double constant, slope, mean;
+  double scale = 1.0;
 
   SEDLOSS_ALWAYS_INLINE static double sign(Scalar p, Scalar g) noexcept {
     return (p > g ? 1.0 : 0.0) - (p < g ? 1.0 : 0.0);
   }
   /// ∂L/∂pred from ∂L/∂ε = grad, valid ∈ {0, 1}. valid·(…) + 0 rather than a select (GCC with
   /// -ftrapping-math sinks the arithmetic into a branch and does not vectorise); invalid pixels
-  /// get an exact +0 (grad is finite).
+  /// get an exact +0 (grad is finite; the scale multiplies that 0, never 0·∞). scale = 1 leaves
+  /// every bit as it is; a larger one may overflow to ±∞, which the store saturates.
   SEDLOSS_ALWAYS_INLINE double operator()(double grad, double error, double sign,
                                           double valid) const noexcept {
-    return valid * (sign * (grad + constant + slope * (error - mean))) + 0.0;
+    return scale * (valid * (sign * (grad + constant + slope * (error - mean)))) + 0.0;
   }
 };
 
 /// The per-pixel gradients of a tile: grad_error += coef·∂ℓ/∂ε and grad_sigma (∂L/∂σ from the
 /// histogram) becomes ∂L/∂s = ∂L/∂σ·σ + coef·∂ℓ/∂s, where selected[t] ≠ 0 (the pixels that
 /// take part in ℓ); 0·∞ guarded where σ overflowed. With `path` (else null) grad_error then
-/// becomes ∂L/∂pred, as pred_gradient_kernel computes it. Then both are stored, saturated, into
+/// becomes ∂L/∂pred, as pred_gradient_kernel computes it. grad_sigma is multiplied by
+/// sigma_scale (as path multiplies grad_error). Then both are stored, saturated, into
 /// grad_pred and grad_log_sigma (each may be null): contiguously for a dense tile (0 where
 /// invalid), else to the tile's pixel indices.
 struct tile_gradient_kernel {
   template <std::size_t Bytes, class Scalar>
-  SEDLOSS_ALWAYS_INLINE static void run(
-      const pixel_tile& tile, std::size_t cnt, const double* __restrict selected, double coef,
-      const double* __restrict d_error, const double* __restrict d_log_sigma,
-      double* __restrict grad_error, double* __restrict grad_sigma,
-      const error_to_pred<Scalar>* path, Scalar* grad_pred, Scalar* grad_log_sigma) {
+  SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
+                                        const double* __restrict selected, double coef,
+                                        const double* __restrict d_error,
+                                        const double* __restrict d_log_sigma,
+                                        double* __restrict grad_error,
+                                        double* __restrict grad_sigma,
+                                        const error_to_pred<Scalar>* path, double sigma_scale,
+                                        Scalar* grad_pred, Scalar* grad_log_sigma) {
     for (std::size_t t = 0; t < cnt; ++t) {
       const double e = coef * d_error[t], s = coef * d_log_sigma[t];
       const double through_sigma = grad_sigma[t] * tile.sigma[t];
@@ -297,6 +327,8 @@ struct tile_gradient_kernel {
       grad_error[t] += in ? e : 0.0;
       grad_sigma[t] = (grad_sigma[t] == 0.0 ? 0.0 : through_sigma) + (in ? s : 0.0);
     }
+    if (sigma_scale != 1.0)  // may overflow to ±∞: saturated below
+      for (std::size_t t = 0; t < cnt; ++t) grad_sigma[t] *= sigma_scale;
     if (path != nullptr) {
       double sign[tile_size];
       if (tile.first != pixel_tile::none) {
@@ -373,6 +405,11 @@ enum class histogram_evaluation { automatic, exact };
 inline constexpr std::size_t tabulation_samples_per_node = 32;
 inline constexpr std::size_t tabulation_max_nodes = 8192;
 
+/// Largest error |pred − gt| of a valid pixel that sed_loss_scale accepts (2^64 ≈ 1.8e19 px):
+/// beyond it Σε and Σ(ε − μ)² could overflow double and μ, b would be ∞ or NaN
+/// (docs/limits.md). Far beyond any disparity; an error this large means a diverged network.
+inline constexpr double sed_loss_max_error = 0x1p64;
+
 /// Defaults reproduce the reference implementation (SPEC).
 struct sed_loss_options {
   loss_type type = loss_type::uc;
@@ -401,23 +438,14 @@ struct scale_breakdown {
   std::vector<double> hist_sigma;  ///< H_σ (m values; type uc only)
 };
 
-/// Loss of one scale, ε_i = |pred_i − gt_i|, s_i = log_sigma_i, σ_i = e^{s_i}, over valid pixels
-/// (mask nonzero, or 0 < gt < max_disp when `mask` is empty):
-///   loss = (1/|I|) Σ_{i∈I} ℓ(ε_i, s_i) + Σ_j H_ε(j) log(H_ε(j)/H_σ(j))      (paper eq. 2, 4–6)
-/// with the inlier set I of options.inliers and both histograms on the centres μ + α_j b.
-/// Defined degenerate cases: no valid pixel → loss 0, all gradients 0; no inlier → mean of ℓ over
-/// all valid pixels and no KL; n = 1 → b = 0; b = 0 → all centres equal μ, both histograms are
-/// uniform, KL = 0 and the gradient through b is 0. ∂|x|/∂x at 0 is 0.
-/// Gradients (optional, empty = skip; written for every pixel, 0 where invalid) are multiplied by
-/// `grad_scale` and saturated at ±max of Scalar. With options.reduce, statistics are summed over
-/// processes; the returned values describe the whole batch, gradients cover the local pixels.
-/// \throws invalid_argument on size mismatches, NaN/Inf in pred, gt or log_sigma (first index),
-/// bad options (m < 2, α_max ≤ 0, λ2 ≤ 0, k ≤ 0). log_sigma may be empty for smooth_l1.
-template <class Scalar>
-scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
-                               span<const Scalar> log_sigma, const sed_loss_options& options,
-                               span<Scalar> grad_pred = {}, span<Scalar> grad_log_sigma = {},
-                               mask_view mask = {}, double grad_scale = 1.0) {
+namespace detail {
+
+/// sed_loss_scale with the histogram kernels computing in K (with_kernel_precision).
+template <class Scalar, class K>
+scale_breakdown sed_loss_scale_in(span<const Scalar> pred, span<const Scalar> gt,
+                                  span<const Scalar> log_sigma, const sed_loss_options& options,
+                                  span<Scalar> grad_pred, span<Scalar> grad_log_sigma,
+                                  mask_view mask, double grad_scale) {
   const std::size_t size = pred.size();
   const bool uses_sigma = options.type != loss_type::smooth_l1;
   const bool is_uc = options.type == loss_type::uc;
@@ -437,10 +465,16 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                                                          << size);
   check_bin_options(options.bins);
   check_soft_histogram_options(options.histogram);
+  check_soft_histogram_range<Scalar>(options.histogram, "sed_loss_scale");
   check_inlier_options(options.inliers);
   SEDLOSS_CHECK(!std::isnan(options.max_disp), "sed_loss_scale: option 'max_disp' is NaN");
   SEDLOSS_CHECK(std::isfinite(grad_scale),
                 "sed_loss_scale: argument 'grad_scale' is " << grad_scale << ", need finite");
+  // grad_scale = inner · outer: the passes run at inner and the stores apply outer (a power of
+  // two; error_to_pred::scale, tile_gradient_kernel's sigma_scale), where a huge grad_scale
+  // saturates instead of overflowing inside the kernels. Scaling by a power of two commutes
+  // with rounding, and outer = 1 for |grad_scale| in [2^-32, 2^32].
+  const double outer = detail::outer_grad_scale(grad_scale), inner = grad_scale / outer;
 
   const std::size_t m = static_cast<std::size_t>(options.bins.count);
   const bool has_sigma = uses_sigma && !log_sigma.empty();
@@ -473,6 +507,17 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
       SEDLOSS_CHECK(bad == blocks.end(b),
                     "sed_loss_scale: argument '" << names[a] << "' is not finite at index " << bad);
     }
+  }
+  // Errors are ≥ 0: a block whose Σε is within the limit holds no error beyond it.
+  for (std::size_t b = 0; b < blocks.count; ++b) {
+    if (block_stats[b].sum <= sed_loss_max_error) continue;
+    const std::size_t bad =
+        detail::first_large_error(inputs, blocks.begin(b), blocks.end(b), sed_loss_max_error);
+    SEDLOSS_CHECK(bad == blocks.end(b),
+                  "sed_loss_scale: argument 'pred' is "
+                      << pred[bad] << " at index " << bad << " where 'gt' is " << gt[bad]
+                      << ": the error |pred - gt| exceeds the limit " << sed_loss_max_error
+                      << " of the moments (docs/limits.md)");
   }
   double stage1[2] = {0.0, 0.0};
   for (const detail::block_moments& stats_b : block_stats) {
@@ -507,7 +552,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   std::vector<double> centres(m);
   bin_centres(alpha, mean, std_dev, centres, options.bins.float32_centres);
   const double lambda1 = options.histogram.lambda1, lambda2 = options.histogram.lambda2;
-  const detail::histogram_kernel<Scalar> kernel(centres.data(), m, lambda1, lambda2);
+  const detail::histogram_kernel<K> kernel(centres.data(), m, lambda1, lambda2);
   const bool histograms = is_uc && std_dev > 0.0;  // b = 0: uniform by definition (below)
   // Float inputs on many pixels: the histograms go through a grid (detail/tabulated_histogram.hpp).
   // Deposits: [slot][histogram][node], one slot per thread, claimed by its first block.
@@ -532,14 +577,14 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   // that went into compacted tiles (only its valid pixels will be seen).
   constexpr std::size_t none = detail::pixel_tile::none;
   struct pass_workspace {
-    detail::tile_workspace<Scalar> tile;
+    detail::tile_workspace<K> tile;
     detail::stencil_workspace stencil;
     std::int64_t* deposit_slot;  ///< this thread's deposits (pass 2, tabulated)
     detail::pixel_tile values;
     double value[N], d_error[N], d_log_sigma[N], grad_error[N], grad_sigma[N];
   };
   auto make_workspace = [m] {
-    return pass_workspace{detail::tile_workspace<Scalar>(m), {}, nullptr, {}, {}, {}, {}, {}, {}};
+    return pass_workspace{detail::tile_workspace<K>(m), {}, nullptr, {}, {}, {}, {}, {}, {}};
   };
   auto for_each_tile = [&](std::size_t b, pass_workspace& ws, auto&& tile, auto&& compacted) {
     detail::pixel_tile& tv = ws.values;
@@ -629,16 +674,25 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   if (!want_pred && !want_sigma) return out;
 
   // Pass 3: per-pixel gradients (histograms recomputed per tile) and Σ_i ∂L/∂C_j.
-  const double nll_coef = grad_scale / (no_inlier ? n : n_inliers);
+  const double nll_coef = inner / (no_inlier ? n : n_inliers);
   const bool centre_path = kl_active && want_pred && !options.detach_centres;
   for (std::size_t j = 0; j < m; ++j) {
-    grad_hist_error[j] *= grad_scale / n;  // ∂L/∂(Σ_i p_ij)
-    grad_hist_sigma[j] *= grad_scale / n;
+    grad_hist_error[j] *= inner / n;  // ∂L/∂(Σ_i p_ij)
+    grad_hist_sigma[j] *= inner / n;
   }
-  const std::vector<Scalar> centred_error =
-      detail::centred_gradient<Scalar>(grad_hist_error.data(), m);
-  const std::vector<Scalar> centred_sigma =
-      detail::centred_gradient<Scalar>(grad_hist_sigma.data(), m);
+  // The histogram backward runs on ∂L/∂(Σ_i p_ij) / unit and its results are multiplied by
+  // unit in double (histogram_gradient_unit: 1 unless the float kernels would overflow).
+  const double kernel_slope = static_cast<double>(kernel.slope);
+  const double unit =
+      std::max(detail::histogram_gradient_unit(grad_hist_error.data(), m, kernel_slope),
+               detail::histogram_gradient_unit(grad_hist_sigma.data(), m, kernel_slope));
+  if (unit != 1.0)
+    for (std::size_t j = 0; j < m; ++j) {
+      grad_hist_error[j] /= unit;
+      grad_hist_sigma[j] /= unit;
+    }
+  const std::vector<K> centred_error = detail::centred_gradient<K>(grad_hist_error.data(), m);
+  const std::vector<K> centred_sigma = detail::centred_gradient<K>(grad_hist_sigma.data(), m);
   const bool error_backward = kl_active && (want_pred || centre_path);
   const bool sigma_backward = kl_active && (want_sigma || centre_path);
   std::vector<float> gradient_tables;  // tabulated: F̃ per cell of ε's histogram, then of σ's
@@ -649,6 +703,8 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     detail::gradient_tables(grid, centres.data(), m, lambda1, lambda2, alpha.data(),
                             grad_hists.data(), merged.data(), gradient_tables,
                             tabulated_centres.d_loss_d_mean, tabulated_centres.d_loss_d_std);
+    tabulated_centres.d_loss_d_mean *= unit;
+    tabulated_centres.d_loss_d_std *= unit;
   }
   // The μ/b path: known now unless it goes through the centre gradient of the exact kernels,
   // which pass 3 sums.
@@ -660,6 +716,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
     path = moments_vjp_coefficients(stats, sums[0], sums[1]);
   }
   detail::error_to_pred<Scalar> to_pred{pred.data(), gt.data(), path.constant, path.slope, mean};
+  to_pred.scale = outer;
   partials.assign(m * blocks.count, 0.0);
   detail::for_each_block(blocks, threads, make_workspace, [&](std::size_t b, pass_workspace& ws) {
     double* centre_part = partials.data() + b * m;
@@ -684,9 +741,14 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                                              ws.tile, grad_sigma, centre_part);
       else
         std::fill_n(grad_sigma, cnt, 0.0);
+      if (unit != 1.0)
+        for (std::size_t t = 0; t < cnt; ++t) {
+          grad_error[t] *= unit;
+          grad_sigma[t] *= unit;
+        }
       detail::dispatch<detail::tile_gradient_kernel>(
           tv, cnt, no_inlier ? tv.weight : tv.inlier, nll_coef, ws.d_error, ws.d_log_sigma,
-          grad_error, grad_sigma, path_in_pass3 ? &to_pred : nullptr,
+          grad_error, grad_sigma, path_in_pass3 ? &to_pred : nullptr, outer,
           want_pred ? grad_pred.data() : nullptr, want_sigma ? grad_log_sigma.data() : nullptr);
     };
     // Dense tiles store every pixel (0 where invalid); a compacted chunk's invalid pixels are
@@ -703,6 +765,7 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
   // (invalid pixels keep their 0).
   std::vector<double> grad_centres(m);
   detail::sum_partials(partials, blocks.count, m, grad_centres.data());
+  for (double& c : grad_centres) c *= unit;
   all_reduce(grad_centres.data(), m);
   const centre_gradient g = bin_centres_backward(alpha, grad_centres);
   path = moments_vjp_coefficients(stats, g.d_loss_d_mean, g.d_loss_d_std);
@@ -713,6 +776,35 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                                                    grad_pred.data());
   });
   return out;
+}
+
+}  // namespace detail
+
+/// Loss of one scale, ε_i = |pred_i − gt_i|, s_i = log_sigma_i, σ_i = e^{s_i}, over valid pixels
+/// (mask nonzero, or 0 < gt < max_disp when `mask` is empty):
+///   loss = (1/|I|) Σ_{i∈I} ℓ(ε_i, s_i) + Σ_j H_ε(j) log(H_ε(j)/H_σ(j))      (paper eq. 2, 4–6)
+/// with the inlier set I of options.inliers and both histograms on the centres μ + α_j b.
+/// Defined degenerate cases: no valid pixel → loss 0, all gradients 0; no inlier → mean of ℓ over
+/// all valid pixels and no KL; n = 1 → b = 0; b = 0 → all centres equal μ, both histograms are
+/// uniform, KL = 0 and the gradient through b is 0. ∂|x|/∂x at 0 is 0.
+/// Gradients (optional, empty = skip; written for every pixel, 0 where invalid) are multiplied by
+/// `grad_scale` (any finite value) and saturated at ±max of Scalar. With options.reduce,
+/// statistics are summed over processes; the returned values describe the whole batch,
+/// gradients cover the local pixels. Float inputs with |λ1| > detail::float_kernel_max_lambda1
+/// (20) use double histogram kernels (detail::with_kernel_precision).
+/// \throws invalid_argument on size mismatches, NaN/Inf in pred, gt or log_sigma (first index),
+/// an error |pred − gt| above sed_loss_max_error (first index), bad options (m < 2, α_max ≤ 0,
+/// λ2 ≤ 0, k ≤ 0, λ1 or λ2 outside the range of Scalar: check_soft_histogram_range).
+/// log_sigma may be empty for smooth_l1.
+template <class Scalar>
+scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
+                               span<const Scalar> log_sigma, const sed_loss_options& options,
+                               span<Scalar> grad_pred = {}, span<Scalar> grad_log_sigma = {},
+                               mask_view mask = {}, double grad_scale = 1.0) {
+  return detail::with_kernel_precision<Scalar>(options.histogram.lambda1, [&](auto precision) {
+    return detail::sed_loss_scale_in<Scalar, decltype(precision)>(
+        pred, gt, log_sigma, options, grad_pred, grad_log_sigma, mask, grad_scale);
+  });
 }
 
 /// Per-scale weights of the reference for K = 4 scales, coarsest first: {0.5, 0.5, 0.7, 1.0}.
