@@ -8,15 +8,17 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <mutex>
 #include <sedloss/error.hpp>
 #include <sstream>
 
+#include "torch_save_reader.hpp"
 #include "unpickler.hpp"
+#include "zip_archive.hpp"
 
 namespace sednet {
 
@@ -56,53 +58,27 @@ torch::ScalarType storage_dtype(const std::string& name) {
   return types.at(name);  // the unpickler only lets these names through
 }
 
-// Turns the unpickled tensor descriptions into CPU tensors, reading each storage record once.
-class storage_loader {
- public:
-  storage_loader(caffe2::serialize::PyTorchStreamReader& reader, const std::string& path)
-      : reader_(reader), path_(path) {}
-
-  torch::Tensor tensor(const pickle::tensor_ref& ref, const std::string& key) {
-    torch::Tensor storage = load(ref, key);
-    return storage.as_strided(ref.sizes, ref.strides, ref.offset)
+// A CPU tensor from a validated record: a contiguous copy of the view. The storage bytes are
+// used in place when they are aligned for the element type, otherwise copied first.
+torch::Tensor materialise(const torch_save::tensor_record& r, const std::string& where) {
+  try {
+    const auto options = torch::TensorOptions().dtype(storage_dtype(r.tensor.dtype));
+    const std::size_t element = torch_save::element_size(r.tensor.dtype);
+    torch::Tensor storage;
+    if (reinterpret_cast<std::uintptr_t>(r.storage) % element == 0 && r.storage != nullptr) {
+      storage = torch::from_blob(const_cast<unsigned char*>(r.storage), {r.tensor.storage_numel},
+                                 options);
+    } else {
+      storage = torch::empty({r.tensor.storage_numel}, options);
+      if (r.storage_bytes > 0) std::memcpy(storage.data_ptr(), r.storage, r.storage_bytes);
+    }
+    return storage.as_strided(r.tensor.sizes, r.tensor.strides, r.tensor.offset)
         .clone(at::MemoryFormat::Contiguous);
+  } catch (const c10::Error& e) {
+    throw sedloss::io_error(where + ": tensor '" + r.name + "' cannot be created (" +
+                            first_line(e) + ")");
   }
-
- private:
-  torch::Tensor load(const pickle::tensor_ref& ref, const std::string& key) {
-    auto cached = storages_.find(ref.storage_key);
-    if (cached != storages_.end()) return cached->second;
-    const std::string record = "data/" + ref.storage_key;
-    const torch::ScalarType dtype = storage_dtype(ref.dtype);
-    if (!reader_.hasRecord(record)) {
-      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": tensor '" +
-                              key + "' refers to missing record '" + record + "'");
-    }
-    at::DataPtr data;
-    std::size_t size = 0;
-    try {
-      std::tie(data, size) = reader_.getRecord(record);
-    } catch (const std::exception& e) {
-      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) +
-                              ": cannot read record '" + record + "' (" + first_line(e) + ")");
-    }
-    torch::Tensor storage = torch::empty({ref.storage_numel}, torch::TensorOptions().dtype(dtype));
-    const std::size_t expected = static_cast<std::size_t>(storage.nbytes());
-    if (size != expected) {
-      throw sedloss::io_error("read_torch_save_state_dict: " + quoted_file(path_) + ": record '" +
-                              record + "' of '" + key + "' has " + std::to_string(size) +
-                              " bytes, expected " + std::to_string(expected) + " (" +
-                              std::to_string(ref.storage_numel) + " " + ref.dtype + " elements)");
-    }
-    if (size > 0) std::memcpy(storage.data_ptr(), data.get(), size);
-    storages_.emplace(ref.storage_key, storage);
-    return storage;
-  }
-
-  caffe2::serialize::PyTorchStreamReader& reader_;
-  const std::string& path_;
-  std::map<std::string, torch::Tensor> storages_;
-};
+}
 
 named_tensors generic_dict_to_tensors(const c10::IValue& value, const std::string& origin) {
   if (!value.isGenericDict()) throw sedloss::io_error(origin + ": 'model' is not a dict");
@@ -269,77 +245,11 @@ std::vector<std::pair<std::string, torch::Tensor>> state_dict(const torch::nn::M
 std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(
     const std::string& path, const std::string& key) {
   const std::string where = "read_torch_save_state_dict: " + quoted_file(path);
-  {
-    std::ifstream probe(path, std::ios::binary);
-    if (!probe) throw sedloss::io_error(where + " cannot be opened: " + std::strerror(errno));
-    char magic[4] = {};
-    probe.read(magic, 4);
-    if (probe.gcount() < 4 || std::memcmp(magic, "PK\x03\x04", 4) != 0) {
-      const bool legacy = probe.gcount() >= 1 && static_cast<unsigned char>(magic[0]) == 0x80;
-      throw sedloss::io_error(
-          where + " is not a zip-format torch.save archive" +
-          (legacy ? std::string(" (it looks like the legacy pre-1.6 format; re-save it with "
-                                "torch.save(obj, path, _use_new_zipfile_serialization=True))")
-                  : std::string()));
-    }
-  }
-  std::unique_ptr<caffe2::serialize::PyTorchStreamReader> reader;
-  at::DataPtr pickle_data;
-  std::size_t pickle_size = 0;
-  try {
-    reader = std::make_unique<caffe2::serialize::PyTorchStreamReader>(path);
-    if (!reader->hasRecord("data.pkl"))
-      throw sedloss::io_error(where + " has no 'data.pkl' record");
-    if (reader->hasRecord("byteorder")) {
-      auto [order, n] = reader->getRecord("byteorder");
-      if (std::string(static_cast<const char*>(order.get()), n) != "little") {
-        throw sedloss::io_error(where + " was written on a big-endian machine (not supported)");
-      }
-    }
-    std::tie(pickle_data, pickle_size) = reader->getRecord("data.pkl");
-  } catch (const sedloss::io_error&) {
-    throw;
-  } catch (const std::exception& e) {
-    throw sedloss::io_error(where + " is not a readable torch.save zip archive (" + first_line(e) +
-                            ")");
-  }
-
-  const pickle::value_ptr root = pickle::unpickle(static_cast<const char*>(pickle_data.get()),
-                                                  pickle_size, where + ", record 'data.pkl'");
-  if (root->type != pickle::value::kind::dict) {
-    throw sedloss::io_error(where + " holds a " + root->type_name() + ", expected a dict");
-  }
-  pickle::value_ptr dict = key.empty() ? root : root->find(key);
-  if (!dict) {
-    bool all_tensors = !root->entries.empty();
-    for (const auto& entry : root->entries)
-      all_tensors = all_tensors && entry.second->type == pickle::value::kind::tensor;
-    if (!all_tensors) {
-      std::string keys;
-      for (const auto& entry : root->entries) {
-        if (entry.first->type == pickle::value::kind::string)
-          keys += (keys.empty() ? "'" : ", '") + entry.first->text + "'";
-      }
-      throw sedloss::io_error(where + " has no key '" + key + "' (top-level keys: " + keys + ")");
-    }
-    dict = root;  // a bare state dict
-  }
-  if (dict->type != pickle::value::kind::dict) {
-    throw sedloss::io_error(where + ": '" + key + "' is a " + dict->type_name() +
-                            ", expected a dict of tensors");
-  }
-
-  storage_loader loader(*reader, path);
+  const torch_save::state_dict_records records =
+      torch_save::read_state_dict_records(zip::read_file(path, where), key, where);
   named_tensors out;
-  for (const auto& [k, v] : dict->entries) {
-    if (k->type != pickle::value::kind::string)
-      throw sedloss::io_error(where + ": state dict key is a " + k->type_name());
-    if (v->type != pickle::value::kind::tensor) {
-      throw sedloss::io_error(where + ": state dict entry '" + k->text + "' is a " +
-                              v->type_name() + ", not a tensor");
-    }
-    out.emplace_back(k->text, loader.tensor(v->tensor, k->text));
-  }
+  out.reserve(records.tensors.size());
+  for (const auto& r : records.tensors) out.emplace_back(r.name, materialise(r, where));
   return out;
 }
 
@@ -428,6 +338,12 @@ void save_model_checkpoint(const std::string& path, torch::nn::Module& model, in
                   {{"epoch", c10::IValue(epoch)}, {"model", c10::IValue(tensors_to_dict(model))}});
 }
 
+void save_state_dict_file(const std::string& path, torch::nn::Module& module) {
+  std::vector<std::pair<std::string, c10::IValue>> entries;
+  for (const auto& [name, tensor] : state_dict(module)) entries.emplace_back(name, tensor);
+  save_torch_dict(path, entries);
+}
+
 void save_training_state(const std::string& path, torch::nn::Module& model,
                          torch::optim::Optimizer& optimizer, const TrainingState& state) {
   torch::serialize::OutputArchive archive;
@@ -455,12 +371,15 @@ void save_training_state(const std::string& path, torch::nn::Module& model,
 TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
                                   torch::optim::Optimizer& optimizer) {
   const std::string where = "load_training_state: " + quoted_file(path);
-  if (!std::ifstream(path, std::ios::binary))
-    throw sedloss::io_error(where + " cannot be opened: " + std::strerror(errno));
+  // LibTorch checks neither CRC-32s nor sizes: verify every record first, then hand LibTorch
+  // the very bytes that were verified.
+  const zip::archive verified(zip::read_file(path, where), where);
+  verified.verify_all();
   TrainingState state;
   try {
     torch::serialize::InputArchive archive;
-    archive.load_from(path);
+    archive.load_from(reinterpret_cast<const char*>(verified.bytes().data()),
+                      verified.bytes().size());
     c10::IValue format, epoch, step, extra_json, weights;
     if (!archive.try_read("format", format) || !format.isString() ||
         format.toStringRef() != training_state_format) {
@@ -535,6 +454,22 @@ void atomic_write_file(const std::string& path, const std::string& bytes) {
     ::fsync(dir_fd);
     ::close(dir_fd);
   }
+}
+
+int remove_stale_temporaries(const std::string& directory) {
+  namespace fs = std::filesystem;
+  int removed = 0;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(directory, ec)) {
+    const std::string name = entry.path().filename().string();
+    // the pattern of atomic_write_file: "." + target name + ".tmp." + six mkstemp characters
+    const std::size_t tag = name.rfind(".tmp.");
+    if (name.size() < 2 || name[0] != '.' || tag == std::string::npos || tag < 2 ||
+        name.size() != tag + 5 + 6 || !entry.is_regular_file(ec))
+      continue;
+    if (fs::remove(entry.path(), ec)) ++removed;
+  }
+  return removed;
 }
 
 }  // namespace sednet

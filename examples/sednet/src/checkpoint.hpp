@@ -3,12 +3,14 @@
 /// Checkpoints compatible with the reference PyTorch trainer.
 ///
 /// - Model checkpoints: the reference writes `torch.save({'epoch', 'model', 'optimizer'})` (zip
-///   format, names prefixed `module.` by nn.DataParallel). We read the zip with LibTorch's
-///   `caffe2::serialize::PyTorchStreamReader` and the pickle with our strict unpickler
-///   (unpickler.hpp); the optimizer entry is parsed but ignored. We write `{'epoch', 'model'}` with
-///   the reference names (`torch::pickle_save`, the zip format `torch.load` reads).
+///   format, names prefixed `module.` by nn.DataParallel). We read the zip with our own bounded
+///   reader (zip_archive.hpp: CRC-32 and sizes of every record checked) and the pickle with our
+///   strict unpickler (unpickler.hpp), through torch_save_reader.hpp; the optimizer entry is
+///   parsed but ignored. We write `{'epoch', 'model'}` with the reference names (the zip format
+///   `torch.load` reads).
 /// - Training state for resuming (model + optimizer + CPU RNG + epoch/step): LibTorch's own
-///   archive format.
+///   archive format; every record is verified (CRC-32, sizes) before LibTorch reads it.
+/// Limits on what a file may declare are listed in docs/limits.md ("Checkpoints").
 /// All writes are atomic: a crash leaves either the old file or the complete new one.
 
 #include <torch/torch.h>
@@ -29,7 +31,8 @@ std::vector<std::pair<std::string, torch::Tensor>> state_dict(const torch::nn::M
 /// file's order, names as stored). `key` empty: the top-level object is the state dict itself;
 /// a top-level dict without `key` whose values are all tensors is accepted as the state dict too.
 /// Throws sedloss::io_error naming the file (and the key / record / pickle offset) when the file
-/// is missing, not a zip archive, truncated, or holds anything else.
+/// is missing, not a zip archive, truncated, corrupt (CRC-32, sizes), beyond the limits, or holds
+/// anything else.
 std::vector<std::pair<std::string, torch::Tensor>> read_torch_save_state_dict(
     const std::string& path, const std::string& key = "model");
 
@@ -41,13 +44,17 @@ void assign_state_dict(torch::nn::Module& module,
                        const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
                        const std::string& origin);
 
-/// Loads `path` (a reference or our own checkpoint: the 'model' entry) into the model, strictly
-/// (see assign_state_dict).
+/// Loads `path` (a reference or our own checkpoint: the 'model' entry; or a plain state-dict
+/// file) into the model, strictly (see assign_state_dict).
 void load_model_weights(torch::nn::Module& model, const std::string& path);
 
 /// Writes `{'epoch': epoch, 'model': state_dict}` (reference names, CPU tensors) in the zip format
 /// that Python's `torch.load` reads (see save_torch_dict), atomically.
 void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch);
+
+/// Writes the module's state dict alone, as `torch.save(model.state_dict())` does (the file the
+/// reference's LAF-Net code reads and writes; load_model_weights reads it back), atomically.
+void save_state_dict_file(const std::string& path, torch::nn::Module& module);
 
 /// Writes a dict in the zip format of Python's `torch.save` (pickle protocol 2, storages in
 /// `data/<n>` records, little-endian), atomically. Values may be int, bool, double, string,
@@ -70,12 +77,18 @@ void save_training_state(const std::string& path, torch::nn::Module& model,
                          torch::optim::Optimizer& optimizer, const TrainingState& state);
 
 /// Restores what save_training_state wrote: model (strictly), optimizer, CPU generator state;
-/// returns epoch, step and extra_json. Throws sedloss::io_error naming the file on any problem.
+/// returns epoch, step and extra_json. Every record's CRC-32 and sizes are checked before
+/// anything is read. Throws sedloss::io_error naming the file (and the record) on any problem.
 TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
                                   torch::optim::Optimizer& optimizer);
 
 /// Replaces `path` by `bytes` atomically: writes a temporary file in the same directory, fsyncs
 /// it, renames it over `path` and fsyncs the directory. Throws sedloss::io_error naming the file.
 void atomic_write_file(const std::string& path, const std::string& bytes);
+
+/// Removes the temporaries atomic_write_file leaves in `directory` when the process is killed
+/// during a write (`.<name>.tmp.XXXXXX`, regular files only). Call it at the start of a run that
+/// owns the directory; returns how many were removed.
+int remove_stale_temporaries(const std::string& directory);
 
 }  // namespace sednet

@@ -1,6 +1,8 @@
 #include "unpickler.hpp"
 
+#include <algorithm>
 #include <cstring>
+#include <deque>
 #include <iomanip>
 #include <sedloss/error.hpp>
 #include <sstream>
@@ -46,12 +48,6 @@ const char* value::type_name() const {
 
 namespace {
 
-value_ptr make(value::kind type) {
-  auto v = std::make_shared<value>();
-  v->type = type;
-  return v;
-}
-
 // Storage type names torch.save uses for the persistent id, without the "Storage" suffix.
 bool is_storage_dtype(const std::string& name) {
   static const char* const names[] = {"Float", "Double", "Half", "BFloat16", "Long",
@@ -62,12 +58,21 @@ bool is_storage_dtype(const std::string& name) {
   return false;
 }
 
+// Every value of one pickle. Children are plain pointers into it, so destroying a deep
+// structure is a loop over the deque, not a recursion; a deque keeps addresses stable.
+struct arena {
+  std::deque<value> values;
+};
+
 class reader {
  public:
   reader(const char* data, std::size_t size, const std::string& origin)
-      : data_(reinterpret_cast<const unsigned char*>(data)), size_(size), origin_(origin) {}
+      : data_(reinterpret_cast<const unsigned char*>(data)),
+        size_(size),
+        origin_(origin),
+        arena_(std::make_shared<arena>()) {}
 
-  value_ptr run() {
+  document run() {
     while (true) {
       op_offset_ = pos_;
       const auto op = static_cast<unsigned char>(take_byte());
@@ -83,18 +88,20 @@ class reader {
         case '.':  // STOP
           if (stack_.size() != 1 || !marks_.empty())
             fail("STOP with " + std::to_string(stack_.size()) + " values on the stack");
-          return stack_.back();
+          return document(arena_, stack_.back());
         case '(':
+          if (marks_.size() >= max_marks)
+            fail("more than " + std::to_string(max_marks) + " MARKs open at once");
           marks_.push_back(stack_.size());
           break;
         case '}':
-          push(make(value::kind::dict));
+          push(make_container(value::kind::dict));
           break;
         case ']':
-          push(make(value::kind::list));
+          push(make_container(value::kind::list));
           break;
         case ')':
-          push(make(value::kind::tuple));
+          push(make_container(value::kind::tuple));
           break;
         case 't':
           push(make_tuple(pop_to_mark()));
@@ -136,7 +143,7 @@ class reader {
           const unsigned char* p = take(8);
           uint64_t bits = 0;
           for (int i = 0; i < 8; ++i) bits = (bits << 8) | p[i];
-          auto v = make(value::kind::floating);
+          value* v = make(value::kind::floating);
           std::memcpy(&v->floating, &bits, 8);
           push(v);
           break;
@@ -157,7 +164,8 @@ class reader {
           break;
         }
         case 0x93: {  // STACK_GLOBAL
-          value_ptr name = pop(), module = pop();
+          value* name = pop();
+          value* module = pop();
           if (name->type != value::kind::string || module->type != value::kind::string)
             fail("STACK_GLOBAL needs two strings");
           push(make_global(module->text, name->text));
@@ -167,12 +175,13 @@ class reader {
           push(persistent_load(pop()));
           break;
         case 'R': {
-          value_ptr args = pop(), callable = pop();
+          value* args = pop();
+          value* callable = pop();
           push(call(callable, args));
           break;
         }
         case 'b': {
-          value_ptr state = pop();
+          value* state = pop();
           // torch.save pickles an OrderedDict state_dict with its `_metadata` attribute as state;
           // the metadata (module versions) is not needed to load the weights.
           if (top()->type != value::kind::dict || state->type != value::kind::dict) {
@@ -182,37 +191,49 @@ class reader {
           break;
         }
         case 'a': {
-          value_ptr item = pop();
-          list_target()->items.push_back(item);
+          value* item = pop();
+          value* list = list_target();
+          adopt(list, item);
+          list->items.push_back(item);
           break;
         }
         case 'e': {
-          std::vector<value_ptr> items = pop_to_mark();
-          value_ptr list = list_target();
-          list->items.insert(list->items.end(), items.begin(), items.end());
+          std::vector<value*> items = pop_to_mark();
+          value* list = list_target();
+          for (value* item : items) {
+            adopt(list, item);
+            list->items.push_back(item);
+          }
           break;
         }
         case 's': {
-          value_ptr v = pop(), k = pop();
-          dict_target()->entries.emplace_back(k, v);
+          value* v = pop();
+          value* k = pop();
+          value* dict = dict_target();
+          adopt(dict, k);
+          adopt(dict, v);
+          dict->entries.emplace_back(k, v);
           break;
         }
         case 'u': {
-          std::vector<value_ptr> items = pop_to_mark();
+          std::vector<value*> items = pop_to_mark();
           if (items.size() % 2 != 0) fail("SETITEMS with an odd number of values");
-          value_ptr dict = dict_target();
-          for (std::size_t i = 0; i < items.size(); i += 2)
+          value* dict = dict_target();
+          for (std::size_t i = 0; i < items.size(); i += 2) {
+            adopt(dict, items[i]);
+            adopt(dict, items[i + 1]);
             dict->entries.emplace_back(items[i], items[i + 1]);
+          }
           break;
         }
         case 'q':
-          memo_[take_byte()] = top();
+          memo_put(take_byte());
           break;
         case 'r':
-          memo_[take_u32()] = top();
+          memo_put(take_u32());
           break;
         case 0x94:
-          memo_[static_cast<uint32_t>(memo_.size())] = top();
+          memo_put(static_cast<uint32_t>(memo_.size()));
           break;
         case 'h':
           push(memo_get(take_byte()));
@@ -271,70 +292,111 @@ class reader {
     return line;
   }
 
-  void push(value_ptr v) { stack_.push_back(std::move(v)); }
-  value_ptr& top() {
+  // Values made or fetched from the memo count against max_values: that bounds the arena, the
+  // stack and all container elements together.
+  void count_value() {
+    if (++values_ > max_values)
+      fail("more than " + std::to_string(max_values) + " values (not a state dict)");
+  }
+  value* make(value::kind type) {
+    count_value();
+    value& v = arena_->values.emplace_back();
+    v.type = type;
+    return &v;
+  }
+  value* make_container(value::kind type) {
+    value* v = make(type);
+    v->depth = 1;
+    return v;
+  }
+
+  // `item` becomes an element of `container`. A contained value never changes again, so a
+  // container's depth is final once it is itself contained, and no cycle can form.
+  void adopt(value* container, value* item) {
+    if (item == container) fail(std::string("a ") + item->type_name() + " that contains itself");
+    item->contained = true;
+    container->depth = std::max(container->depth, item->depth + 1);
+    if (container->depth > max_depth)
+      fail("containers nested more than " + std::to_string(max_depth) + " deep");
+  }
+
+  void push(value* v) { stack_.push_back(v); }
+  value* top() {
     if (stack_.empty() || (!marks_.empty() && marks_.back() == stack_.size()))
       fail("pickle stack underflow");
     return stack_.back();
   }
-  value_ptr pop() {
-    value_ptr v = top();
+  value* pop() {
+    value* v = top();
     stack_.pop_back();
     return v;
   }
-  std::vector<value_ptr> pop_n(std::size_t n) {
+  std::vector<value*> pop_n(std::size_t n) {
     const std::size_t floor = marks_.empty() ? 0 : marks_.back();
     if (stack_.size() < floor + n) fail("pickle stack underflow");
-    std::vector<value_ptr> items(stack_.end() - static_cast<std::ptrdiff_t>(n), stack_.end());
+    std::vector<value*> items(stack_.end() - static_cast<std::ptrdiff_t>(n), stack_.end());
     stack_.resize(stack_.size() - n);
     return items;
   }
-  std::vector<value_ptr> pop_to_mark() {
+  std::vector<value*> pop_to_mark() {
     if (marks_.empty()) fail("pickle MARK expected but not found");
     const std::size_t mark = marks_.back();
     marks_.pop_back();
-    std::vector<value_ptr> items(stack_.begin() + static_cast<std::ptrdiff_t>(mark), stack_.end());
+    std::vector<value*> items(stack_.begin() + static_cast<std::ptrdiff_t>(mark), stack_.end());
     stack_.resize(mark);
     return items;
   }
-  value_ptr list_target() {
-    value_ptr& t = top();
+  value* list_target() {
+    value* t = top();
     if (t->type != value::kind::list) fail(std::string("APPEND to a ") + t->type_name());
+    if (t->contained) fail("APPEND to a list that is already an element of another value");
     return t;
   }
-  value_ptr dict_target() {
-    value_ptr& t = top();
+  value* dict_target() {
+    value* t = top();
     if (t->type != value::kind::dict) fail(std::string("SETITEM on a ") + t->type_name());
+    if (t->contained) fail("SETITEM on a dict that is already an element of another value");
     return t;
   }
-  value_ptr memo_get(uint32_t index) {
+  void memo_put(uint32_t index) {
+    value* v = top();
+    if (memo_.size() >= max_values && memo_.count(index) == 0)
+      fail("more than " + std::to_string(max_values) + " memo entries");
+    memo_[index] = v;
+  }
+  value* memo_get(uint32_t index) {
     auto it = memo_.find(index);
     if (it == memo_.end()) fail("memo entry " + std::to_string(index) + " was never stored");
+    count_value();
     return it->second;
   }
 
-  static value_ptr make_tuple(std::vector<value_ptr> items) {
-    auto v = make(value::kind::tuple);
-    v->items = std::move(items);
+  value* make_tuple(const std::vector<value*>& items) {
+    value* v = make_container(value::kind::tuple);
+    v->items.reserve(items.size());
+    for (value* item : items) {
+      adopt(v, item);
+      v->items.push_back(item);
+    }
     return v;
   }
-  value_ptr make_string(std::size_t n) {
+  value* make_string(std::size_t n) {
     const unsigned char* p = take(n);
-    auto v = make(value::kind::string);
+    value* v = make(value::kind::string);
     v->text.assign(reinterpret_cast<const char*>(p), n);
     return v;
   }
-  static value_ptr make_integer(int64_t i) {
-    auto v = make(value::kind::integer);
+  value* make_integer(int64_t i) {
+    value* v = make(value::kind::integer);
     v->integer = i;
     return v;
   }
-  static value_ptr make_bool(bool b) {
-    auto v = make(value::kind::boolean);
+  value* make_bool(bool b) {
+    value* v = make(value::kind::boolean);
     v->boolean = b;
     return v;
   }
-  value_ptr make_global(const std::string& module, const std::string& name) {
+  value* make_global(const std::string& module, const std::string& name) {
     static const char* const allowed[] = {"collections.OrderedDict",
                                           "torch._utils._rebuild_tensor_v2",
                                           "torch._utils._rebuild_tensor",
@@ -348,13 +410,13 @@ class reader {
               is_storage_dtype(name.substr(0, name.size() - 7));
     for (const char* a : allowed) ok = ok || full == a;
     if (!ok) fail("unsupported global '" + full + "' (not part of a torch.save state dict)");
-    auto v = make(value::kind::global);
+    value* v = make(value::kind::global);
     v->text = full;
     return v;
   }
 
   // Persistent id of a tensor storage: ('storage', <StorageType>, key, location, numel).
-  value_ptr persistent_load(const value_ptr& pid) {
+  value* persistent_load(value_ptr pid) {
     const auto& it = pid->items;
     if (pid->type != value::kind::tuple || it.size() != 5 || it[0]->type != value::kind::string ||
         it[0]->text != "storage" || it[1]->type != value::kind::global ||
@@ -366,7 +428,7 @@ class reader {
     const std::size_t dot = type.rfind('.');
     const std::string dtype = type.substr(dot + 1, type.size() - dot - 1 - 7);
     if (!is_storage_dtype(dtype)) fail("persistent id names '" + type + "', not a storage type");
-    auto v = make(value::kind::storage);
+    value* v = make(value::kind::storage);
     v->tensor.storage_key = it[2]->text;
     v->tensor.dtype = dtype;
     v->tensor.location = it[3]->text;
@@ -374,7 +436,7 @@ class reader {
     return v;
   }
 
-  static bool is_int_tuple(const value_ptr& v) {
+  static bool is_int_tuple(value_ptr v) {
     if (v->type != value::kind::tuple) return false;
     for (const auto& x : v->items) {
       if (x->type != value::kind::integer) return false;
@@ -382,80 +444,106 @@ class reader {
     return true;
   }
 
-  value_ptr rebuild_tensor(const std::vector<value_ptr>& a, const std::string& what) {
+  value* rebuild_tensor(const std::vector<value_ptr>& a, const std::string& what) {
     if (a.size() < 4 || a[0]->type != value::kind::storage || a[1]->type != value::kind::integer ||
         !is_int_tuple(a[2]) || !is_int_tuple(a[3]) || a[2]->items.size() != a[3]->items.size()) {
       fail(what + " arguments are not (storage, offset, sizes, strides, ...)");
     }
-    auto v = make(value::kind::tensor);
+    const std::size_t dims = a[2]->items.size();
+    if (dims > max_dims)
+      fail(what + " has " + std::to_string(dims) + " dimensions, more than " +
+           std::to_string(max_dims));
+    value* v = make(value::kind::tensor);
     v->tensor = a[0]->tensor;
-    v->tensor.offset = a[1]->integer;
-    int64_t last = v->tensor.offset;  // highest element index the view touches
+    const int64_t offset = a[1]->integer, numel = v->tensor.storage_numel;
+    if (offset < 0) fail(what + " has a negative storage offset");
+    v->tensor.offset = offset;
     bool empty = false;
-    for (std::size_t d = 0; d < a[2]->items.size(); ++d) {
+    for (std::size_t d = 0; d < dims; ++d) {
       const int64_t size = a[2]->items[d]->integer, stride = a[3]->items[d]->integer;
       if (size < 0 || stride < 0) fail(what + " has a negative size or stride");
       v->tensor.sizes.push_back(size);
       v->tensor.strides.push_back(stride);
-      if (size == 0)
-        empty = true;
-      else
-        last += (size - 1) * stride;
+      empty = empty || size == 0;
     }
-    if (v->tensor.offset < 0 || (!empty && last >= v->tensor.storage_numel)) {
-      fail(what + " reaches element " + std::to_string(last) + " of a storage of " +
-           std::to_string(v->tensor.storage_numel));
+    if (empty) {
+      if (offset > numel)
+        fail(what + " starts at element " + std::to_string(offset) + " of a storage of " +
+             std::to_string(numel));
+    } else {
+      // Highest element index the view touches, with every step checked: a wrapped sum would
+      // pass the bounds check and address memory before the storage.
+      int64_t last = offset;
+      for (std::size_t d = 0; d < dims; ++d) {
+        int64_t extent = 0;
+        if (__builtin_mul_overflow(v->tensor.sizes[d] - 1, v->tensor.strides[d], &extent) ||
+            __builtin_add_overflow(last, extent, &last)) {
+          fail(what + " has an offset, sizes and strides whose extent overflows 64 bits");
+        }
+      }
+      if (last >= numel)
+        fail(what + " reaches element " + std::to_string(last) + " of a storage of " +
+             std::to_string(numel));
     }
     if (a.size() >= 5 && a[4]->type == value::kind::boolean)
       v->tensor.requires_grad = a[4]->boolean;
     return v;
   }
 
-  value_ptr call(const value_ptr& callable, const value_ptr& args) {
-    if (callable->type != value::kind::global || args->type != value::kind::tuple) {
-      fail(std::string("REDUCE on a ") + callable->type_name() + " with " + args->type_name() +
-           " arguments");
-    }
-    const std::string& f = callable->text;
-    const auto& a = args->items;
-    if (f == "collections.OrderedDict") {
-      if (!a.empty()) fail("OrderedDict called with arguments");
-      return make(value::kind::dict);
-    }
-    if (f == "torch._utils._rebuild_tensor_v2" || f == "torch._utils._rebuild_tensor") {
-      return rebuild_tensor(a, f);
-    }
-    if (f == "torch._utils._rebuild_parameter") {
-      if (a.empty() || a[0]->type != value::kind::tensor) fail(f + " needs a tensor");
-      auto v = std::make_shared<value>(*a[0]);
-      if (a.size() >= 2 && a[1]->type == value::kind::boolean)
-        v->tensor.requires_grad = a[1]->boolean;
-      return v;
-    }
-    if (f == "torch._tensor._rebuild_from_type_v2") {
-      // (func, type, args, state): only the plain Tensor/Parameter case, without attributes.
-      if (a.size() != 4 || a[1]->type != value::kind::global ||
-          (a[1]->text != "torch.Tensor" && a[1]->text != "torch.nn.parameter.Parameter") ||
-          (a[3]->type == value::kind::dict && !a[3]->entries.empty())) {
-        fail(f + " of a tensor subclass or a tensor with attributes");
+  value* call(value_ptr callable, value_ptr args) {
+    // _rebuild_from_type_v2(func, type, args, state) is unwrapped in a loop, not recursively.
+    for (std::size_t unwrapped = 0;; ++unwrapped) {
+      if (callable->type != value::kind::global || args->type != value::kind::tuple) {
+        fail(std::string("REDUCE on a ") + callable->type_name() + " with " + args->type_name() +
+             " arguments");
       }
-      return call(a[0], a[2]);
+      const std::string& f = callable->text;
+      const auto& a = args->items;
+      if (f == "torch._tensor._rebuild_from_type_v2") {
+        // only the plain Tensor/Parameter case, without attributes
+        if (a.size() != 4 || a[1]->type != value::kind::global ||
+            (a[1]->text != "torch.Tensor" && a[1]->text != "torch.nn.parameter.Parameter") ||
+            (a[3]->type == value::kind::dict && !a[3]->entries.empty())) {
+          fail(f + " of a tensor subclass or a tensor with attributes");
+        }
+        if (unwrapped >= max_depth)
+          fail(f + " nested more than " + std::to_string(max_depth) + " deep");
+        callable = a[0];
+        args = a[2];
+        continue;
+      }
+      if (f == "collections.OrderedDict") {
+        if (!a.empty()) fail("OrderedDict called with arguments");
+        return make_container(value::kind::dict);
+      }
+      if (f == "torch._utils._rebuild_tensor_v2" || f == "torch._utils._rebuild_tensor") {
+        return rebuild_tensor(a, f);
+      }
+      if (f == "torch._utils._rebuild_parameter") {
+        if (a.empty() || a[0]->type != value::kind::tensor) fail(f + " needs a tensor");
+        value* v = make(value::kind::tensor);
+        v->tensor = a[0]->tensor;
+        if (a.size() >= 2 && a[1]->type == value::kind::boolean)
+          v->tensor.requires_grad = a[1]->boolean;
+        return v;
+      }
+      fail("'" + f + "' is not callable here");
     }
-    fail("'" + f + "' is not callable here");
   }
 
   const unsigned char* data_;
   std::size_t size_;
   const std::string& origin_;
-  std::size_t pos_ = 0, op_offset_ = 0;
-  std::vector<value_ptr> stack_;
+  std::shared_ptr<arena> arena_;
+  std::size_t pos_ = 0, op_offset_ = 0, values_ = 0;
+  std::vector<value*> stack_;
   std::vector<std::size_t> marks_;
-  std::unordered_map<uint32_t, value_ptr> memo_;
+  std::unordered_map<uint32_t, value*> memo_;
 };
 
 }  // namespace
 
-value_ptr unpickle(const char* data, std::size_t size, const std::string& origin) {
+document unpickle(const char* data, std::size_t size, const std::string& origin) {
   return reader(data, size, origin).run();
 }
 

@@ -7,6 +7,11 @@
 /// error naming the origin (the file), the opcode and its byte offset — a checkpoint is data, it
 /// never gets to call arbitrary Python callables.
 ///
+/// Resources are bounded (see docs/limits.md, "Checkpoints"): containers nest at most max_depth
+/// deep, at most max_marks MARKs are open at once, and a pickle creates and references at most
+/// max_values values. Values live in one arena owned by the returned document, so that even a
+/// deep structure is destroyed without recursion.
+///
 /// Supported callables (GLOBAL + REDUCE): collections.OrderedDict(),
 /// torch._utils._rebuild_tensor_v2 / _rebuild_tensor / _rebuild_parameter,
 /// torch._tensor._rebuild_from_type_v2 (plain-tensor case). Storage types (persistent ids):
@@ -21,6 +26,15 @@
 
 namespace sednet::pickle {
 
+/// Deepest nesting of containers (tuple, list, dict); a state dict needs fewer than 10.
+constexpr std::size_t max_depth = 1000;
+/// Most MARKs open at the same time; a state dict needs fewer than 5.
+constexpr std::size_t max_marks = 1000;
+/// Most values a pickle may create or fetch from its memo (and most memo entries).
+constexpr std::size_t max_values = std::size_t{1} << 20;
+/// Most dimensions of a tensor.
+constexpr std::size_t max_dims = 64;
+
 /// A tensor as described by the pickle: a view of storage `storage_key`.
 struct tensor_ref {
   std::string storage_key;    ///< record name is "data/<storage_key>" in the zip archive
@@ -33,9 +47,13 @@ struct tensor_ref {
 };
 
 struct value;
-using value_ptr = std::shared_ptr<value>;
+/// Non-owning: every value belongs to the document that unpickle() returns.
+using value_ptr = const value*;
+/// The root value; it owns (shares ownership of) every value of the pickle.
+using document = std::shared_ptr<const value>;
 
-/// A Python value of the supported subset. Containers are shared (the pickle memo aliases them).
+/// A Python value of the supported subset. Containers may be shared (the pickle memo aliases
+/// them), never cyclic.
 struct value {
   enum class kind {
     none,
@@ -58,6 +76,8 @@ struct value {
   std::vector<value_ptr> items;                          ///< tuple, list
   std::vector<std::pair<value_ptr, value_ptr>> entries;  ///< dict, insertion order
   tensor_ref tensor;                                     ///< storage (sizes empty) or tensor
+  std::size_t depth = 0;   ///< containers nested inside this one, itself included
+  bool contained = false;  ///< already an element of another value (then it may not change)
 
   /// Dict lookup by string key; nullptr when absent or when this is not a dict.
   value_ptr find(const std::string& key) const;
@@ -67,7 +87,8 @@ struct value {
 
 /// Parses `size` bytes of pickle data. `origin` (normally "file 'path', record 'data.pkl'") starts
 /// every error message. Throws sedloss::io_error on truncated data, unsupported opcodes or
-/// callables, and malformed structures.
-value_ptr unpickle(const char* data, std::size_t size, const std::string& origin);
+/// callables, malformed structures, tensor views outside their storage, and pickles beyond the
+/// limits above.
+document unpickle(const char* data, std::size_t size, const std::string& origin);
 
 }  // namespace sednet::pickle
