@@ -78,19 +78,29 @@ function(sedloss_warnings target)
 endfunction()
 
 # Compiled I/O part (PNG/PFM/NPY readers), used by the tools, examples and tests.
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/io/CMakeLists.txt)
-  add_subdirectory(src/io)
+add_subdirectory(src/io)
+
+# What the programs share: the progress bar (sedloss::cli) and the evaluation library
+# (sedloss::evaluation) that sedloss-eval and the trainer both use.
+if(SEDLOSS_BUILD_TOOLS OR SEDLOSS_BUILD_EXAMPLES)
+  add_subdirectory(src/cli)
+  add_subdirectory(src/evaluation)
 endif()
 
-if(SEDLOSS_HAS_TORCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/adapters/torch/CMakeLists.txt)
+# The LibTorch-free checkpoint reader of the trainer, also tested in builds without LibTorch.
+if(SEDLOSS_BUILD_EXAMPLES OR SEDLOSS_BUILD_TESTS)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/examples/sednet/sednet_archive.cmake)
+endif()
+
+if(SEDLOSS_HAS_TORCH)
   add_subdirectory(adapters/torch)
 endif()
 
-if(SEDLOSS_BUILD_TOOLS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/CMakeLists.txt)
+if(SEDLOSS_BUILD_TOOLS)
   add_subdirectory(tools)
 endif()
 
-if(SEDLOSS_BUILD_EXAMPLES AND SEDLOSS_HAS_TORCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/examples/sednet/CMakeLists.txt)
+if(SEDLOSS_BUILD_EXAMPLES AND SEDLOSS_HAS_TORCH)
   add_subdirectory(examples/sednet)
 endif()
 
@@ -99,12 +109,38 @@ if(SEDLOSS_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
-if(SEDLOSS_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
+if(SEDLOSS_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
-if(SEDLOSS_BUILD_FUZZERS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/CMakeLists.txt)
+if(SEDLOSS_BUILD_FUZZERS)
   add_subdirectory(fuzz)
+endif()
+
+# ---------------------------------------------------------------- API reference (optional)
+# `cmake --build <build> --target docs` writes <build>/docs/html/index.html from the headers'
+# Doxygen comments; only when CMake finds Doxygen (Debian: doxygen) and sedloss is the top-level
+# project.
+if(SEDLOSS_TOP_LEVEL)
+  find_package(Doxygen QUIET)
+endif()
+if(SEDLOSS_TOP_LEVEL AND DOXYGEN_FOUND)
+  set(DOXYGEN_PROJECT_NAME "sedloss")
+  set(DOXYGEN_PROJECT_BRIEF "${PROJECT_DESCRIPTION}")
+  set(DOXYGEN_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/docs)
+  set(DOXYGEN_USE_MDFILE_AS_MAINPAGE ${CMAKE_CURRENT_SOURCE_DIR}/README.md)
+  set(DOXYGEN_STRIP_FROM_INC_PATH include adapters/torch/include)
+  set(DOXYGEN_STRIP_FROM_PATH ${CMAKE_CURRENT_SOURCE_DIR})
+  set(DOXYGEN_EXCLUDE_SYMBOLS "detail" "sedloss::detail" "sedloss::torch::detail")
+  set(DOXYGEN_EXTENSION_MAPPING "hpp=C++")
+  set(DOXYGEN_FILE_PATTERNS "*.hpp" "*.md")
+  set(DOXYGEN_WARN_IF_UNDOCUMENTED NO)
+  set(DOXYGEN_WARN_IF_INCOMPLETE_DOC NO)
+  set(DOXYGEN_QUIET YES)
+  doxygen_add_docs(docs ${CMAKE_CURRENT_SOURCE_DIR}/README.md docs/design.md docs/limits.md
+                   include/sedloss adapters/torch/include adapters/torch/README.md
+                   WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}
+                   COMMENT "API reference: ${CMAKE_CURRENT_BINARY_DIR}/docs/html/index.html")
 endif()
 
 # ---------------------------------------------------------------- install + package config

@@ -20,11 +20,7 @@ if(SEDLOSS_HAS_TORCH)
   target_compile_definitions(sedloss_bench_torch_reference PUBLIC SEDLOSS_BENCH_HAS_TORCH)
 endif()
 
-set(bench_sources bench_main.cpp bench_loss.cpp)
-if(EXISTS ${PROJECT_SOURCE_DIR}/include/sedloss/metrics/accumulator.hpp)
-  list(APPEND bench_sources bench_metrics.cpp)
-endif()
-add_executable(sedloss_bench ${bench_sources})
+add_executable(sedloss_bench bench_main.cpp bench_loss.cpp bench_metrics.cpp)
 target_include_directories(sedloss_bench PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(sedloss_bench PRIVATE sedloss::sedloss benchmark::benchmark)
 

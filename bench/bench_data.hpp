@@ -1,7 +1,7 @@
 #pragma once
 // Inputs shared by the benchmarks and the memory tool: stereo-like, generated once per size
-// and reused (first-touch page faults cost ≈ 10 µs per 4 KiB page on the machines this was
-// measured on, so no benchmark allocates its inputs or outputs inside the timed loop).
+// and reused: first-touch page faults would dominate small sizes (bench/README.md), so no
+// benchmark allocates its inputs or outputs inside the timed loop.
 
 #include <cmath>
 #include <cstddef>

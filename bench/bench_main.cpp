@@ -1,9 +1,9 @@
 // sedloss_bench: Google Benchmark main that prints the build configuration in the context.
 //
-// GNU OpenMP's default spin-wait made 2-thread LibTorch runs up to 18× slower at small n on the
-// 2-vCPU machine this was tuned on, and libgomp reads OMP_WAIT_POLICY when it is loaded (before
-// main), so the binary re-executes itself once with OMP_WAIT_POLICY=PASSIVE unless the variable
-// is already set (set it yourself to compare, e.g. OMP_WAIT_POLICY=ACTIVE).
+// GNU OpenMP's default spin-wait slows 2-thread LibTorch runs at small n on a 2-vCPU machine
+// (bench/README.md has the measurement), and libgomp reads OMP_WAIT_POLICY when it is loaded
+// (before main), so the binary re-executes itself once with OMP_WAIT_POLICY=PASSIVE unless the
+// variable is already set (set it yourself to compare, e.g. OMP_WAIT_POLICY=ACTIVE).
 
 #include <benchmark/benchmark.h>
 #include <malloc.h>

@@ -5,7 +5,7 @@ packages=(cmake g++ make ccache pkg-config
           libeigen3-dev xtensor-dev doctest-dev libbenchmark-dev
           libtorch-dev libgloo-dev libopenblas0-pthread
           libpng-dev libstb-dev nlohmann-json3-dev libcli11-dev gnuplot-nox
-          python3-torch python3-numpy clang libclang-rt-14-dev)
+          python3-torch python3-numpy clang libclang-rt-14-dev clang-format)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

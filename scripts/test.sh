@@ -19,6 +19,9 @@ esac
 jobs=$(nproc 2>/dev/null || echo 2)
 launcher=()
 command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+# Paths below the root enter the cache relative to it: a copy of the tree elsewhere (as CI
+# makes) reuses what this one compiled.
+export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$root}
 
 case "$mode" in
   test)

@@ -25,7 +25,5 @@ endfunction()
 set(SEDLOSS_TEST_PARTS "losses;detail;metrics;io;interop;package;torch;tools;sednet"
     CACHE STRING "Test folders under tests/ to build")
 foreach(part IN LISTS SEDLOSS_TEST_PARTS)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
-    add_subdirectory(${part})
-  endif()
+  add_subdirectory(${part})
 endforeach()

@@ -1,8 +1,11 @@
 # sedloss::torch — LibTorch adapter (autograd Functions and the SEDLoss module).
 # Built by the top-level CMakeLists.txt when find_package(Torch) succeeded.
 add_library(sedloss_torch
-  src/sed_loss.cpp
-  src/aten_path.cpp)
+  src/options.cpp      # SEDLossOptions -> the core's options, checked by the core
+  src/fused_path.cpp   # one scale on CPU tensors: the core's fused kernels
+  src/aten_path.cpp    # one scale on any device: ATen tensor ops
+  src/functions.cpp    # autograd Functions and the functional interface
+  src/module.cpp)      # the SEDLoss module (multi-scale total)
 add_library(sedloss::torch ALIAS sedloss_torch)
 target_include_directories(sedloss_torch PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>

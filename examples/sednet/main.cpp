@@ -15,7 +15,10 @@
 #include <string>
 #include <vector>
 
+#include "compare.hpp"
 #include "distributed.hpp"
+#include "evaluate.hpp"
+#include "infer.hpp"
 #include "train.hpp"
 
 namespace {
@@ -80,10 +83,11 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"smooth_l1", "KG", "UC"}))
       ->capture_default_str();
   train
-      ->add_option("--inliers", t.inliers, "k of the inlier rule (std units for soft, px for hard)")
+      ->add_option("--inliers", t.inlier_k,
+                   "k of the inlier rule (std units for soft, px for hard)")
       ->capture_default_str();
   train
-      ->add_option("--mask", t.mask,
+      ->add_option("--mask", t.inlier_rule,
                    "inlier rule: soft (|e - mean| < k std), hard (e < k) or none (all pixels)")
       ->check(CLI::IsMember({"soft", "hard", "none"}))
       ->capture_default_str();
@@ -194,7 +198,7 @@ int main(int argc, char** argv) {
   // ------------------------------------------------------------ compare
   sednet::compare_options c;
   // Defaults: the reduced-width networks on 128x64 synthetic pairs with disparities below 32 px,
-  // 600 steps each: the four systems train and evaluate in about 20 minutes on two cores.
+  // 600 steps each: the four systems train and evaluate in about half an hour on two cores.
   c.train.net.width_divisor = 4;
   c.train.net.maxdisp = 32;
   c.train.crop_w = 128;
@@ -221,7 +225,9 @@ int main(int argc, char** argv) {
                    "divide every channel width by this (1 = published network)")
       ->check(CLI::IsMember({1, 2, 4, 8}))
       ->capture_default_str();
-  compare->add_option("--dataset", c.train.dataset, "synthetic, sceneflow, kitti, vkitti2 or drivingstereo")
+  compare
+      ->add_option("--dataset", c.train.dataset,
+                   "synthetic, sceneflow, kitti, vkitti2 or drivingstereo")
       ->capture_default_str();
   compare->add_option("--datapath", c.train.datapath, "data root of the split files");
   compare->add_option("--trainlist", c.train.trainlist, "training split file");
@@ -244,10 +250,10 @@ int main(int argc, char** argv) {
   compare->add_option("--bin_scale", c.train.bin_scale, "SEDNet: line or log")
       ->check(CLI::IsMember({"line", "log"}))
       ->capture_default_str();
-  compare->add_option("--mask", c.train.mask, "SEDNet: inlier rule soft, hard or none")
+  compare->add_option("--mask", c.train.inlier_rule, "SEDNet: inlier rule soft, hard or none")
       ->check(CLI::IsMember({"soft", "hard", "none"}))
       ->capture_default_str();
-  compare->add_option("--inliers", c.train.inliers, "SEDNet: k of the inlier rule")
+  compare->add_option("--inliers", c.train.inlier_k, "SEDNet: k of the inlier rule")
       ->capture_default_str();
   compare->add_option("--threads", c.train.threads, "intra-op threads (0 = all cores)");
   compare->add_option("--workers", c.train.workers, "data loading threads")->capture_default_str();

@@ -47,14 +47,15 @@ namespace detail {
 }  // namespace sedloss
 
 /// Always-on check of user input. `message` is a stream expression:
-///   SEDLOSS_CHECK(a.size() == b.size(), "sed_loss: gt has " << b.size() << " elements, pred " << a.size());
-#define SEDLOSS_CHECK(condition, message)                          \
-  do {                                                             \
-    if (!(condition)) {                                            \
-      std::ostringstream sedloss_check_stream_;                    \
-      sedloss_check_stream_ << message;                            \
+///   SEDLOSS_CHECK(a.size() == b.size(), "sed_loss: gt has " << b.size() << " elements, pred " <<
+///   a.size());
+#define SEDLOSS_CHECK(condition, message)                                     \
+  do {                                                                        \
+    if (!(condition)) {                                                       \
+      std::ostringstream sedloss_check_stream_;                               \
+      sedloss_check_stream_ << message;                                       \
       ::sedloss::detail::throw_invalid_argument(sedloss_check_stream_.str()); \
-    }                                                              \
+    }                                                                         \
   } while (false)
 
 /// Internal invariant; removed by NDEBUG.

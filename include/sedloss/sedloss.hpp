@@ -4,7 +4,6 @@
 /// sedloss/interop/ (Eigen, xtensor) and adapters/torch; the testing header is separate.
 
 #include "sedloss/error.hpp"
-#include "sedloss/view.hpp"
 #include "sedloss/losses/bins.hpp"
 #include "sedloss/losses/inliers.hpp"
 #include "sedloss/losses/kl_divergence.hpp"
@@ -14,3 +13,4 @@
 #include "sedloss/losses/sed_loss.hpp"
 #include "sedloss/losses/soft_histogram.hpp"
 #include "sedloss/metrics/metrics.hpp"
+#include "sedloss/view.hpp"

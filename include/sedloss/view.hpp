@@ -23,13 +23,12 @@ class span {
   constexpr span(T* data, std::size_t size) noexcept : data_(data), size_(size) {}
 
   /// From any contiguous container with data()/size() (std::vector, std::array, ...).
-  template <class Container,
-            class = std::enable_if_t<std::is_convertible_v<
-                decltype(std::declval<Container&>().data()), T*>>>
+  template <class Container, class = std::enable_if_t<std::is_convertible_v<
+                                 decltype(std::declval<Container&>().data()), T*>>>
   constexpr span(Container& c) noexcept : data_(c.data()), size_(c.size()) {}  // NOLINT
   template <class Container,
-            class = std::enable_if_t<std::is_convertible_v<
-                decltype(std::declval<const Container&>().data()), T*>>,
+            class = std::enable_if_t<
+                std::is_convertible_v<decltype(std::declval<const Container&>().data()), T*>>,
             class = void>
   constexpr span(const Container& c) noexcept : data_(c.data()), size_(c.size()) {}  // NOLINT
 

@@ -1,6 +1,7 @@
 #include "file_bytes.hpp"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -8,6 +9,8 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
+#include <limits>
 #include <memory>
 
 #include "sedloss/error.hpp"
@@ -178,6 +181,30 @@ void write_file_atomically(const std::string& path, const void* data, std::size_
     (void)::fsync(dir_fd);
     ::close(dir_fd);
   }
+}
+
+int remove_stale_temporaries(const std::string& directory) {
+  namespace fs = std::filesystem;
+  int removed = 0;
+  std::error_code ec;
+  for (fs::directory_iterator it(directory, ec), end; !ec && it != end; it.increment(ec)) {
+    // ".<name>.tmp<pid>.<n>", as write_file_atomically names them
+    const std::string name = it->path().filename().string();
+    const std::size_t tag = name.rfind(".tmp");
+    if (name.size() < 2 || name[0] != '.' || tag == std::string::npos || tag < 2) continue;
+    const std::string rest = name.substr(tag + 4);
+    const std::size_t dot = rest.find('.');
+    if (dot == 0 || dot == std::string::npos || dot + 1 == rest.size() ||
+        rest.find_first_not_of("0123456789.") != std::string::npos ||
+        rest.find('.', dot + 1) != std::string::npos)
+      continue;
+    const long pid = std::stol(rest.substr(0, dot));
+    const bool writer_alive = pid > 0 && pid <= std::numeric_limits<::pid_t>::max() &&
+                              (::kill(static_cast<::pid_t>(pid), 0) == 0 || errno == EPERM);
+    if (writer_alive || !it->is_regular_file(ec)) continue;
+    if (fs::remove(it->path(), ec)) ++removed;
+  }
+  return removed;
 }
 
 }  // namespace sedloss::io

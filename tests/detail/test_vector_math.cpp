@@ -42,13 +42,13 @@ std::vector<implementation<T>> implementations() {
   std::vector<implementation<T>> list{
       {std::string("vexp = ") + sedloss::detail::vexp_implementation(), &sedloss::detail::vexp<T>,
        public_vexp_max_ulp}};
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
   namespace k = sedloss::detail::vexp_kernel;
   list.push_back(
       {"16-byte vectors", [](const T* x, T* y, std::size_t n) { k::vexp_body<T, 16>(x, y, n); }});
-#if defined(SEDLOSS_VEXP_DISPATCH)
-  if (k::level() >= 1) list.push_back({"avx2+fma", &k::vexp_avx2<T>});
-  if (k::level() >= 2) list.push_back({"avx512f+fma", &k::vexp_avx512<T>});
+#if defined(SEDLOSS_RUNTIME_DISPATCH)
+  if (sedloss::detail::vector_level() >= 1) list.push_back({"avx2+fma", &k::vexp_avx2<T>});
+  if (sedloss::detail::vector_level() >= 2) list.push_back({"avx512f+fma", &k::vexp_avx512<T>});
 #endif
 #endif
   return list;
@@ -364,7 +364,7 @@ TEST_CASE("vexp2_nonpositive (float, x in [-125, 0]) is within 2 ulp") {
   CHECK(worst <= 2.0 * FLT_EPSILON);
 }
 
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
 TEST_CASE_TEMPLATE("exp2_nonpositive_vectors, negated: 2^(−a) has the bits of 2^v at v = −a", T,
                    float, double) {
   // The kernels' weight 2^{−u²} takes u² itself (the negation folds into the reduction).

@@ -1,4 +1,4 @@
-# Colour maps and the progress bar are header-only; the file formats need sedloss::io (libpng).
+# Colour maps are header-only; the file formats need sedloss::io (libpng).
 sedloss_add_test(sedloss_test_colormap test_colormap.cpp LABELS io)
 if(TARGET sedloss::io)
   sedloss_add_test(sedloss_test_io test_io.cpp LIBS sedloss::io LABELS io)

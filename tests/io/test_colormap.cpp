@@ -1,12 +1,9 @@
-// Colour maps and the progress bar (header-only, std-only).
+// Colour maps (header-only, std-only).
 #include <doctest/doctest.h>
 
 #include <cmath>
-#include <cstdio>
-#include <string>
 
 #include "sedloss/io/colormap.hpp"
-#include "sedloss/progress.hpp"
 
 using namespace sedloss::io;
 
@@ -45,24 +42,4 @@ TEST_CASE("disparity and uncertainty colour maps: ends, monotone brightness, inv
   CHECK_THROWS_AS(colorize_disparity(image<float>{1, 1, 3, {1, 2, 3}}), sedloss::invalid_argument);
   const image<std::uint8_t> u = colorize_uncertainty(image<float>{2, 1, 1, {0.0f, 2.0f}}, 2.0);
   CHECK((rgb{u.data[3], u.data[4], u.data[5]}) == inferno_color(1.0));
-}
-
-TEST_CASE("progress bar: a line every 10 % when not on a terminal") {
-  std::FILE* f = std::tmpfile();
-  REQUIRE(f != nullptr);
-  {
-    sedloss::progress_bar bar(20, "eval", true, f);
-    for (std::size_t i = 1; i <= 20; ++i) bar.update(i, "loss 0.1");
-    bar.finish();
-  }
-  std::rewind(f);
-  std::string text;
-  for (int ch; (ch = std::fgetc(f)) != EOF;) text.push_back(static_cast<char>(ch));
-  std::fclose(f);
-  std::size_t lines = 0;
-  for (char ch : text) lines += ch == '\n';
-  CHECK(lines == 10);
-  CHECK(text.find("20/20 100%") != std::string::npos);
-  CHECK(text.find("loss 0.1") != std::string::npos);
-  CHECK(text.find('\r') == std::string::npos);
 }

@@ -1,7 +1,8 @@
 #pragma once
 // Independent, deliberately plain implementation of the SEDNet loss and its gradient, written
-// straight from SPEC.md with explicit n×m matrices and the full softmax Jacobian. Slow; used
-// only to check the fused library code. Shares nothing with the library but its option enums.
+// straight from the paper's equations (eq. 2–6; semantics in docs/design.md) with explicit n×m
+// matrices and the full softmax Jacobian. Slow; used only to check the fused library code.
+// Shares nothing with the library but its option enums.
 
 #include <cmath>
 #include <cstddef>

@@ -36,11 +36,22 @@ inline sample make(std::size_t n, unsigned seed, double spread = 1.0) {
     s.pred[i] = g + d;
     s.log_sigma[i] = std::log(0.3 + std::fabs(d)) * 0.7 + 0.4 * normal(rng);
     const double u = uni(rng);
-    if (u < 0.05) s.gt[i] = 0.0;
-    else if (u < 0.10) s.gt[i] = 192.0 + 10.0 * uni(rng);
+    if (u < 0.05)
+      s.gt[i] = 0.0;
+    else if (u < 0.10)
+      s.gt[i] = 192.0 + 10.0 * uni(rng);
     s.mask[i] = s.gt[i] > 0 && s.gt[i] < 192.0;
   }
   return s;
+}
+
+/// n values drawn uniformly from [lo, hi).
+inline std::vector<double> random_vector(std::size_t n, unsigned seed, double lo, double hi) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(lo, hi);
+  std::vector<double> v(n);
+  for (auto& x : v) x = u(rng);
+  return v;
 }
 
 template <class T>

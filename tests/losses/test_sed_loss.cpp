@@ -28,8 +28,8 @@ struct tolerance<double> {
 // float32: the kernels compute per (pixel, bin) in float (sums over pixels in double). The
 // softmax multiplies a kernel weight's float rounding by λ1 = 10, which leaves ≈ 1.1e-6 in the
 // gradients relative to the largest one; 1e-5 is torch's own float32 autograd error of the same
-// formula against double (measured, issue 6), so the fused float path is no worse than the
-// reference's. Values and histograms are sums over pixels and keep 1e-6.
+// formula against double (measured with the LibTorch baseline of bench/), so the fused float path
+// is no worse than the reference's. Values and histograms are sums over pixels and keep 1e-6.
 template <>
 struct tolerance<float> {
   static constexpr double value = 1e-6, grad = 1e-5;
@@ -127,6 +127,34 @@ TEST_CASE_TEMPLATE("sed_loss_scale matches the n×m oracle: every type, rule, sc
   if (std::is_same_v<T, double>)
     MESSAGE("oracle (double): max rel diff values " << worst_oracle_value << ", gradients "
                                                     << worst_oracle_grad);
+}
+
+TEST_CASE_TEMPLATE("adaptive rules where mu - k*b > 0: both sides of the band against the oracle",
+                   T, double, float) {
+  // With k = 3 on these errors μ − k·b < 0 and the two adaptive rules admit the same pixels;
+  // k = μ/(2b) puts the lower edge of the two-sided band at μ/2, above many errors.
+  using namespace sedloss;
+  unsigned seed = 700;
+  for (auto type : {loss_type::uc, loss_type::kg})
+    for (std::size_t n : {300, 5000}) {
+      const auto s = rounded<T>(test_data::make(n, ++seed));
+      const scale_breakdown probe = run<T>(s, sed_loss_options{}).b;  // μ and b of the errors
+      const double k = 0.5 * probe.mean / probe.std;
+      REQUIRE(probe.mean - k * probe.std > 0.0);
+      std::size_t inliers[2] = {0, 0};
+      int r = 0;
+      for (auto rule : {inlier_rule::adaptive, inlier_rule::adaptive_one_sided}) {
+        sed_loss_options o;
+        o.type = type;
+        o.inliers = {rule, k};
+        CAPTURE(int(type));
+        CAPTURE(n);
+        CAPTURE(int(rule));
+        check_against_oracle<T>(s, o, false);
+        inliers[r++] = run<T>(s, o).b.n_inliers;
+      }
+      CHECK(inliers[0] < inliers[1]);  // the two-sided band drops errors below μ − k·b
+    }
 }
 
 TEST_CASE_TEMPLATE("float32_centres: sed_loss_scale matches the oracle with float32 centres", T,

@@ -8,12 +8,23 @@ sedloss_add_test(sedloss_test_package_odr odr_a.cpp odr_b.cpp LABELS package)
 sedloss_add_test(sedloss_test_package_cxx20 cxx20.cpp LABELS package)
 set_target_properties(sedloss_test_package_cxx20 PROPERTIES CXX_STANDARD 20 CXX_STANDARD_REQUIRED ON)
 
-# Each public core header is self-contained (one generated translation unit per header).
-file(GLOB_RECURSE core_headers RELATIVE ${PROJECT_SOURCE_DIR}/include
-     ${PROJECT_SOURCE_DIR}/include/sedloss/losses/*.hpp
-     ${PROJECT_SOURCE_DIR}/include/sedloss/testing/*.hpp)
-list(APPEND core_headers sedloss/sedloss.hpp sedloss/fwd.hpp sedloss/error.hpp sedloss/view.hpp
-     sedloss/detail/blocks.hpp sedloss/detail/fused_kernels.hpp)
+# Each public core header is self-contained (one generated translation unit per header). A new
+# header of the core is added to this list.
+set(core_headers
+    sedloss/sedloss.hpp sedloss/fwd.hpp sedloss/error.hpp sedloss/view.hpp
+    sedloss/losses/bins.hpp sedloss/losses/inliers.hpp sedloss/losses/kl_divergence.hpp
+    sedloss/losses/moments.hpp sedloss/losses/nll.hpp sedloss/losses/reducer.hpp
+    sedloss/losses/sed_loss.hpp sedloss/losses/soft_histogram.hpp
+    sedloss/metrics/accumulator.hpp sedloss/metrics/common.hpp sedloss/metrics/density_curve.hpp
+    sedloss/metrics/disparity_errors.hpp sedloss/metrics/distribution_match.hpp
+    sedloss/metrics/metrics.hpp sedloss/metrics/ranking.hpp sedloss/metrics/report.hpp
+    sedloss/metrics/sparsification.hpp sedloss/metrics/uncertainty_errors.hpp
+    sedloss/testing/gradient_check.hpp
+    sedloss/detail/blocks.hpp sedloss/detail/config.hpp sedloss/detail/dispatch.hpp
+    sedloss/detail/fused_kernels.hpp sedloss/detail/tabulated_histogram.hpp
+    sedloss/detail/vector_math.hpp
+    sedloss/detail/sed_loss/pixels.hpp sedloss/detail/sed_loss/tile_kernels.hpp
+    sedloss/detail/sed_loss/moments_pass.hpp sedloss/detail/sed_loss/tiles.hpp)
 set(header_sources)
 foreach(header IN LISTS core_headers)
   string(MAKE_C_IDENTIFIER ${header} stem)

@@ -1,10 +1,10 @@
 // ODR check, part 2: the same headers and the same instantiations as odr_a.cpp must link.
 #include <doctest/doctest.h>
 
-#include "sedloss/fwd.hpp"
-#include "sedloss/sedloss.hpp"
 #include "sedloss/detail/blocks.hpp"
 #include "sedloss/detail/fused_kernels.hpp"
+#include "sedloss/fwd.hpp"
+#include "sedloss/sedloss.hpp"
 #include "sedloss/testing/gradient_check.hpp"
 
 double odr_loss_a(const std::vector<double>& pred, const std::vector<double>& gt,

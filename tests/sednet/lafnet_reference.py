@@ -98,6 +98,9 @@ def main():
     if resave:
         sd = collections.OrderedDict(
             (k, v * 1.01 if v.is_floating_point() and "running_var" not in k else v.clone()) for k, v in sd.items())
+        # What nn.Module.state_dict() attaches: per-module versions (BatchNorm is version 2).
+        sd._metadata = collections.OrderedDict([("", {"version": 1})] + [
+            (k.rsplit(".", 1)[0], {"version": 2 if "_bn" in k else 1}) for k in sd if k.endswith(".weight")])
         torch.save(sd, resave)
     case = torch.load(case_path, map_location="cpu")
     net = Laf(sd, bool(case["training"]), break_vertical_step)

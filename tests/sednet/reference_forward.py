@@ -2,9 +2,10 @@
 """Test oracle: the GwcNet / SEDNet forward pass written out functionally from a state dict.
 
 An independent, deliberately plain implementation (torch.nn.functional on the checkpoint's
-tensors, cost volumes filled slice by slice) of the architecture described in SPEC.md "SEDNet
-network" and the reference trainer's eval/train outputs. Channel widths come from the tensors,
-so the reduced-width variant runs too.
+tensors, cost volumes filled slice by slice) of the SEDNet architecture (GwcNet with the
+uncertainty decoder, as the paper and examples/sednet/README_model.md describe it) and the
+reference trainer's eval/train outputs. Channel widths come from the tensors, so the
+reduced-width variant runs too.
 
 usage: reference_forward.py CHECKPOINT CASE OUT [CHECKPOINT CASE OUT ...]
   CHECKPOINT  our save_model_checkpoint file ({'epoch', 'model'})

@@ -329,20 +329,6 @@ TEST_CASE("training state: model, optimizer, RNG, epoch and step resume exactly"
                        sedloss::io_error);
 }
 
-TEST_CASE("atomic_write_file") {
-  scratch tmp("atomic");
-  const std::string path = tmp.file("a.txt");
-  sednet::atomic_write_file(path, "first");
-  sednet::atomic_write_file(path, "second");
-  std::ifstream in(path);
-  std::string content((std::istreambuf_iterator<char>(in)), {});
-  CHECK(content == "second");
-  CHECK(std::distance(fs::directory_iterator(tmp.dir), fs::directory_iterator()) == 1);
-  const std::string bad = tmp.file("no/such/dir/a.txt");
-  CHECK_THROWS_WITH_AS(sednet::atomic_write_file(bad, "x"), doctest::Contains(bad.c_str()),
-                       sedloss::io_error);
-}
-
 TEST_CASE("Python interop: torch.load reads ours, we read the reference trainer's torch.save") {
   if (!sednet_test::python_torch_available()) {
     MESSAGE("skipped: /usr/bin/python3 cannot import torch");

@@ -2,7 +2,6 @@
 // checkpoint written by `sednet train`; output files, shapes, padding to a multiple of 16 and
 // cropping back; clear errors for bad input.
 #include <doctest/doctest.h>
-
 #include <sys/stat.h>
 
 #include <cmath>

@@ -22,16 +22,16 @@ TEST_CASE("sednet compare: a tiny budget produces the whole report") {
   REQUIRE(run_command(command, dir / "first.log") == 0);
   const std::string log = read_text(dir / "first.log");
   INFO(log);
-  for (const char* file : {"table.md", "table.csv", "results.json", "density_epe.png",
-                           "distributions.png", "gwcnet/train/final.ckpt", "laf/train/final.pth",
-                           "kg/eval/metrics.json", "sednet/eval/plots/density.dat",
-                           "sednet_line/train/final.ckpt"}) {
+  for (const char* file :
+       {"table.md", "table.csv", "results.json", "density_epe.png", "distributions.png",
+        "gwcnet/train/final.ckpt", "laf/train/final.pth", "kg/eval/metrics.json",
+        "sednet/eval/plots/density.dat", "sednet_line/train/final.ckpt"}) {
     CAPTURE(file);
     CHECK(fs::exists(out + "/" + file));
   }
   const std::string table = read_text(out + "/table.md");
-  for (const char* row : {"| GwcNet |", "| GwcNet + LAF |", "| KG |", "| SEDNet |",
-                          "| SEDNet, line bins |"}) {
+  for (const char* row :
+       {"| GwcNet |", "| GwcNet + LAF |", "| KG |", "| SEDNet |", "| SEDNet, line bins |"}) {
     CAPTURE(row);
     CHECK(table.find(row) != std::string::npos);
   }

@@ -3,11 +3,13 @@
 // (lafnet_reference.py, python3-torch) in eval and training mode, weights exchanged with Python as
 // plain state-dict files, the inputs built from GwcNet, and the BCE loss.
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <sedloss/error.hpp>
+#include <sedloss/io/formats.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -17,8 +19,6 @@
 #include "model.hpp"
 #include "sednet_test_util.hpp"
 #include "support/torch_doctest.hpp"
-
-#include <sedloss/io/formats.hpp>
 
 namespace {
 
@@ -64,6 +64,31 @@ sednet::LafInput random_input(int64_t batch, int64_t d, int64_t h, int64_t w) {
   in.disp = torch::rand({batch, 1, h, w});
   in.image = torch::randn({batch, 3, h, w});
   return in;
+}
+
+/// A LAF-Net with seeded weights, randomised as above.
+sednet::LafNet random_lafnet(uint64_t seed) {
+  torch::manual_seed(seed);
+  sednet::LafNet net;
+  randomise(net);
+  return net;
+}
+
+/// Whether Debian's python3-torch can run the oracle; when not, says that the test is skipped.
+bool oracle_available() {
+  if (sednet_test::python_torch_available()) {
+    torch::set_num_threads(2);
+    return true;
+  }
+  MESSAGE("skipped: /usr/bin/python3 cannot import torch");
+  return false;
+}
+
+/// Runs lafnet_reference.py with `arguments`; its exit status.
+int run_oracle(const std::string& arguments) {
+  static const std::string script =
+      (std::filesystem::path(__FILE__).parent_path() / "lafnet_reference.py").string();
+  return std::system(("/usr/bin/python3 " + script + " " + arguments).c_str());
 }
 
 double max_abs_diff(const torch::Tensor& a, const torch::Tensor& b) {
@@ -144,8 +169,7 @@ TEST_CASE("LAF-Net: inputs from GwcNet's eval outputs (cost3, disparity / maxdis
   CHECK(out.cost.sizes() == torch::IntArrayRef({2, 32, 32, 48}));
   // The volume is the pre-softmax cost of the returned disparity.
   const torch::Tensor values = torch::arange(0, 32, out.cost.options()).view({1, 32, 1, 1});
-  CHECK(max_abs_diff((torch::softmax(out.cost, 1) * values).sum(1), out.disparities.back()) ==
-        0.0);
+  CHECK(max_abs_diff((torch::softmax(out.cost, 1) * values).sum(1), out.disparities.back()) == 0.0);
   model->train();
   CHECK(!model->forward(left, right).cost.defined());
 
@@ -164,7 +188,7 @@ TEST_CASE("LAF-Net: BCE loss against its definition, gradient against central di
   torch::manual_seed(9);
   const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
   torch::Tensor logits = torch::randn({2, 1, 4, 5}, f64).requires_grad_(true);
-  const torch::Tensor disparity = torch::rand({2, 4, 5}, f64) * 20 + 7;  // gt > 0 below
+  const torch::Tensor disparity = torch::rand({2, 4, 5}, f64) * 20 + 7;     // gt > 0 below
   torch::Tensor gt = disparity + (torch::rand({2, 4, 5}, f64) - 0.5) * 12;  // |d̂ − d| up to 6
   gt.index_put_({0, 0}, 0.0);                                               // no ground truth
   auto loss_of = [&](const torch::Tensor& l) {
@@ -205,24 +229,15 @@ TEST_CASE("LAF-Net: BCE loss against its definition, gradient against central di
   CHECK(worst < 1e-8);
   CHECK(analytic[0][0][0].abs().sum().item<double>() == 0.0);  // the row without ground truth
   // no ground truth at all: a defined 0 with a zero gradient
-  const torch::Tensor none = sednet::laf_bce_loss(torch::full({1, 2, 2}, 0.3, f64),
-                                                  torch::zeros({1, 2, 2}, f64),
-                                                  torch::zeros({1, 2, 2}, f64));
+  const torch::Tensor none = sednet::laf_bce_loss(
+      torch::full({1, 2, 2}, 0.3, f64), torch::zeros({1, 2, 2}, f64), torch::zeros({1, 2, 2}, f64));
   CHECK(none.item<double>() == 0.0);
 }
 
 TEST_CASE("LAF-Net: forward equals an independent functional implementation (python3-torch)") {
-  if (!sednet_test::python_torch_available()) {
-    MESSAGE("skipped: /usr/bin/python3 cannot import torch");
-    return;
-  }
-  torch::set_num_threads(2);
-  const std::string script =
-      (std::filesystem::path(__FILE__).parent_path() / "lafnet_reference.py").string();
+  if (!oracle_available()) return;
   sednet_test::temp_dir dir("lafnet");
-  torch::manual_seed(11);
-  sednet::LafNet net;
-  randomise(net);
+  sednet::LafNet net = random_lafnet(11);
   const std::string weights = dir / "laf.pth";
   sednet::save_state_dict_file(weights, *net);
 
@@ -230,15 +245,12 @@ TEST_CASE("LAF-Net: forward equals an independent functional implementation (pyt
   for (const bool training : {false, true}) {
     const std::string tag = training ? "train" : "eval";
     INFO(tag);
-    sednet::save_torch_dict(dir / (tag + "_case.pt"), {{"cost", in.cost},
-                                                       {"disp", in.disp},
-                                                       {"image", in.image},
-                                                       {"training", training}});
+    sednet::save_torch_dict(
+        dir / (tag + "_case.pt"),
+        {{"cost", in.cost}, {"disp", in.disp}, {"image", in.image}, {"training", training}});
     const std::string common = " " + weights + " " + (dir / (tag + "_case.pt")) + " ";
-    REQUIRE(std::system(("/usr/bin/python3 " + script + common + (dir / (tag + "_out.pt"))).c_str()) == 0);
-    REQUIRE(std::system(("/usr/bin/python3 " + script + " --break-vertical-step" + common +
-                         (dir / (tag + "_broken.pt")))
-                            .c_str()) == 0);
+    REQUIRE(run_oracle(common + (dir / (tag + "_out.pt"))) == 0);
+    REQUIRE(run_oracle("--break-vertical-step" + common + (dir / (tag + "_broken.pt"))) == 0);
     // A fresh copy per mode: training mode updates the running statistics.
     sednet::LafNet copy;
     sednet::load_model_weights(*copy, weights);
@@ -256,25 +268,17 @@ TEST_CASE("LAF-Net: forward equals an independent functional implementation (pyt
 }
 
 TEST_CASE("LAF-Net: weights written by Python's torch.save(state_dict) load and give its output") {
-  if (!sednet_test::python_torch_available()) {
-    MESSAGE("skipped: /usr/bin/python3 cannot import torch");
-    return;
-  }
-  torch::set_num_threads(2);
-  const std::string script =
-      (std::filesystem::path(__FILE__).parent_path() / "lafnet_reference.py").string();
+  if (!oracle_available()) return;
   sednet_test::temp_dir dir("lafnet_python");
-  torch::manual_seed(12);
-  sednet::LafNet net;
-  randomise(net);
+  sednet::LafNet net = random_lafnet(12);
   sednet::save_state_dict_file(dir / "ours.pth", *net);
   const sednet::LafInput in = random_input(1, 10, 8, 8);
-  sednet::save_torch_dict(dir / "case.pt",
-                          {{"cost", in.cost}, {"disp", in.disp}, {"image", in.image}, {"training", false}});
+  sednet::save_torch_dict(
+      dir / "case.pt",
+      {{"cost", in.cost}, {"disp", in.disp}, {"image", in.image}, {"training", false}});
   // Python scales the weights, saves them as torch.save(OrderedDict) and evaluates them.
-  REQUIRE(std::system(("/usr/bin/python3 " + script + " --resave " + (dir / "python.pth") + " " +
-                       (dir / "ours.pth") + " " + (dir / "case.pt") + " " + (dir / "out.pt"))
-                          .c_str()) == 0);
+  REQUIRE(run_oracle("--resave " + (dir / "python.pth") + " " + (dir / "ours.pth") + " " +
+                     (dir / "case.pt") + " " + (dir / "out.pt")) == 0);
   sednet::LafNet loaded;
   sednet::load_model_weights(*loaded, dir / "python.pth");
   loaded->eval();
@@ -327,9 +331,9 @@ TEST_CASE("sednet: train GwcNet-gc, train LAF-Net on it, infer and evaluate the 
                           common + " --logdir " + (dir / "gwc"),
                       dir / "gwc.log") == 0);
   // lafnet without the frozen network's weights: a clear error
-  CHECK(run_command(cli + " train --model lafnet --max_steps 2" + common + " --logdir " +
-                        (dir / "bad"),
-                    dir / "bad.log") == 1);
+  CHECK(run_command(
+            cli + " train --model lafnet --max_steps 2" + common + " --logdir " + (dir / "bad"),
+            dir / "bad.log") == 1);
   CHECK(read_text(dir / "bad.log").find("--disp_ckpt") != std::string::npos);
   REQUIRE(run_command(cli + " train --model lafnet --disp_model gwcnet-gc --disp_ckpt " +
                           (dir / "gwc/final.ckpt") + " --max_steps 3 --save_steps 2" + common +
@@ -353,11 +357,11 @@ TEST_CASE("sednet: train GwcNet-gc, train LAF-Net on it, infer and evaluate the 
 
   // infer: disparity and a confidence in (0, 1) of the image's size
   const std::string demo = SEDNET_DEMO_DIR;
-  REQUIRE(run_command(cli + " infer --model gwcnet-gc --reduced --maxdisp 16 --threads 2 --loadckpt " +
-                          (dir / "gwc/final.ckpt") + " --laf_ckpt " + (dir / "laf/final.pth") +
-                          " --left " + demo + "/left.png --right " + demo + "/right.png --out " +
-                          (dir / "out"),
-                      dir / "infer.log") == 0);
+  REQUIRE(run_command(
+              cli + " infer --model gwcnet-gc --reduced --maxdisp 16 --threads 2 --loadckpt " +
+                  (dir / "gwc/final.ckpt") + " --laf_ckpt " + (dir / "laf/final.pth") + " --left " +
+                  demo + "/left.png --right " + demo + "/right.png --out " + (dir / "out"),
+              dir / "infer.log") == 0);
   const auto confidence = sedloss::io::read_npy(dir / "out/confidence.npy");
   REQUIRE(confidence.shape == std::vector<std::size_t>{128, 256});
   for (double c : confidence.data) REQUIRE((c > 0 && c < 1));
@@ -365,11 +369,12 @@ TEST_CASE("sednet: train GwcNet-gc, train LAF-Net on it, infer and evaluate the 
   CHECK(fs::exists(dir / "out/disp.npy"));
 
   // eval ranks by the confidence; APE does not apply to it
-  REQUIRE(run_command(cli + " eval --model gwcnet-gc --reduced --maxdisp 16 --threads 2 --loadckpt " +
-                          (dir / "gwc/final.ckpt") + " --laf_ckpt " + (dir / "laf/final.pth") +
-                          " --synthetic_test 2 --test_w 64 --test_h 32 --seed 3 --no_progress --out " +
-                          (dir / "eval"),
-                      dir / "eval.log") == 0);
+  REQUIRE(
+      run_command(cli + " eval --model gwcnet-gc --reduced --maxdisp 16 --threads 2 --loadckpt " +
+                      (dir / "gwc/final.ckpt") + " --laf_ckpt " + (dir / "laf/final.pth") +
+                      " --synthetic_test 2 --test_w 64 --test_h 32 --seed 3 --no_progress --out " +
+                      (dir / "eval"),
+                  dir / "eval.log") == 0);
   const std::string metrics = read_text(dir / "eval/metrics.json");
   INFO(metrics);
   CHECK(metrics.find("\"confidence\"") != std::string::npos);

@@ -56,19 +56,22 @@ bool wait_for_step(const std::string& csv_path, long step, double seconds) {
 TEST_CASE("kill -9 during training, then --resume continues from the last saved step") {
   temp_dir dir("resume");
   const std::string cli = SEDNET_CLI;
-  REQUIRE(run_command(cli + common + " --max_steps 14 --logdir " + (dir / "straight"), dir / "straight.log") == 0);
+  REQUIRE(run_command(cli + common + " --max_steps 14 --logdir " + (dir / "straight"),
+                      dir / "straight.log") == 0);
   const auto reference = losses(dir / "straight/scalars.csv");
   REQUIRE(reference.size() == 14);
 
   const std::string run = dir / "killed";
-  const pid_t pid = spawn(split(cli + common + " --max_steps 1000 --logdir " + run), dir / "killed.log");
+  const pid_t pid =
+      spawn(split(cli + common + " --max_steps 1000 --logdir " + run), dir / "killed.log");
   const bool reached = wait_for_step(run + "/scalars.csv", 9, 120);
   kill(pid, SIGKILL);
   CHECK(wait_for(pid) == 128 + SIGKILL);
   REQUIRE(reached);
 
   // The state saved at step 8 (or later) must load: resume runs to step 14.
-  REQUIRE(run_command(cli + common + " --resume --max_steps 14 --logdir " + run, dir / "resumed.log") == 0);
+  REQUIRE(run_command(cli + common + " --resume --max_steps 14 --logdir " + run,
+                      dir / "resumed.log") == 0);
   const std::string log = read_text(dir / "resumed.log");
   INFO(log);
   const auto at = log.find("at step ");
@@ -89,7 +92,8 @@ TEST_CASE("SIGINT finishes the step, saves the state and exits with 130") {
   temp_dir dir("sigint");
   const std::string cli = SEDNET_CLI;
   const std::string run = dir / "run";
-  const pid_t pid = spawn(split(cli + common + " --max_steps 1000 --logdir " + run), dir / "run.log");
+  const pid_t pid =
+      spawn(split(cli + common + " --max_steps 1000 --logdir " + run), dir / "run.log");
   const bool reached = wait_for_step(run + "/scalars.csv", 3, 120);
   kill(pid, SIGINT);
   const int status = wait_for(pid);
@@ -100,9 +104,11 @@ TEST_CASE("SIGINT finishes the step, saves the state and exits with 130") {
   CHECK(log.find("state saved at step") != std::string::npos);
   const long saved = std::stol(log.substr(log.find("state saved at step") + 20));
   CHECK(saved == losses(run + "/scalars.csv").rbegin()->first);
-  REQUIRE(run_command(cli + common + " --resume --max_steps " + std::to_string(saved + 2) + " --logdir " + run,
+  REQUIRE(run_command(cli + common + " --resume --max_steps " + std::to_string(saved + 2) +
+                          " --logdir " + run,
                       dir / "resumed.log") == 0);
-  CHECK(read_text(dir / "resumed.log").find("at step " + std::to_string(saved)) != std::string::npos);
+  CHECK(read_text(dir / "resumed.log").find("at step " + std::to_string(saved)) !=
+        std::string::npos);
 }
 
 TEST_CASE("--resume of a finished run trains nothing; a lost final model is rewritten") {
@@ -115,7 +121,8 @@ TEST_CASE("--resume of a finished run trains nothing; a lost final model is rewr
   REQUIRE(!final_model.empty());
 
   for (int attempt = 0; attempt < 2; ++attempt) {
-    REQUIRE(run_command(cli + common + " --resume --max_steps 6 --logdir " + run, dir / "again.log") == 0);
+    REQUIRE(run_command(cli + common + " --resume --max_steps 6 --logdir " + run,
+                        dir / "again.log") == 0);
     const std::string log = read_text(dir / "again.log");
     INFO(log);
     CHECK(log.find("nothing to do: the run finished at step 6") != std::string::npos);
@@ -123,19 +130,25 @@ TEST_CASE("--resume of a finished run trains nothing; a lost final model is rewr
   }
   CHECK(read_text(run + "/final.ckpt") == final_model);
 
-  // A kill during the write of final.ckpt: the file is missing and temporaries are left behind.
+  // A kill during the write of final.ckpt: the file is missing and temporaries are left behind
+  // (named after the writer's pid: 2^31 - 1 is above any pid_max, so that writer is gone).
   fs::remove(run + "/final.ckpt");
-  for (const char* stale : {".final.ckpt.tmp.Ab12Cd", ".state.pt.tmp.x9Y8z7"})
+  for (const char* stale : {".final.ckpt.tmp2147483647.0", ".state.pt.tmp2147483647.3"})
     std::ofstream(run + "/" + stale) << "partial";
+  const std::string live = ".state.pt.tmp" + std::to_string(::getpid()) + ".0";  // still writing
+  std::ofstream(run + "/" + live) << "in progress";
   std::ofstream(run + "/.keep.tmp.not-ours") << "kept";  // not the temporary pattern
-  REQUIRE(run_command(cli + common + " --resume --max_steps 6 --logdir " + run, dir / "recover.log") == 0);
+  REQUIRE(run_command(cli + common + " --resume --max_steps 6 --logdir " + run,
+                      dir / "recover.log") == 0);
   CHECK(read_text(run + "/final.ckpt") == final_model);  // the 6-step model, not a 7th step
-  CHECK(!fs::exists(run + "/.final.ckpt.tmp.Ab12Cd"));
-  CHECK(!fs::exists(run + "/.state.pt.tmp.x9Y8z7"));
+  CHECK(!fs::exists(run + "/.final.ckpt.tmp2147483647.0"));
+  CHECK(!fs::exists(run + "/.state.pt.tmp2147483647.3"));
+  CHECK(fs::exists(run + "/" + live));
   CHECK(fs::exists(run + "/.keep.tmp.not-ours"));
 
   // Raising the budget continues the run.
-  REQUIRE(run_command(cli + common + " --resume --max_steps 8 --logdir " + run, dir / "more.log") == 0);
+  REQUIRE(run_command(cli + common + " --resume --max_steps 8 --logdir " + run, dir / "more.log") ==
+          0);
   CHECK(read_text(dir / "more.log").find("done: 8 steps") != std::string::npos);
   CHECK(losses(run + "/scalars.csv").rbegin()->first == 8);
 }

@@ -7,6 +7,7 @@
 #include <sedloss/error.hpp>
 #include <string>
 
+#include "evaluate.hpp"
 #include "sednet_test_util.hpp"
 #include "train.hpp"
 
@@ -37,7 +38,7 @@ TEST_CASE("bad training options are rejected before any work") {
   o.crop_h = 16;
   CHECK_THROWS_AS(run_train(o), sedloss::invalid_argument);
   o.net.model = "gwcnet-gcs";
-  o.mask = "medium";
+  o.inlier_rule = "medium";
   CHECK_THROWS_AS(run_train(o), sedloss::invalid_argument);
   std::filesystem::remove_all(o.logdir);
 }

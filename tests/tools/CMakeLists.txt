@@ -1,3 +1,7 @@
+# The programs' progress bar, and sedloss-eval against the Python reference of its metrics.
+if(TARGET sedloss::cli)
+  sedloss_add_test(sedloss_test_progress_bar test_progress_bar.cpp LIBS sedloss::cli LABELS tools)
+endif()
 find_package(nlohmann_json 3 CONFIG QUIET)
 if(TARGET sedloss-eval AND TARGET nlohmann_json::nlohmann_json)
   sedloss_add_test(sedloss_test_sedloss_eval test_sedloss_eval.cpp

@@ -1,6 +1,7 @@
 #!/usr/bin/python3
 """Independent re-statement of the reference evaluation (SEDNet's statistics script and
-Poggi et al.'s sparsification code, as SPEC.md describes them) with numpy / torch, compared
+Poggi et al.'s sparsification code, as the SEDNet paper and Poggi et al. define them) with
+numpy / torch, compared
 with sedloss-eval's JSON.
 
 usage: reference_eval.py PRED.npy GT.npy LOG_SIGMA.npy SEDLOSS.json [TOLERANCE]

@@ -1,8 +1,9 @@
 #pragma once
 /// \file oracle.hpp
-/// Independent reference for the adapter tests: the straightforward SPEC formula written with
-/// plain LibTorch ops, differentiated by torch autograd (n×m tensors, no sedloss code), plus
-/// the test data generator.
+/// Independent reference for the adapter tests: the straightforward formula of the paper
+/// (eq. 2–6, §3.4; the semantics of docs/design.md) written with plain LibTorch ops,
+/// differentiated by torch autograd (n×m tensors, no sedloss code), plus the test data
+/// generator.
 
 #include <torch/torch.h>
 
@@ -22,7 +23,7 @@ inline Tensor valid_pixels(const Tensor& gt, const Tensor& mask, double max_disp
   return (gt > 0).logical_and(gt < max_disp);
 }
 
-/// loss_k of one scale as a differentiable function of pred and log_sigma (SPEC semantics):
+/// loss_k of one scale as a differentiable function of pred and log_sigma (docs/design.md):
 /// ε = |pred − gt|, μ = mean ε, b = std ε (unbiased), C_j = μ + α_j b (float32, see below),
 /// H(x)_j = (1/n) Σ_i softmax_j(λ1 exp(−(C_j − x_i)²/λ2)),
 /// UC = mean_inliers(ε/σ + s) + kl_div(log H(σ), H(ε), sum); KG without the KL; smooth_l1 with
@@ -43,7 +44,7 @@ inline Tensor scale_loss(const Tensor& pred, const Tensor& log_sigma, const Tens
   if (n == 0) return zero;
   const Tensor mu = e.mean();
   Tensor b = n > 1 ? e.std(/*unbiased=*/true) : torch::zeros({}, e.options());
-  // torch's std backward is 0/0 at b = 0; SPEC/library: no gradient through a zero std.
+  // torch's std backward is 0/0 at b = 0; the library defines no gradient through a zero std.
   if (b.item<double>() == 0.0) b = torch::zeros({}, e.options());
 
   Tensor ell;

@@ -4,17 +4,20 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <condition_variable>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <mutex>
 #include <sstream>
 #include <thread>
 
 #include "oracle.hpp"
 #include "sedloss/losses/bins.hpp"
+#include "sedloss/losses/sed_loss.hpp"
 #include "support/torch_doctest.hpp"
 
 using sedloss::torch::SEDLoss;
@@ -550,7 +553,7 @@ TEST_CASE("the autograd Functions equal autograd of their formulas, and compose 
     const Tensor h_error = sedloss::torch::soft_histogram(e_full, centres, 10.0, 5.0, valid, aten);
     const Tensor h_sigma =
         sedloss::torch::soft_histogram(torch::exp(s), centres, 10.0, 5.0, valid, aten);
-    const Tensor kl = sedloss::torch::histogram_kl(h_error, h_sigma, aten);
+    const Tensor kl = sedloss::torch::kl_divergence(h_error, h_sigma, aten);
     const Tensor inl = ((e_full - e.mean()).abs() < 3.0 * e.std()).logical_and(valid).detach();
     const Tensor nll = sedloss::torch::laplace_nll(e_full, s, inl, aten);
     const Tensor composed = nll + kl;
@@ -662,7 +665,7 @@ TEST_CASE(
 
 TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
   const oracle::scales d = oracle::make_data(2, {2, 4, 4}, 1);
-  SEDLoss loss;
+  SEDLoss loss(SEDLossOptions().weights({1.0, 1.0}));
   const auto msg = [&](std::vector<Tensor> p, std::vector<Tensor> s, Tensor gt, Tensor mask = {}) {
     return message_of([&] { loss(p, s, gt, mask); });
   };
@@ -681,13 +684,17 @@ TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
   CHECK(msg({}, {}, d.gt).find("disp_scales is empty") != std::string::npos);
   CHECK(msg(d.preds, d.log_sigmas, d.gt.to(torch::kLong))
             .find("gt must be a floating-point tensor") != std::string::npos);
+  // Exactly one weight per scale, as the core's sed_loss_multi_scale: neither more nor fewer.
   const std::vector<Tensor> five(5, d.preds[0]);
-  CHECK(msg(five, five, d.gt).find("options.weights has 4 values for 5 scales") !=
+  CHECK(msg(five, five, d.gt).find("options.weights has 2 values, disp_scales has 5 scales") !=
         std::string::npos);
+  CHECK(message_of([&] {
+          SEDLoss()->forward(d.preds, d.log_sigmas, d.gt);
+        }).find("options.weights has 4 values, disp_scales has 2 scales") != std::string::npos);
   Tensor bad = d.preds[1].detach().clone();
   bad.index_put_({1, 2, 3}, std::numeric_limits<double>::quiet_NaN());
   for (const bool aten : {false, true}) {
-    SEDLoss l(SEDLossOptions().force_aten(aten));
+    SEDLoss l(SEDLossOptions().force_aten(aten).weights({1.0, 1.0}));
     const std::string m = message_of([&] { l->forward({d.preds[0], bad}, d.log_sigmas, d.gt); });
     CAPTURE(m);
     CHECK(m.find("disp_scales[1]") != std::string::npos);
@@ -697,20 +704,65 @@ TEST_CASE("bad input: TORCH_CHECK messages name the argument") {
         std::string::npos);
   CHECK(message_of([] { SEDLoss(SEDLossOptions().inliers("soft2")); }).find("inliers must be") !=
         std::string::npos);
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().n_bins(1)); }).find("n_bins is 1") !=
+  // Numeric options: the core's checks, behind the adapter's option names.
+  CHECK(message_of([] {
+          SEDLoss(SEDLossOptions().n_bins(1));
+        }).find("SEDLossOptions (n_bins, alpha_max): bin_options: 'count' is 1") !=
         std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().alpha_max(-1.0)); }).find("'alpha_max' is -1") !=
+        std::string::npos);
+  CHECK(message_of([] { SEDLoss(SEDLossOptions().k(0.0)); }).find("'k' is 0") != std::string::npos);
+  CHECK(message_of([] {
+          SEDLoss(SEDLossOptions().max_disp(std::nan("")));
+        }).find("max_disp is NaN") != std::string::npos);
+  CHECK(message_of([] {
+          SEDLoss(SEDLossOptions().weights({1.0, std::numeric_limits<double>::infinity()}));
+        }).find("weights[1] is inf") != std::string::npos);
   CHECK(message_of([] { SEDLoss(SEDLossOptions().bin_scale("lin")); }).find("bin_scale must be") !=
         std::string::npos);
-  CHECK(message_of([] { SEDLoss(SEDLossOptions().lambda2(0.0)); }).find("lambda2 is 0") !=
+  CHECK(message_of([] {
+          SEDLoss(SEDLossOptions().lambda2(0.0));
+        }).find("SEDLossOptions (lambda1, lambda2): soft_histogram_options: 'lambda2' is 0") !=
         std::string::npos);
   // smooth_l1 needs no log-sigma maps.
-  SEDLoss smooth(SEDLossOptions().loss_type("smooth_l1"));
+  SEDLoss smooth(SEDLossOptions().loss_type("smooth_l1").weights({1.0, 1.0}));
   CHECK(std::isfinite(smooth->forward(d.preds, {}, d.gt).total.item<double>()));
   // The saved gradients are constants: double backward is refused, not silently wrong.
   const Tensor t = loss(d.preds, d.log_sigmas, d.gt).total;
   CHECK(message_of([&] {
           torch::autograd::grad({t}, {d.preds[0]}, {}, true, true);
         }).find("double backward") != std::string::npos);
+}
+
+TEST_CASE("default options: the published configuration, scale weights 0.5, 0.5, 0.7, 1.0") {
+  const SEDLossOptions o;
+  CHECK(o.weights() == std::vector<double>{0.5, 0.5, 0.7, 1.0});
+  CHECK(o.weights() == sedloss::default_scale_weights());
+  CHECK(o.loss_type() == "UC");
+  CHECK(o.n_bins() == 11);
+  CHECK(o.bin_scale() == "log");
+  CHECK(o.alpha_max() == 5.0);
+  CHECK(o.lambda1() == 10.0);
+  CHECK(o.lambda2() == 5.0);
+  CHECK(o.inliers() == "soft");
+  CHECK(o.k() == 3.0);
+  CHECK(o.max_disp() == 192.0);
+  CHECK(o.float32_centres());
+  CHECK_FALSE(o.detach_centres());
+  CHECK(o.likelihood() == "laplace");
+  // The default module weighs the per-scale losses with exactly these literals.
+  const oracle::scales d = oracle::make_data(4, {1, 5, 6}, 31);
+  for (const bool aten : {false, true}) {
+    CAPTURE(aten);
+    SEDLoss loss(SEDLossOptions().force_aten(aten));
+    torch::NoGradGuard no_grad;
+    const auto out = loss(d.preds, d.log_sigmas, d.gt);
+    REQUIRE(out.scales.size() == 4);
+    const double expected =
+        0.5 * out.scales[0].loss.item<double>() + 0.5 * out.scales[1].loss.item<double>() +
+        0.7 * out.scales[2].loss.item<double>() + 1.0 * out.scales[3].loss.item<double>();
+    CHECK(out.total.item<double>() == doctest::Approx(expected).epsilon(1e-14));
+  }
 }
 
 TEST_CASE("no gradient requested: forward only, no error; module clones and prints") {

@@ -9,9 +9,7 @@
 
 #include "detail.hpp"
 
-namespace sedloss {
-namespace torch {
-namespace detail {
+namespace sedloss::torch::detail {
 
 std::vector<double> to_host(const at::Tensor& t) {
   // Move first, convert on the host: some devices (MPS) have no float64.
@@ -247,6 +245,4 @@ std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(const Tensor& x,
   return {grad_x, dc};
 }
 
-}  // namespace detail
-}  // namespace torch
-}  // namespace sedloss
+}  // namespace sedloss::torch::detail

@@ -1,22 +1,26 @@
 #pragma once
 /// \file detail.hpp
-/// Private to the adapter: the parsed options and the two implementations of each operation
-/// (fused core kernels for CPU tensors, ATen tensor ops for any device).
+/// Private to the adapter: the parsed options (options.cpp), the two implementations of the loss
+/// of one scale (fused_path.cpp for CPU tensors, aten_path.cpp for any device), the input
+/// checks shared by the functional interface and the module (functions.cpp), and the views that
+/// hand tensor memory to the core.
 
 #include <ATen/ATen.h>
 
+#include <cstdint>
 #include <memory>
+#include <string>
 #include <utility>
 #include <vector>
 
 #include "sedloss/losses/sed_loss.hpp"
 #include "sedloss/torch/sed_loss.hpp"
 
-namespace sedloss {
-namespace torch {
-namespace detail {
+namespace sedloss::torch::detail {
 
-/// Everything one scale needs, parsed and validated once (SEDLossImpl::reset()).
+// ------------------------------------------------------------------ options (options.cpp)
+
+/// Everything one scale needs, parsed and validated once per call.
 struct scale_config {
   sedloss::sed_loss_options core;                   // core.reduce points into `reducer`
   std::shared_ptr<const sedloss::reducer> reducer;  // keeps the reducer alive
@@ -24,8 +28,10 @@ struct scale_config {
   bool force_aten = false;
 };
 
-/// Parses the string options; TORCH_CHECK names the offending option.
+/// Parses the string options and runs the core's option checks; TORCH_CHECK names the option.
 scale_config make_scale_config(const SEDLossOptions& options);
+
+// ------------------------------------------------------------------ one scale, two paths
 
 /// One scale's values and (when requested) its gradients for an upstream gradient of 1.
 struct scale_result {
@@ -58,6 +64,58 @@ std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(const at::Tensor&
 std::vector<double> to_host(const at::Tensor& t);
 at::Tensor from_host(const std::vector<double>& values, const at::TensorOptions& like);
 
-}  // namespace detail
-}  // namespace torch
-}  // namespace sedloss
+// ------------------------------------------------------------------ input checks (functions.cpp)
+
+/// float64 stays float64; float32, float16 and bfloat16 are computed in float32.
+at::ScalarType compute_dtype(const at::Tensor& a, const at::Tensor& b = {});
+
+/// TORCH_CHECK that `t` is a defined floating-point tensor; `where` starts the message.
+void check_floating(const char* where, const std::string& name, const at::Tensor& t);
+
+/// TORCH_CHECK that `t` has the shape and device of `ref`.
+void check_like(const char* where, const std::string& name, const at::Tensor& t,
+                const std::string& ref_name, const at::Tensor& ref);
+
+/// A defined mask must be bool or uint8 with the reference's shape and device; returned
+/// contiguous (no copy when it already is).
+at::Tensor prepare_mask(const char* where, const at::Tensor& mask, const std::string& ref_name,
+                        const at::Tensor& ref);
+
+/// One scale through SEDLossScaleFunction: casts to the compute dtype and makes the inputs
+/// contiguous (differentiably), then splits the outputs into the loss and its breakdown.
+/// Inputs already checked.
+ScaleOutput run_scale(const at::Tensor& pred, const at::Tensor& log_sigma, const at::Tensor& gt,
+                      const at::Tensor& mask, const scale_config& config);
+
+// ------------------------------------------------------------------ tensor memory for the core
+
+template <class Scalar>
+span<const Scalar> const_view(const at::Tensor& t) {
+  return t.defined() ? span<const Scalar>(t.data_ptr<Scalar>(), static_cast<std::size_t>(t.numel()))
+                     : span<const Scalar>();
+}
+
+template <class Scalar>
+span<Scalar> view(const at::Tensor& t) {
+  return t.defined() ? span<Scalar>(t.data_ptr<Scalar>(), static_cast<std::size_t>(t.numel()))
+                     : span<Scalar>();
+}
+
+/// bool and uint8 masks share the byte layout (0 / nonzero); both are read in place.
+inline mask_view mask_bytes(const at::Tensor& mask) {
+  if (!mask.defined()) return {};
+  return {static_cast<const std::uint8_t*>(mask.data_ptr()),
+          static_cast<std::size_t>(mask.numel())};
+}
+
+/// The core's input errors become c10::Error, as everything else the adapter throws.
+template <class F>
+auto rethrow_as_torch(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const sedloss::invalid_argument& e) {
+    TORCH_CHECK(false, e.what());
+  }
+}
+
+}  // namespace sedloss::torch::detail

@@ -14,6 +14,7 @@
 #include <map>
 #include <mutex>
 #include <sedloss/error.hpp>
+#include <sedloss/io/atomic_write.hpp>
 #include <sstream>
 
 #include "torch_save_reader.hpp"
@@ -330,7 +331,7 @@ void save_torch_dict(const std::string& path,
     }
     writer.writeEndOfFile();
   }
-  atomic_write_file(path, bytes);
+  sedloss::io::write_file_atomically(path, bytes);
 }
 
 void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch) {
@@ -365,7 +366,7 @@ void save_training_state(const std::string& path, torch::nn::Module& model,
     bytes.append(static_cast<const char*>(data), size);
     return size;
   });
-  atomic_write_file(path, bytes);
+  sedloss::io::write_file_atomically(path, bytes);
 }
 
 TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
@@ -408,68 +409,6 @@ TrainingState load_training_state(const std::string& path, torch::nn::Module& mo
     throw sedloss::io_error(where + " cannot be loaded (" + first_line(e) + ")");
   }
   return state;
-}
-
-void atomic_write_file(const std::string& path, const std::string& bytes) {
-  namespace fs = std::filesystem;
-  const fs::path target(path);
-  const fs::path directory = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  std::string temp = (directory / ("." + target.filename().string() + ".tmp.XXXXXX")).string();
-  const int fd = ::mkstemp(temp.data());
-  auto fail = [&](const std::string& what) {
-    const std::string reason = std::strerror(errno);
-    throw sedloss::io_error("atomic_write_file: " + quoted_file(path) + ": " + what + ": " +
-                            reason);
-  };
-  if (fd < 0) fail("cannot create a temporary file in '" + directory.string() + "'");
-  auto fail_and_clean = [&](const std::string& what) {
-    const int saved = errno;
-    ::close(fd);
-    ::unlink(temp.c_str());
-    errno = saved;
-    fail(what);
-  };
-  std::size_t written = 0;
-  while (written < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) fail_and_clean("write to '" + temp + "' failed");
-    written += static_cast<std::size_t>(n);
-  }
-  if (::fchmod(fd, 0644) != 0) fail_and_clean("chmod failed");  // mkstemp creates 0600
-  if (::fsync(fd) != 0) fail_and_clean("fsync failed");
-  if (::close(fd) != 0) {
-    ::unlink(temp.c_str());
-    fail("close failed");
-  }
-  if (::rename(temp.c_str(), path.c_str()) != 0) {
-    const int saved = errno;
-    ::unlink(temp.c_str());
-    errno = saved;
-    fail("rename failed");
-  }
-  // Make the rename itself durable.
-  const int dir_fd = ::open(directory.c_str(), O_RDONLY | O_DIRECTORY);
-  if (dir_fd >= 0) {
-    ::fsync(dir_fd);
-    ::close(dir_fd);
-  }
-}
-
-int remove_stale_temporaries(const std::string& directory) {
-  namespace fs = std::filesystem;
-  int removed = 0;
-  std::error_code ec;
-  for (const auto& entry : fs::directory_iterator(directory, ec)) {
-    const std::string name = entry.path().filename().string();
-    // the pattern of atomic_write_file: "." + target name + ".tmp." + six mkstemp characters
-    const std::size_t tag = name.rfind(".tmp.");
-    if (name.size() < 2 || name[0] != '.' || tag == std::string::npos || tag < 2 ||
-        name.size() != tag + 5 + 6 || !entry.is_regular_file(ec))
-      continue;
-    if (fs::remove(entry.path(), ec)) ++removed;
-  }
-  return removed;
 }
 
 }  // namespace sednet

@@ -11,7 +11,8 @@
 /// - Training state for resuming (model + optimizer + CPU RNG + epoch/step): LibTorch's own
 ///   archive format; every record is verified (CRC-32, sizes) before LibTorch reads it.
 /// Limits on what a file may declare are listed in docs/limits.md ("Checkpoints").
-/// All writes are atomic: a crash leaves either the old file or the complete new one.
+/// All writes are atomic (sedloss::io::write_file_atomically): a crash leaves either the old file
+/// or the complete new one.
 
 #include <torch/torch.h>
 
@@ -81,14 +82,5 @@ void save_training_state(const std::string& path, torch::nn::Module& model,
 /// anything is read. Throws sedloss::io_error naming the file (and the record) on any problem.
 TrainingState load_training_state(const std::string& path, torch::nn::Module& model,
                                   torch::optim::Optimizer& optimizer);
-
-/// Replaces `path` by `bytes` atomically: writes a temporary file in the same directory, fsyncs
-/// it, renames it over `path` and fsyncs the directory. Throws sedloss::io_error naming the file.
-void atomic_write_file(const std::string& path, const std::string& bytes);
-
-/// Removes the temporaries atomic_write_file leaves in `directory` when the process is killed
-/// during a write (`.<name>.tmp.XXXXXX`, regular files only). Call it at the start of a run that
-/// owns the directory; returns how many were removed.
-int remove_stale_temporaries(const std::string& directory);
 
 }  // namespace sednet

@@ -7,6 +7,8 @@
 // plus, on request, SEDNet variants of the supplement's ablations. The report folder holds a
 // table (Markdown, CSV, JSON), the density–EPE curves of every system with their optima, and
 // the distributions of the errors and uncertainties per system.
+#include "compare.hpp"
+
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -69,11 +71,11 @@ std::vector<system_spec> systems_of(const compare_options& o) {
       add("SEDNet, " + other + " bins", "sednet_" + other, "gwcnet-gcs", "UC")->train.bin_scale =
           other;
     } else if (axis == "inliers") {
-      add("SEDNet, no inlier filter", "sednet_all_pixels", "gwcnet-gcs", "UC")->train.mask =
+      add("SEDNet, no inlier filter", "sednet_all_pixels", "gwcnet-gcs", "UC")->train.inlier_rule =
           "none";
       system_spec* fixed = add("SEDNet, inliers ε < 3 px", "sednet_fixed_k", "gwcnet-gcs", "UC");
-      fixed->train.mask = "hard";
-      fixed->train.inliers = 3;
+      fixed->train.inlier_rule = "hard";
+      fixed->train.inlier_k = 3;
     } else {
       SEDLOSS_CHECK(false, "compare: --ablation '" << axis << "' must be bins, scale or inliers");
     }
@@ -124,22 +126,21 @@ const column columns[] = {
     {"AUC Est.", 2, [](const auto& r) { return r.has_uncertainty ? r.auc_est : NAN; }},
     {"AUC D1 Opt.", 2, [](const auto& r) { return r.auc_d1_opt; }},
     {"AUC D1 Est.", 2, [](const auto& r) { return r.has_uncertainty ? r.auc_d1_est : NAN; }},
-    {"AUSE", 3,
-     [](const auto& r) { return r.has_uncertainty ? r.sparsification_epe.ause : NAN; }},
-    {"AURG", 3,
-     [](const auto& r) { return r.has_uncertainty ? r.sparsification_epe.aurg : NAN; }},
+    {"AUSE", 3, [](const auto& r) { return r.has_uncertainty ? r.sparsification_epe.ause : NAN; }},
+    {"AURG", 3, [](const auto& r) { return r.has_uncertainty ? r.sparsification_epe.aurg : NAN; }},
 };
 
 std::string caption(const compare_options& o) {
   const train_options& t = o.train;
   std::ostringstream s;
   s << "The paper's four systems" << (o.ablations.empty() ? "" : " and SEDNet ablations") << ", "
-    << o.steps << " training steps each (batch " << t.batch_size << ", "
-    << t.crop_w << "×" << t.crop_h << " crops, lr " << t.lr << ", seed " << t.seed << ") on "
+    << o.steps << " training steps each (batch " << t.batch_size << ", " << t.crop_w << "×"
+    << t.crop_h << " crops, lr " << t.lr << ", seed " << t.seed << ") on "
     << (t.dataset == "synthetic" ? "the built-in synthetic stereo data" : "'" + t.dataset + "'")
     << ", network width divided by " << t.net.width_divisor << ", maxdisp " << t.net.maxdisp
-    << "; SEDNet: " << t.n_bins << " " << t.bin_scale << " bins, inliers " << t.mask
-    << " (k = " << t.inliers << "). AUCs: ×100, of the density–EPE and density–D1 curves (paper §4.1, tools/README.md); "
+    << "; SEDNet: " << t.n_bins << " " << t.bin_scale << " bins, inliers " << t.inlier_rule
+    << " (k = " << t.inlier_k
+    << "). AUCs: ×100, of the density–EPE and density–D1 curves (paper §4.1, tools/README.md); "
     << "\"–\": not defined for that system (GwcNet has no uncertainty; a LAF confidence is not "
        "in pixels, so it has no APE).";
   return s.str();
@@ -182,7 +183,7 @@ std::string csv_table(const std::vector<system_spec>& systems,
 }
 
 json results_json(const compare_options& o, const std::vector<system_spec>& systems,
-                   const std::vector<evaluation_summary>& results) {
+                  const std::vector<evaluation_summary>& results) {
   json j;
   j["caption"] = caption(o);
   j["steps_per_system"] = o.steps;
@@ -195,8 +196,8 @@ json results_json(const compare_options& o, const std::vector<system_spec>& syst
            {"loss_type", systems[k].laf ? std::string("BCE") : t.loss_type},
            {"n_bins", t.n_bins},
            {"bin_scale", t.bin_scale},
-           {"inlier_rule", t.mask},
-           {"inlier_k", t.inliers},
+           {"inlier_rule", t.inlier_rule},
+           {"inlier_k", t.inlier_k},
            {"weights", t.logdir + (systems[k].laf ? "/final.pth" : "/final.ckpt")},
            {"pixels", r.n_pixels}};
     for (const column& c : columns) s[c.header] = number(c.value(r));
@@ -258,7 +259,8 @@ bool write_figures(const std::string& dir, const std::vector<system_spec>& syste
   // Distributions: fraction of pixels per log-spaced bin.
   using sedloss::evaluation::log_histogram;
   std::ostringstream hist, hplot;
-  hist << std::setprecision(10) << "# bin_centre_px, then per system: error_fraction sigma_fraction\n";
+  hist << std::setprecision(10)
+       << "# bin_centre_px, then per system: error_fraction sigma_fraction\n";
   for (int b = 1; b <= log_histogram::bins; ++b) {
     hist << std::sqrt(log_histogram::edge(b) * log_histogram::edge(b + 1));
     for (const auto& r : results) {

@@ -7,6 +7,7 @@
 #include "distributed.hpp"
 
 #include <torch/torch.h>
+
 #include <torch/csrc/distributed/c10d/FileStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
@@ -14,17 +15,16 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
 
-#include <csignal>
-#include <cstdio>
-#include <cstdlib>
-#include <chrono>
-#include <thread>
-
 #include <sys/types.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
 #include <sedloss/error.hpp>
+#include <thread>
 
 namespace sednet {
 
@@ -33,11 +33,13 @@ struct process_group::impl {
   c10::intrusive_ptr<c10d::ProcessGroup> group;
 };
 
-process_group::process_group(int world_size, int rank, const std::string& url, double timeout_seconds)
+process_group::process_group(int world_size, int rank, const std::string& url,
+                             double timeout_seconds)
     : world_size_(world_size), rank_(rank) {
   SEDLOSS_CHECK(world_size >= 1, "distributed: world_size = " << world_size << " must be >= 1");
-  SEDLOSS_CHECK(rank >= 0 && rank < world_size,
-                "distributed: rank = " << rank << " must be in [0, world_size = " << world_size << ")");
+  SEDLOSS_CHECK(
+      rank >= 0 && rank < world_size,
+      "distributed: rank = " << rank << " must be in [0, world_size = " << world_size << ")");
   if (world_size == 1) return;
   impl_ = std::make_unique<impl>();
   const auto timeout = std::chrono::milliseconds(static_cast<long>(timeout_seconds * 1000));
@@ -55,28 +57,31 @@ process_group::process_group(int world_size, int rank, const std::string& url, d
     o.timeout = timeout;
     impl_->store = c10::make_intrusive<c10d::TCPStore>(rest.substr(0, colon), o);
   } else {
-    SEDLOSS_CHECK(false, "distributed: --dist_url '" << url
-                                                     << "' must start with file:// or tcp://");
+    SEDLOSS_CHECK(false,
+                  "distributed: --dist_url '" << url << "' must start with file:// or tcp://");
   }
   impl_->store->setTimeout(timeout);
 #if defined(SEDNET_WITH_NCCL)
   if (torch::cuda::is_available()) {
     auto options = c10d::ProcessGroupNCCL::Options::create();
-    impl_->group = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, rank, world_size, options);
+    impl_->group =
+        c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, rank, world_size, options);
     return;
   }
 #endif
   auto options = c10d::ProcessGroupGloo::Options::create();
   options->timeout = timeout;
   options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
-  impl_->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, rank, world_size, options);
+  impl_->group =
+      c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, rank, world_size, options);
 }
 
 process_group::~process_group() = default;
 
 void process_group::all_reduce_sum(double* data, std::size_t count) const {
   if (world_size_ == 1 || count == 0) return;
-  std::vector<at::Tensor> t{torch::from_blob(data, {static_cast<std::int64_t>(count)}, torch::kFloat64)};
+  std::vector<at::Tensor> t{
+      torch::from_blob(data, {static_cast<std::int64_t>(count)}, torch::kFloat64)};
   impl_->group->allreduce(t)->wait();
 }
 
@@ -94,7 +99,8 @@ void process_group::all_reduce_sum(std::vector<at::Tensor>& tensors) const {
   }
 }
 
-void process_group::all_reduce_gradients(const std::vector<at::Tensor>& parameters, double scale) const {
+void process_group::all_reduce_gradients(const std::vector<at::Tensor>& parameters,
+                                         double scale) const {
   std::vector<at::Tensor> grads;
   for (const auto& p : parameters) {
     auto& g = p.mutable_grad();

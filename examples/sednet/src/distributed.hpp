@@ -9,10 +9,9 @@
 
 #include <cstddef>
 #include <memory>
+#include <sedloss/losses/reducer.hpp>
 #include <string>
 #include <vector>
-
-#include <sedloss/losses/reducer.hpp>
 
 namespace at {
 class Tensor;

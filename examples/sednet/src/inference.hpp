@@ -1,8 +1,9 @@
 #pragma once
 /// \file inference.hpp
-/// Pieces shared by train, eval and infer: building the network from the CLI options, running
-/// it on a batch in eval mode, and the per-image evaluation (metrics + sample images).
-/// Includes LibTorch: for the torch translation units only (train.cpp, evaluate.cpp).
+/// Pieces shared by train, eval, infer and compare: building the network from the CLI options,
+/// running it on a batch in eval mode, and the evaluation of a test set through the evaluation
+/// library (metrics + sample images). Includes LibTorch: for the torch translation units only;
+/// the implementation is in inference.cpp.
 
 #include <torch/torch.h>
 
@@ -12,10 +13,11 @@
 #include <vector>
 
 #include "datasets.hpp"
-#include "evaluation.hpp"  // tools/sedloss_eval (sedloss::evaluation)
+#include "evaluate.hpp"
 #include "lafnet.hpp"
 #include "model.hpp"
-#include "train.hpp"
+#include "model_options.hpp"
+#include "sedloss/evaluation/evaluation.hpp"
 
 namespace sednet {
 
@@ -63,7 +65,7 @@ std::uint64_t estimated_inference_bytes(std::int64_t maxdisp, std::int64_t batch
 std::vector<prediction> predict(GwcNet& model, stereo_batch& batch, double max_memory_gib = 0,
                                 LafNet* laf = nullptr);
 
-/// Test-set evaluation through the sedloss-eval library (sedloss::evaluation): pooled and
+/// Test-set evaluation through the evaluation library (sedloss::evaluation): pooled and
 /// per-image metrics, and the AUC an uninformative uncertainty would get.
 struct evaluation_summary {
   sedloss::evaluation::evaluation_report report;

@@ -36,9 +36,9 @@ LafNetImpl::LafNetImpl() {
   auto conv = [this](const std::string& name, int64_t in, int64_t out, int64_t kernel,
                      int64_t stride = 1) {
     const int64_t padding = stride == 1 ? kernel / 2 : 0;
-    return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, kernel)
-                                                       .stride(stride)
-                                                       .padding(padding)));
+    return register_module(
+        name, torch::nn::Conv2d(
+                  torch::nn::Conv2dOptions(in, out, kernel).stride(stride).padding(padding)));
   };
   auto bn = [this](const std::string& name, int64_t c) {
     return register_module(name, torch::nn::BatchNorm2d(c));

@@ -13,14 +13,15 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <sedloss/error.hpp>
-#include <sedloss/progress.hpp>
 #include <sedloss/torch/sed_loss.hpp>
 #include <sstream>
 #include <tuple>
+#include <vector>
 
 #include "checkpoint.hpp"
 #include "distributed.hpp"
 #include "inference.hpp"
+#include "sedloss/cli/progress_bar.hpp"
 
 namespace sednet {
 namespace {
@@ -218,325 +219,453 @@ double lr_schedule::rate(double base, int epoch) const {
 }
 
 // ---------------------------------------------------------------- training
+namespace {
 
-int run_train(const train_options& o) {
+void check_train_options(const train_options& o) {
   SEDLOSS_CHECK(o.batch_size > 0, "train: --batch_size " << o.batch_size << " must be > 0");
   SEDLOSS_CHECK(o.epochs > 0, "train: --epochs " << o.epochs << " must be > 0");
   SEDLOSS_CHECK(o.summary_freq > 0 && o.save_freq > 0,
                 "train: --summary_freq and --save_freq must be > 0");
-  SEDLOSS_CHECK(o.mask == "soft" || o.mask == "hard" || o.mask == "none",
-                "train: --mask '" << o.mask << "' must be soft, hard or none");
-  const lr_schedule schedule = parse_lrepochs(o.lrepochs);
-  const double zoom = default_zoom(o.dataset, o.zoom);
-  const double max_disp = std::floor(o.net.maxdisp * zoom);
-  const bool main_rank = o.rank == 0;
+  SEDLOSS_CHECK(o.inlier_rule == "soft" || o.inlier_rule == "hard" || o.inlier_rule == "none",
+                "train: --mask '" << o.inlier_rule << "' must be soft, hard or none");
+}
 
-  process_group group(o.world_size, o.rank, o.dist_url);
-  configure_threads(o.threads, o.world_size);
-  if (main_rank) {
-    fs::create_directories(o.logdir);
-    remove_stale_temporaries(o.logdir);  // left by a kill during an atomic write
-  }
-  group.barrier();
+/// What the functions of one training run share: the process group, the networks, the
+/// optimizer, the loss, the data, the logs, the paths and the step counters.
+struct training_run {
+  explicit training_run(const train_options& options)
+      : o(options),
+        schedule(parse_lrepochs(options.lrepochs)),
+        zoom(default_zoom(options.dataset, options.zoom)),
+        max_disp(std::floor(options.net.maxdisp * zoom)),
+        main_rank(options.rank == 0),
+        train_laf(options.net.model == "lafnet"),
+        group(options.world_size, options.rank, options.dist_url),
+        state_path(options.logdir + "/state.pt"),
+        final_path(options.logdir + (train_laf ? "/final.pth" : "/final.ckpt")) {}
 
-  // Same initial weights on every rank: same seed, then rank 0's values broadcast.
-  torch::manual_seed(o.seed);
-  // LAF-Net trains on the outputs of a frozen disparity network (paper §4, the "+LAF" rows).
-  const bool train_laf = o.net.model == "lafnet";
-  model_options disparity_net = o.net;
-  if (train_laf) disparity_net.model = o.disp_model;
-  GwcNet model = make_model(disparity_net, zoom);
+  const train_options& o;
+  const lr_schedule schedule;
+  const double zoom, max_disp;
+  const bool main_rank;
+  /// LAF-Net trains on the outputs of a frozen disparity network (paper §4, the "+LAF" rows).
+  const bool train_laf;
+  process_group group;
+
+  GwcNet model{nullptr};  ///< the disparity network (frozen when train_laf)
   LafNet laf{nullptr};
-  if (train_laf) {
+  torch::nn::Module* trained = nullptr;  ///< the network the optimizer updates: model or laf
+  torch::Dtype dtype = torch::kFloat32;
+  std::unique_ptr<torch::optim::Adam> optimizer;
+  sedloss::torch::SEDLoss loss_fn{nullptr};
+  double gradient_scale = 1.0;  ///< applied to the summed gradients of the ranks
+
+  std::unique_ptr<stereo_dataset> train_set, test_set;  ///< test_set: null without evaluation
+  std::unique_ptr<batch_loader> loader;
+  std::int64_t steps = 0;        ///< per epoch
+  std::int64_t total_steps = 0;  ///< of the whole run (--epochs, capped by --max_steps)
+  std::int64_t global_step = 0;  ///< optimizer steps so far, resumed ones included
+  std::int64_t steps_this_run = 0;
+
+  const std::string state_path, final_path;
+  nlohmann::json options_json;  ///< stored with the resume state
+  std::unique_ptr<scalar_log> log;
+  std::chrono::steady_clock::time_point start;
+
+  bool max_steps_reached() const { return o.max_steps > 0 && global_step >= o.max_steps; }
+};
+
+/// The log directory (rank 0), without the temporaries a kill during an atomic write left.
+void prepare_logdir(training_run& run) {
+  if (run.main_rank) {
+    fs::create_directories(run.o.logdir);
+    sedloss::io::remove_stale_temporaries(run.o.logdir);
+  }
+  run.group.barrier();
+}
+
+/// The networks and the optimizer; the seed makes the initial weights the same on every rank.
+void create_networks(training_run& run) {
+  const train_options& o = run.o;
+  torch::manual_seed(o.seed);
+  model_options disparity_net = o.net;
+  if (run.train_laf) disparity_net.model = o.disp_model;
+  run.model = make_model(disparity_net, run.zoom);
+  if (run.train_laf) {
     SEDLOSS_CHECK(!o.disp_ckpt.empty(),
                   "train: --model lafnet needs the weights of the frozen disparity network "
                   "(--disp_ckpt FILE, a checkpoint of --disp_model "
                       << o.disp_model << ")");
-    load_model_weights(*model, o.disp_ckpt);
-    model->eval();
-    for (auto& p : model->parameters()) p.set_requires_grad(false);
-    laf = LafNet();
+    load_model_weights(*run.model, o.disp_ckpt);
+    run.model->eval();
+    for (auto& p : run.model->parameters()) p.set_requires_grad(false);
+    run.laf = LafNet();
+    run.trained = run.laf.get();
   } else {
-    SEDLOSS_CHECK(model->has_uncertainty() || o.loss_type == "smooth_l1",
+    SEDLOSS_CHECK(run.model->has_uncertainty() || o.loss_type == "smooth_l1",
                   "train: --loss_type " << o.loss_type
                                         << " needs an uncertainty output; use --model gwcnet-gcs");
+    run.trained = run.model.get();
   }
-  torch::nn::Module& trained = train_laf ? static_cast<torch::nn::Module&>(*laf) : *model;
-  if (!o.loadckpt.empty() && !o.resume) load_model_weights(trained, o.loadckpt);
-  const auto dtype = o.float64 ? torch::kFloat64 : torch::kFloat32;
-  model->to(dtype);  // before the optimizer takes the parameters
-  if (train_laf) laf->to(dtype);
-  torch::optim::Adam optimizer(trained.parameters(),
-                               torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
+  if (!o.loadckpt.empty() && !o.resume) load_model_weights(*run.trained, o.loadckpt);
+  run.dtype = o.float64 ? torch::kFloat64 : torch::kFloat32;
+  run.model->to(run.dtype);  // before the optimizer takes the parameters
+  if (run.train_laf) run.laf->to(run.dtype);
+  run.optimizer = std::make_unique<torch::optim::Adam>(
+      run.trained->parameters(), torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
+}
 
-  std::int64_t global_step = 0;
-  const std::string state_path = o.logdir + "/state.pt";
+/// --resume: the weights, optimizer and step of a state file; then every rank continues from
+/// rank 0's weights, with its own dropout stream.
+void restore_state(training_run& run) {
+  const train_options& o = run.o;
   if (o.resume) {
-    const std::string path = o.loadckpt.empty() ? state_path : o.loadckpt;
-    const TrainingState st = load_training_state(path, trained, optimizer);
-    global_step = st.step;
-    if (main_rank) std::cout << "resumed from " << path << " at step " << global_step << "\n";
+    const std::string path = o.loadckpt.empty() ? run.state_path : o.loadckpt;
+    const TrainingState st = load_training_state(path, *run.trained, *run.optimizer);
+    run.global_step = st.step;
+    if (run.main_rank)
+      std::cout << "resumed from " << path << " at step " << run.global_step << "\n";
   }
-  group.broadcast_from_rank0(trained.parameters());
-  group.broadcast_from_rank0(trained.buffers());
+  run.group.broadcast_from_rank0(run.trained->parameters());
+  run.group.broadcast_from_rank0(run.trained->buffers());
   // Dropout masks differ per rank (as with one process they differ per sample). After a resume,
   // rank 0 continues with the restored generator state; the other ranks derive theirs.
   if (!o.resume)
     torch::manual_seed(o.seed + 1000003ULL * static_cast<std::uint64_t>(o.rank));
   else if (o.rank > 0)
     torch::manual_seed(o.seed + 1000003ULL * static_cast<std::uint64_t>(o.rank) +
-                       static_cast<std::uint64_t>(global_step));
+                       static_cast<std::uint64_t>(run.global_step));
+}
 
-  auto reducer = std::make_shared<group_reducer>(group);
+void create_loss(training_run& run) {
+  const train_options& o = run.o;
   const bool global_statistics = o.world_size > 1 && !o.per_rank_statistics;
-  sedloss::torch::SEDLoss loss_fn(sedloss::torch::SEDLossOptions()
-                                      .loss_type(o.loss_type)
-                                      .n_bins(o.n_bins)
-                                      .bin_scale(o.bin_scale)
-                                      .inliers(o.mask)
-                                      .k(o.inliers)
-                                      .max_disp(max_disp)
-                                      .reducer(global_statistics ? reducer : nullptr));
+  auto reducer = std::make_shared<group_reducer>(run.group);
+  run.loss_fn = sedloss::torch::SEDLoss(sedloss::torch::SEDLossOptions()
+                                            .loss_type(o.loss_type)
+                                            .n_bins(o.n_bins)
+                                            .bin_scale(o.bin_scale)
+                                            .inliers(o.inlier_rule)
+                                            .k(o.inlier_k)
+                                            .max_disp(run.max_disp)
+                                            .reducer(global_statistics ? reducer : nullptr));
   // Global statistics: each rank's backward yields its share of the gradient of the one global
   // loss, so the shares are summed. Per-rank losses: the gradients are averaged.
-  const double gradient_scale = global_statistics ? 1.0 : 1.0 / o.world_size;
+  run.gradient_scale = global_statistics ? 1.0 : 1.0 / o.world_size;
+}
 
-  stereo_dataset train_set(make_dataset_options(o, true, zoom));
-  std::unique_ptr<stereo_dataset> test_set;
+void create_data(training_run& run) {
+  const train_options& o = run.o;
+  run.train_set = std::make_unique<stereo_dataset>(make_dataset_options(o, true, run.zoom));
   if (o.evaluate_each_epoch && (o.dataset == "synthetic" || !o.testlist.empty()))
-    test_set = std::make_unique<stereo_dataset>(make_dataset_options(o, false, zoom));
-
+    run.test_set = std::make_unique<stereo_dataset>(make_dataset_options(o, false, run.zoom));
   sampler_options sampler;
   sampler.seed = o.seed;
   sampler.batch_size = o.batch_size;
   sampler.world_size = o.world_size;
   sampler.rank = o.rank;
-  batch_loader loader(train_set, sampler, o.workers);
-  std::int64_t steps = loader.steps();
-  if (o.steps_per_epoch > 0) steps = std::min(steps, o.steps_per_epoch);
-  SEDLOSS_CHECK(steps > 0, "train: the training set has "
-                               << train_set.size() << " samples, fewer than one global batch of "
-                               << o.batch_size * o.world_size);
-  const std::int64_t total_steps =
-      o.max_steps > 0 ? std::min<std::int64_t>(o.max_steps, steps * o.epochs) : steps * o.epochs;
-  // LAF-Net weights are plain state-dict files, as the reference's LAF code writes them.
-  auto save_weights = [&](const std::string& path, std::int64_t epoch) {
-    if (train_laf)
-      save_state_dict_file(path, *laf);
-    else
-      save_model_checkpoint(path, *model, epoch);
-  };
-  const std::string final_path = o.logdir + (train_laf ? "/final.pth" : "/final.ckpt");
-  if (global_step >= total_steps) {
+  run.loader = std::make_unique<batch_loader>(*run.train_set, sampler, o.workers);
+  run.steps = run.loader->steps();
+  if (o.steps_per_epoch > 0) run.steps = std::min(run.steps, o.steps_per_epoch);
+  SEDLOSS_CHECK(run.steps > 0, "train: the training set has "
+                                   << run.train_set->size()
+                                   << " samples, fewer than one global batch of "
+                                   << o.batch_size * o.world_size);
+  run.total_steps = o.max_steps > 0 ? std::min<std::int64_t>(o.max_steps, run.steps * o.epochs)
+                                    : run.steps * o.epochs;
+}
+
+/// The trained weights: a sednet checkpoint, or for LAF-Net a plain state-dict file (as the
+/// reference's LAF code writes them).
+void save_weights(training_run& run, const std::string& path, std::int64_t epoch) {
+  if (run.train_laf)
+    save_state_dict_file(path, *run.laf);
+  else
+    save_model_checkpoint(path, *run.model, epoch);
+}
+
+/// The resume state (rank 0): weights, optimizer, generator, step.
+void save_state(training_run& run, std::int64_t epoch_next) {
+  if (!run.main_rank) return;
+  TrainingState st;
+  st.epoch = epoch_next;
+  st.step = run.global_step;
+  st.extra_json = run.options_json.dump();
+  save_training_state(run.state_path, *run.trained, *run.optimizer, st);
+}
+
+/// Learning rate of the epoch; train mode (BatchNorm in eval mode with --bn_eval).
+void start_epoch(training_run& run, double lr) {
+  for (auto& group_options : run.optimizer->param_groups())
+    static_cast<torch::optim::AdamOptions&>(group_options.options()).lr(lr);
+  run.trained->train();
+  if (run.o.bn_eval)
+    for (auto& m : run.trained->modules(false))
+      if (m->as<torch::nn::BatchNorm2d>() || m->as<torch::nn::BatchNorm3d>()) m->eval();
+}
+
+/// The loss of one batch and the finest disparity (for the training metrics).
+struct step_output {
+  sedloss::torch::SEDLossOutput loss;
+  torch::Tensor disparity;
+};
+
+step_output forward_loss(training_run& run, const torch::Tensor& left, const torch::Tensor& right,
+                         const torch::Tensor& gt) {
+  step_output out;
+  if (run.train_laf) {
+    std::tie(out.loss.total, out.disparity) =
+        laf_training_loss(run.model, run.laf, left, right, gt);
+  } else {
+    ModelOutput net = run.model->forward(left, right);
+    const auto valid = (gt > 0) & (gt < run.max_disp);  // the reference trainer's mask
+    out.loss = run.loss_fn->forward(net.disparities, net.log_sigmas, gt, valid);
+    out.disparity = net.disparities.back();
+  }
+  return out;
+}
+
+/// --dump_step (tests): the loss and the gradients of the step just taken, in float64.
+void write_step_dump(const std::string& path, double loss,
+                     const std::vector<torch::Tensor>& parameters) {
+  std::vector<torch::Tensor> grads;
+  for (const auto& p : parameters) grads.push_back(p.grad().reshape({-1}).to(torch::kFloat64));
+  auto flat = torch::cat(grads).contiguous();
+  std::ofstream dump(path, std::ios::binary);
+  dump.write(reinterpret_cast<const char*>(&loss), sizeof loss);
+  dump.write(reinterpret_cast<const char*>(flat.data_ptr<double>()),
+             static_cast<std::streamsize>(flat.numel() * sizeof(double)));
+}
+
+/// The scalar log line (every --summary_freq steps and at the epoch's end) and the progress
+/// bar's status.
+void log_step(training_run& run, std::int64_t epoch, std::int64_t step_in_epoch, double lr,
+              const step_output& out, const torch::Tensor& gt, double step_time,
+              sedloss::cli::progress_bar& bar) {
+  const train_options& o = run.o;
+  const bool summary = run.global_step % o.summary_freq == 0 || step_in_epoch + 1 == run.steps;
+  if (!summary && !o.progress) return;
+  const auto& loss = out.loss;
+  const double loss_value = loss.total.item<double>();
+  const batch_metrics m = training_metrics(out.disparity, gt, run.max_disp);
+  if (summary) {
+    json j{{"step", run.global_step},
+           {"epoch", epoch},
+           {"lr", lr},
+           {"loss", loss_value},
+           {"epe", m.epe},
+           {"d1", m.d1},
+           {"thres1", m.thres1},
+           {"thres2", m.thres2},
+           {"thres3", m.thres3},
+           {"step_time", step_time},
+           {"inlier_fraction",
+            loss.scales.empty() ? 0.0 : scalar(loss.scales.back().inlier_fraction)}};
+    json per_scale = json::array();
+    for (const auto& s : loss.scales)
+      per_scale.push_back({{"loss", scalar(s.loss)},
+                           {"nll", scalar(s.nll)},
+                           {"kl", scalar(s.kl)},
+                           {"inlier_fraction", scalar(s.inlier_fraction)},
+                           {"mean", scalar(s.mean)},
+                           {"std", scalar(s.std)}});
+    j["scales"] = per_scale;
+    run.log->train(j);
+  }
+  if (o.progress && run.main_rank) {
+    const double elapsed =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - run.start).count();
+    const double eta =
+        elapsed / run.steps_this_run * static_cast<double>(run.total_steps - run.global_step);
+    std::ostringstream text;
+    text << std::fixed << std::setprecision(3) << "loss " << loss_value << "  EPE " << m.epe << "  "
+         << std::setprecision(2) << step_time << " s/step  ETA " << format_duration(eta);
+    bar.update(static_cast<std::size_t>(step_in_epoch + 1), text.str());
+  }
+}
+
+/// The training steps of `epoch` from where the run stands, up to the epoch's end, --max_steps
+/// or a signal. Returns true when a signal stopped it.
+bool train_one_epoch(training_run& run, std::int64_t epoch, double lr) {
+  const train_options& o = run.o;
+  const std::int64_t first = run.global_step - epoch * run.steps;
+  run.loader->start_epoch(epoch, first);
+  // The bar runs to the end of the epoch, or to --max_steps when that comes first.
+  const std::int64_t bar_end = std::min(run.steps, run.total_steps - epoch * run.steps);
+  sedloss::cli::progress_bar bar(static_cast<std::size_t>(bar_end),
+                                 "epoch " + std::to_string(epoch), o.progress && run.main_rank);
+  bool interrupted = false;
+  stereo_batch b;
+  for (std::int64_t i = first; i < run.steps && run.loader->next(b); ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto left = as_tensor(b.left, b.batch, 3, b.height, b.width).to(run.dtype);
+    auto right = as_tensor(b.right, b.batch, 3, b.height, b.width).to(run.dtype);
+    auto gt = as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1).to(run.dtype);
+
+    run.optimizer->zero_grad();
+    const step_output out = forward_loss(run, left, right, gt);
+    out.loss.total.backward();
+    run.group.all_reduce_gradients(run.trained->parameters(), run.gradient_scale);
+    run.optimizer->step();
+
+    if (!o.dump_step.empty() && run.steps_this_run == 0 && run.main_rank)
+      write_step_dump(o.dump_step, out.loss.total.item<double>(), run.trained->parameters());
+    ++run.global_step;
+    ++run.steps_this_run;
+    const double step_time =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+    // All ranks agree on stopping (a signal may reach only some of them).
+    double stop = g_signal.load() != 0 ? 1.0 : 0.0;
+    run.group.all_reduce_sum(&stop, 1);
+    interrupted = stop > 0;
+
+    log_step(run, epoch, i, lr, out, gt, step_time, bar);
+    if (o.save_steps > 0 && run.global_step % o.save_steps == 0) save_state(run, epoch);
+    if (interrupted || run.max_steps_reached()) break;
+  }
+  if (o.progress && run.main_rank) bar.finish();
+  return interrupted;
+}
+
+/// The test set through the network (rank 0): eval.jsonl, sample images, a summary line.
+void evaluate(training_run& run, std::int64_t epoch) {
+  const train_options& o = run.o;
+  if (!run.test_set || !run.main_rank) return;
+  evaluation_accumulator acc(run.max_disp, uncertainty_of(run.model, run.train_laf));
+  sampler_options ts;
+  ts.shuffle = false;
+  ts.drop_last = false;
+  ts.batch_size = o.test_batch_size;
+  batch_loader test_loader(*run.test_set, ts, o.workers);
+  test_loader.start_epoch(0);
+  std::int64_t n_batches = test_loader.steps();
+  if (o.test_steps > 0) n_batches = std::min(n_batches, o.test_steps);
+  sedloss::cli::progress_bar bar(static_cast<std::size_t>(n_batches),
+                                 "eval epoch " + std::to_string(epoch), o.progress);
+  stereo_batch b;
+  int written = 0;
+  const std::string sample_dir = o.logdir + "/samples";
+  fs::create_directories(sample_dir);
+  for (std::int64_t i = 0; i < n_batches && test_loader.next(b); ++i) {
+    const auto predictions = predict(run.model, b, 0, run.train_laf ? &run.laf : nullptr);
+    for (std::size_t k = 0; k < predictions.size(); ++k) {
+      acc.add(b.samples[k].name, predictions[k]);
+      if (written < o.sample_images) {
+        std::ostringstream stem;
+        stem << "epoch" << std::setw(3) << std::setfill('0') << epoch << "_" << written++;
+        write_sample_images(sample_dir, stem.str(), predictions[k], run.max_disp);
+      }
+    }
+    if (o.progress) bar.update(static_cast<std::size_t>(i + 1), "");
+  }
+  if (o.progress) bar.finish();
+  const evaluation_summary s = acc.summarise();
+  const auto& r = s.report.pooled;
+  json j = summary_json(s);
+  j["epoch"] = epoch;
+  j["step"] = run.global_step;
+  run.log->evaluation(j);
+  std::cout << "eval epoch " << epoch << ": EPE " << std::fixed << std::setprecision(3) << r.epe
+            << "  D1 " << 100 * r.d1 << " %  Thres1-3 " << 100 * r.bad[0] << " / " << 100 * r.bad[1]
+            << " / " << 100 * r.bad[2] << " %";
+  if (r.has_sigma) std::cout << "  APE " << r.ape_mean;
+  if (r.has_uncertainty)
+    std::cout << "  AUC opt " << r.auc_opt << " est " << r.auc_est << " (random " << s.auc_random
+              << ")";
+  std::cout << std::defaultfloat << std::endl;
+}
+
+/// After a complete epoch (or at --max_steps): the epoch's checkpoint every --save_freq epochs,
+/// the resume state, the evaluation.
+void end_epoch(training_run& run, std::int64_t epoch) {
+  const train_options& o = run.o;
+  const bool epoch_done = run.global_step >= (epoch + 1) * run.steps;
+  if (epoch_done && (epoch + 1) % o.save_freq == 0 && run.main_rank)
+    save_weights(run, checkpoint_name(o.logdir, epoch, run.train_laf ? ".pth" : ".ckpt"), epoch);
+  save_state(run, epoch + 1);
+  if (epoch_done || run.max_steps_reached()) evaluate(run, epoch);
+  run.group.barrier();
+}
+
+/// The options stored with the resume state.
+json options_summary(const training_run& run) {
+  const train_options& o = run.o;
+  json j;
+  j["model"] = o.net.model;
+  j["disp_model"] = run.train_laf ? o.disp_model : std::string();
+  j["maxdisp"] = o.net.maxdisp;
+  j["width_divisor"] = o.net.width_divisor;
+  j["loss_type"] = o.loss_type;
+  j["dataset"] = o.dataset;
+  j["zoom"] = run.zoom;
+  j["batch_size"] = o.batch_size;
+  j["world_size"] = o.world_size;
+  j["seed"] = o.seed;
+  return j;
+}
+
+void print_banner(const training_run& run) {
+  const train_options& o = run.o;
+  if (!run.main_rank) return;
+  std::cout << "sednet train: " << o.net.model << " (" << count_parameters(*run.trained)
+            << " parameters"
+            << (run.train_laf ? ", BCE on a frozen " + o.disp_model : std::string()) << "), "
+            << o.dataset << ", maxdisp " << run.max_disp << ", " << run.steps << " steps/epoch, "
+            << o.world_size << " process(es), " << torch::get_num_threads() << " thread(s) each"
+            << std::endl;
+}
+
+}  // namespace
+
+int run_train(const train_options& o) {
+  check_train_options(o);
+  training_run run(o);
+  configure_threads(o.threads, o.world_size);
+  prepare_logdir(run);
+  create_networks(run);
+  restore_state(run);
+  create_loss(run);
+  create_data(run);
+  if (run.global_step >= run.total_steps) {
     // A finished run resumes to nothing. Its final model is written again only when it is
     // missing (the run was killed while writing it); the state holds the same weights.
-    if (main_rank) {
-      if (!fs::exists(final_path)) save_weights(final_path, global_step / steps);
-      std::cout << "nothing to do: the run finished at step " << global_step << " of "
-                << total_steps << "; final model " << final_path << std::endl;
+    if (run.main_rank) {
+      if (!fs::exists(run.final_path))
+        save_weights(run, run.final_path, run.global_step / run.steps);
+      std::cout << "nothing to do: the run finished at step " << run.global_step << " of "
+                << run.total_steps << "; final model " << run.final_path << std::endl;
     }
     return 0;
   }
 
-  scalar_log log(o.logdir, main_rank);
+  run.log = std::make_unique<scalar_log>(o.logdir, run.main_rank);
   signal_guard signals;
-  json options_json = {{"model", o.net.model},
-                       {"disp_model", train_laf ? o.disp_model : std::string()},
-                       {"maxdisp", o.net.maxdisp},
-                       {"width_divisor", o.net.width_divisor},
-                       {"loss_type", o.loss_type},
-                       {"dataset", o.dataset},
-                       {"zoom", zoom},
-                       {"batch_size", o.batch_size},
-                       {"world_size", o.world_size},
-                       {"seed", o.seed}};
+  run.options_json = options_summary(run);
+  print_banner(run);
 
-  auto save_state = [&](std::int64_t epoch_next) {
-    if (!main_rank) return;
-    TrainingState st;
-    st.epoch = epoch_next;
-    st.step = global_step;
-    st.extra_json = options_json.dump();
-    save_training_state(state_path, trained, optimizer, st);
-  };
-
-  auto evaluate = [&](std::int64_t epoch) {
-    if (!test_set || !main_rank) return;
-    evaluation_accumulator acc(max_disp, uncertainty_of(model, train_laf));
-    sampler_options ts;
-    ts.shuffle = false;
-    ts.drop_last = false;
-    ts.batch_size = o.test_batch_size;
-    batch_loader test_loader(*test_set, ts, o.workers);
-    test_loader.start_epoch(0);
-    std::int64_t n_batches = test_loader.steps();
-    if (o.test_steps > 0) n_batches = std::min(n_batches, o.test_steps);
-    sedloss::progress_bar bar(static_cast<std::size_t>(n_batches),
-                              "eval epoch " + std::to_string(epoch), o.progress);
-    stereo_batch b;
-    int written = 0;
-    const std::string sample_dir = o.logdir + "/samples";
-    fs::create_directories(sample_dir);
-    for (std::int64_t i = 0; i < n_batches && test_loader.next(b); ++i) {
-      const auto predictions = predict(model, b, 0, train_laf ? &laf : nullptr);
-      for (std::size_t k = 0; k < predictions.size(); ++k) {
-        acc.add(b.samples[k].name, predictions[k]);
-        if (written < o.sample_images) {
-          std::ostringstream stem;
-          stem << "epoch" << std::setw(3) << std::setfill('0') << epoch << "_" << written++;
-          write_sample_images(sample_dir, stem.str(), predictions[k], max_disp);
-        }
-      }
-      if (o.progress) bar.update(static_cast<std::size_t>(i + 1), "");
-    }
-    if (o.progress) bar.finish();
-    const evaluation_summary s = acc.summarise();
-    const auto& r = s.report.pooled;
-    json j = summary_json(s);
-    j["epoch"] = epoch;
-    j["step"] = global_step;
-    log.evaluation(j);
-    std::cout << "eval epoch " << epoch << ": EPE " << std::fixed << std::setprecision(3) << r.epe
-              << "  D1 " << 100 * r.d1 << " %  Thres1-3 " << 100 * r.bad[0] << " / "
-              << 100 * r.bad[1] << " / " << 100 * r.bad[2] << " %";
-    if (r.has_sigma) std::cout << "  APE " << r.ape_mean;
-    if (r.has_uncertainty)
-      std::cout << "  AUC opt " << r.auc_opt << " est " << r.auc_est << " (random "
-                << s.auc_random << ")";
-    std::cout << std::defaultfloat << std::endl;
-  };
-
-  std::int64_t start_epoch = global_step / steps;
+  run.start = std::chrono::steady_clock::now();
   bool interrupted = false;
-  if (main_rank)
-    std::cout << "sednet train: " << o.net.model << " (" << count_parameters(trained)
-              << " parameters" << (train_laf ? ", BCE on a frozen " + o.disp_model : std::string())
-              << "), " << o.dataset << ", maxdisp " << max_disp << ", " << steps
-              << " steps/epoch, " << o.world_size << " process(es), " << torch::get_num_threads()
-              << " thread(s) each" << std::endl;
-
-  const auto train_start = std::chrono::steady_clock::now();
-  std::int64_t steps_this_run = 0;
-  for (std::int64_t epoch = start_epoch; epoch < o.epochs && !interrupted; ++epoch) {
-    const double lr = schedule.rate(o.lr, static_cast<int>(epoch));
-    for (auto& group_options : optimizer.param_groups())
-      static_cast<torch::optim::AdamOptions&>(group_options.options()).lr(lr);
-    trained.train();
-    if (o.bn_eval)
-      for (auto& m : trained.modules(false))
-        if (m->as<torch::nn::BatchNorm2d>() || m->as<torch::nn::BatchNorm3d>()) m->eval();
-
-    const std::int64_t first = global_step - epoch * steps;
-    loader.start_epoch(epoch, first);
-    // The bar runs to the end of the epoch, or to --max_steps when that comes first.
-    const std::int64_t bar_end = std::min(steps, total_steps - epoch * steps);
-    sedloss::progress_bar bar(static_cast<std::size_t>(bar_end), "epoch " + std::to_string(epoch),
-                              o.progress && main_rank);
-    stereo_batch b;
-    for (std::int64_t i = first; i < steps && loader.next(b); ++i) {
-      const auto t0 = std::chrono::steady_clock::now();
-      auto left = as_tensor(b.left, b.batch, 3, b.height, b.width).to(dtype);
-      auto right = as_tensor(b.right, b.batch, 3, b.height, b.width).to(dtype);
-      auto gt = as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1).to(dtype);
-
-      optimizer.zero_grad();
-      torch::Tensor disparity;  // the finest prediction, for the training metrics
-      sedloss::torch::SEDLossOutput loss;
-      if (train_laf) {
-        std::tie(loss.total, disparity) = laf_training_loss(model, laf, left, right, gt);
-      } else {
-        ModelOutput out = model->forward(left, right);
-        const auto valid = (gt > 0) & (gt < max_disp);  // the reference trainer's mask
-        loss = loss_fn->forward(out.disparities, out.log_sigmas, gt, valid);
-        disparity = out.disparities.back();
-      }
-      loss.total.backward();
-      group.all_reduce_gradients(trained.parameters(), gradient_scale);
-      if (!o.dump_step.empty() && steps_this_run == 0 && main_rank) {
-        std::vector<torch::Tensor> grads;
-        for (const auto& p : trained.parameters())
-          grads.push_back(p.grad().reshape({-1}).to(torch::kFloat64));
-        auto flat = torch::cat(grads).contiguous();
-        std::ofstream dump(o.dump_step, std::ios::binary);
-        const double total = loss.total.item<double>();
-        dump.write(reinterpret_cast<const char*>(&total), sizeof total);
-        dump.write(reinterpret_cast<const char*>(flat.data_ptr<double>()),
-                   static_cast<std::streamsize>(flat.numel() * sizeof(double)));
-      }
-      optimizer.step();
-      ++global_step;
-      ++steps_this_run;
-      const double step_time =
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-
-      // All ranks agree on stopping (a signal may reach only some of them).
-      double stop = g_signal.load() != 0 ? 1.0 : 0.0;
-      group.all_reduce_sum(&stop, 1);
-      interrupted = stop > 0;
-
-      const bool summary = global_step % o.summary_freq == 0 || i + 1 == steps;
-      if (summary || o.progress) {
-        const double loss_value = loss.total.item<double>();
-        const batch_metrics m = training_metrics(disparity, gt, max_disp);
-        if (summary) {
-          json j{{"step", global_step},
-                 {"epoch", epoch},
-                 {"lr", lr},
-                 {"loss", loss_value},
-                 {"epe", m.epe},
-                 {"d1", m.d1},
-                 {"thres1", m.thres1},
-                 {"thres2", m.thres2},
-                 {"thres3", m.thres3},
-                 {"step_time", step_time},
-                 {"inlier_fraction",
-                  loss.scales.empty() ? 0.0 : scalar(loss.scales.back().inlier_fraction)}};
-          json per_scale = json::array();
-          for (const auto& s : loss.scales)
-            per_scale.push_back({{"loss", scalar(s.loss)},
-                                 {"nll", scalar(s.nll)},
-                                 {"kl", scalar(s.kl)},
-                                 {"inlier_fraction", scalar(s.inlier_fraction)},
-                                 {"mean", scalar(s.mean)},
-                                 {"std", scalar(s.std)}});
-          j["scales"] = per_scale;
-          log.train(j);
-        }
-        if (o.progress && main_rank) {
-          const double elapsed =
-              std::chrono::duration<double>(std::chrono::steady_clock::now() - train_start).count();
-          const double eta =
-              elapsed / steps_this_run * static_cast<double>(total_steps - global_step);
-          std::ostringstream text;
-          text << std::fixed << std::setprecision(3) << "loss " << loss_value << "  EPE " << m.epe
-               << "  " << std::setprecision(2) << step_time << " s/step  ETA "
-               << format_duration(eta);
-          bar.update(static_cast<std::size_t>(i + 1), text.str());
-        }
-      }
-      if (o.save_steps > 0 && global_step % o.save_steps == 0) save_state(epoch);
-      if (interrupted || (o.max_steps > 0 && global_step >= o.max_steps)) break;
-    }
-    if (o.progress && main_rank) bar.finish();
-    const bool epoch_done = global_step >= (epoch + 1) * steps;
+  for (std::int64_t epoch = run.global_step / run.steps; epoch < o.epochs; ++epoch) {
+    const double lr = run.schedule.rate(o.lr, static_cast<int>(epoch));
+    start_epoch(run, lr);
+    interrupted = train_one_epoch(run, epoch, lr);
     if (interrupted) break;
-    if (epoch_done && (epoch + 1) % o.save_freq == 0 && main_rank)
-      save_weights(checkpoint_name(o.logdir, epoch, train_laf ? ".pth" : ".ckpt"), epoch);
-    save_state(epoch + 1);
-    if (epoch_done || (o.max_steps > 0 && global_step >= o.max_steps)) evaluate(epoch);
-    group.barrier();
-    if (o.max_steps > 0 && global_step >= o.max_steps) break;
+    end_epoch(run, epoch);
+    if (run.max_steps_reached()) break;
   }
   if (interrupted) {
-    save_state(global_step / steps);
-    if (main_rank)
+    save_state(run, run.global_step / run.steps);
+    if (run.main_rank)
       std::cout << "\ninterrupted by signal " << g_signal.load() << ": state saved at step "
-                << global_step << " in " << state_path << " (continue with --resume)" << std::endl;
+                << run.global_step << " in " << run.state_path << " (continue with --resume)"
+                << std::endl;
     return 130;
   }
-  if (main_rank) {
-    save_weights(final_path, global_step / steps);
-    std::cout << "done: " << global_step << " steps, final model " << final_path << std::endl;
+  if (run.main_rank) {
+    save_weights(run, run.final_path, run.global_step / run.steps);
+    std::cout << "done: " << run.global_step << " steps, final model " << run.final_path
+              << std::endl;
   }
   return 0;
 }

@@ -1,34 +1,25 @@
 #pragma once
 /// \file train.hpp
-/// `sednet train`: the SEDNet / GwcNet training loop (reference `main.py`), with per-epoch
-/// evaluation, scalar logs, checkpoints, resume and data-parallel training over c10d.
+/// `sednet train`: the SEDNet / GwcNet / LAF-Net training loop (reference `main.py`), with
+/// per-epoch evaluation, scalar logs, checkpoints, resume and data-parallel training over c10d.
 /// Torch-free header (the CLI includes it); the implementation is in train.cpp.
 
 #include <cstdint>
 #include <string>
 #include <vector>
 
-#include "datasets.hpp"
+#include "model_options.hpp"
 
 namespace sednet {
-
-/// Model, data and loss settings shared by train, eval and infer.
-struct model_options {
-  /// gwcnet-g | gwcnet-gc | gwcnet-gcs (SEDNet); `train` also takes lafnet (LAF-Net on a frozen
-  /// disparity network: then maxdisp and width_divisor describe that network)
-  std::string model = "gwcnet-gcs";
-  int maxdisp = 192;                 ///< before zoom (the effective value is int(maxdisp·zoom))
-  int width_divisor = 1;             ///< 1 = published width; 4 = the reduced CPU model
-  double dropout = 0.2;              ///< uncertainty decoder dropout
-};
 
 /// Everything `sednet train` takes. Defaults follow the reference trainer where it has one.
 struct train_options {
   model_options net;
   // loss (reference flags)
-  std::string loss_type = "UC";   ///< smooth_l1 | KG | UC
-  double inliers = 3.0;           ///< k of the inlier rule
-  std::string mask = "soft";      ///< soft (|ε−μ| < k·b) | hard (ε < k) | none (every pixel)
+  std::string loss_type = "UC";  ///< smooth_l1 | KG | UC
+  double inlier_k = 3.0;         ///< k of the inlier rule (--inliers)
+  /// The inlier rule (--mask): soft (|ε−μ| < k·b) | hard (ε < k) | none (every pixel)
+  std::string inlier_rule = "soft";
   std::string bin_scale = "log";  ///< line | log
   int n_bins = 11;
   bool per_rank_statistics = false;  ///< distributed: loss statistics per process (not global)
@@ -87,49 +78,5 @@ struct lr_schedule {
   double rate(double base, int epoch) const;  ///< base / divisor^(number of listed epochs ≤ epoch)
 };
 lr_schedule parse_lrepochs(const std::string& text);
-
-/// `sednet compare`: the paper's comparison (Table 1) — GwcNet (smooth-L1), GwcNet + LAF-Net,
-/// KG and SEDNet trained on identical data, seeds and step budgets, evaluated on the same test
-/// pairs; `out` gets table.md / table.csv / results.json, density_epe.png and
-/// distributions.png, and one folder per system (its training logs, weights and evaluation).
-/// Rerunning it continues where it stopped. Returns 0, or 130 when interrupted.
-struct compare_options {
-  train_options train;  ///< shared by every system (SEDNet's loss settings included)
-  std::string out = "compare";
-  std::int64_t steps = 600;             ///< training steps per system
-  std::vector<std::string> ablations;  ///< extra SEDNet rows: "bins", "scale", "inliers"
-};
-int run_compare(const compare_options& options);
-
-/// `sednet eval`: a checkpoint on a test list → sedloss-eval JSON, plots, images in `out`.
-struct eval_options {
-  model_options net;
-  std::string loadckpt;
-  std::string laf_ckpt;  ///< LAF-Net weights: evaluate its confidence instead of log σ
-  std::string dataset = "synthetic";
-  std::string datapath, testlist;
-  double zoom = 0.0;
-  std::int64_t synthetic_test = 8;
-  int synthetic_w = 256, synthetic_h = 128;
-  std::uint64_t seed = 999;
-  std::string out = "eval";
-  int sample_images = 4;
-  int threads = 0;
-  bool progress = true;
-  double max_memory_gb = 0;  ///< refuse batches estimated above this (0 = the memory available)
-};
-int run_eval(const eval_options& options);
-
-/// `sednet infer`: one stereo pair → disp.npy, log_sigma.npy (SEDNet) or confidence.npy (with
-/// LAF-Net), colour-mapped PNGs in `out`.
-struct infer_options {
-  model_options net;
-  std::string loadckpt;  ///< empty: an untrained network (for tests)
-  std::string laf_ckpt;  ///< LAF-Net weights: also write confidence.npy / confidence.png
-  std::string left, right, out = "infer";
-  int threads = 0;
-  double max_memory_gb = 0;  ///< refuse pairs estimated above this (0 = the memory available)
-};
-int run_infer(const infer_options& options);
 
 }  // namespace sednet

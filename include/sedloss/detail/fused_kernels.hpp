@@ -29,6 +29,8 @@
 #include <vector>
 
 #include "sedloss/detail/blocks.hpp"
+#include "sedloss/detail/config.hpp"
+#include "sedloss/detail/dispatch.hpp"
 #include "sedloss/detail/vector_math.hpp"
 
 namespace sedloss::detail {
@@ -53,7 +55,7 @@ struct simd<T, 0> {
   static void clamp_nonnegative(real& a, const real& b) noexcept { a = a < b ? a : b; }
 };
 
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
 template <class T, std::size_t Bytes>
 struct simd {
   using real = typename vexp_kernel::vector_types<T, Bytes>::real;
@@ -114,18 +116,21 @@ decltype(auto) with_kernel_precision(double lambda1, Body&& body) {
   return body(Scalar{});
 }
 
+/// log2 e in double: e^x = 2^{x·log2 e}, the base of the kernels' exponentials.
+inline constexpr double log2_e = exp_constants<double>::log2e;
+
 /// Per-call constants of the kernels (bin geometry, λ1, λ2), computed once from double inputs.
 template <class T>
 struct histogram_kernel {
   histogram_kernel(const double* centres, std::size_t bins, double lambda1, double lambda2)
       : m(bins),
-        scale(std::sqrt(1.4426950408889634 / lambda2)),
+        scale(std::sqrt(log2_e / lambda2)),
         centre_hi(bins),
         centre_lo(bins),
-        softmax_scale(static_cast<T>(lambda1 * 1.4426950408889634)),
+        softmax_scale(static_cast<T>(lambda1 * log2_e)),
         // in T's floor: the shifted exponents (w − λ1)·log2 e ≥ −λ1·log2 e must stay in the
         // domain of exp2_nonpositive (λ1 ≤ 86 for float, ≤ 707 for double)
-        constant_shift(lambda1 >= 0.0 && lambda1 * 1.4426950408889634 <= -exp2_floor<T>),
+        constant_shift(lambda1 >= 0.0 && lambda1 * log2_e <= -exp2_floor<T>),
         slope(static_cast<T>(2.0 * lambda1 / (lambda2 * scale))) {
     double largest = 1.0;
     for (std::size_t j = 0; j < m; ++j)

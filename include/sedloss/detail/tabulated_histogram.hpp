@@ -24,7 +24,7 @@
 /// Accuracy: spacing h = √(λ2 / (2 max(|λ1|, 1))) / 32, 1/32 of the width of the softmax's peak
 /// (e^{λ1 e^{−u²/λ2}} ∝ e^{−λ1 u²/λ2} near u = 0), i.e. 1/64 px at the defaults. There the
 /// interpolation error is ≤ 1.8e-8 relative in p_j and ≤ 5.4e-8 of max |F| in F (a numpy study
-/// over 2·10^5 random x; tests/losses/test_tabulated.cpp checks the loss): below float's
+/// over 2·10^5 random x; tests/detail/test_tabulated_histogram.cpp checks the loss): below float's
 /// rounding (6e-8). Deposits are fixed point with 32 fractional bits in int64, so that they sum
 /// exactly and in any order: the result is the same for any thread count. Beyond
 /// R = √(λ2 ln(max(|λ1|, 1)·2^32)) from every centre each weight λ1 e^{−(C−x)²/λ2} is below
@@ -248,7 +248,7 @@ struct deposit_kernel {
     const std::size_t stride = deposit_stride(grid);
     cell_positions(grid, x, weight, cnt, deposit_trash(grid), ws);
     const stencil_polynomials& poly = deposit_polynomials();
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
     using lanes = double __attribute__((vector_size(64)));
     using fixed = std::int64_t __attribute__((vector_size(64)));
     lanes c[stencil_points];
@@ -292,7 +292,7 @@ struct interpolate_kernel {
                                         stencil_workspace& ws, double* out) {
     cell_positions(grid, x, weight, cnt, static_cast<std::int32_t>(grid.nodes() - 1), ws);
     std::size_t t = 0;
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
     using row = float __attribute__((vector_size(32)));
     using index = std::int32_t __attribute__((vector_size(32)));
     using wide = double __attribute__((vector_size(64)));

@@ -1,11 +1,10 @@
 #pragma once
 /// \file vector_math.hpp
-/// The vector exponentials of the library and its run-time instruction-set dispatch:
+/// The vector exponentials of the library:
 /// - `vexp`: exp over the whole range with IEEE edge cases (σ = e^s, and any caller);
 /// - `exp2_nonpositive_vectors` / `vexp2_nonpositive`: 2^v for v ∈ [exp2_floor, 0] only, the
-///   two exponentials of the soft-histogram kernels (a third fewer operations than vexp);
-/// - `dispatch<Kernel>(args...)`: runs a kernel compiled for AVX-512, AVX2 + FMA or the
-///   baseline, the widest the CPU runs (or SEDLOSS_VECTOR_LEVEL).
+///   two exponentials of the soft-histogram kernels (a third fewer operations than vexp).
+/// They run on the widest vectors the CPU runs through the library's dispatch (dispatch.hpp).
 ///
 /// Implementations of vexp, same contract (see vexp), chosen at compile time:
 /// - default with GCC/Clang: a branch-free exp written with the compilers' generic vector
@@ -49,23 +48,8 @@
 #if defined(SEDLOSS_HAS_EIGEN_SIMD)
 #include <Eigen/Core>
 #endif
-// The vector-extension kernels serve the soft-histogram kernels in any case, and vexp unless
-// the Eigen path is selected.
-#if defined(__GNUC__) || defined(__clang__)
-#define SEDLOSS_VEXP_VECTOR_EXTENSIONS 1
-#if defined(__x86_64__) && !defined(__AVX512F__)
-#define SEDLOSS_VEXP_DISPATCH 1
-// The AVX-512 level of the dispatch is x86-64-v4's set (F, DQ, BW, VL, CD): with F alone,
-// conversions between float and double vectors take extra shuffles.
-#define SEDLOSS_AVX512_TARGET "avx512f,avx512dq,avx512bw,avx512vl,avx512cd,fma"
-#endif
-#endif
-
-#if defined(__GNUC__) || defined(__clang__)
-#define SEDLOSS_ALWAYS_INLINE __attribute__((always_inline)) inline
-#else
-#define SEDLOSS_ALWAYS_INLINE inline
-#endif
+#include "sedloss/detail/config.hpp"
+#include "sedloss/detail/dispatch.hpp"
 
 namespace sedloss::detail {
 
@@ -146,7 +130,7 @@ struct exp2_polynomial<double> {
   static constexpr std::array<double, 13> value = exp2_taylor_coefficients();
 };
 
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
 namespace vexp_kernel {
 
 /// Vector types of `Bytes` bytes (16 = SSE2/NEON, 32 = AVX2, 64 = AVX-512). Each
@@ -288,46 +272,18 @@ __attribute__((always_inline)) inline void exp2_nonpositive_vector(
   v = one[0];
 }
 
-#if defined(__AVX512F__)
-inline constexpr std::size_t native_bytes = 64;
-#elif defined(__AVX2__)
-inline constexpr std::size_t native_bytes = 32;
-#else
-inline constexpr std::size_t native_bytes = 16;
-#endif
-
-#if defined(SEDLOSS_VEXP_DISPATCH)
-// Compiled for AVX-512 and AVX2 in addition to the baseline; `level()` picks one per process.
+#if defined(SEDLOSS_RUNTIME_DISPATCH)
+// Compiled for AVX-512 and AVX2 in addition to the baseline; vector_level() picks one per
+// process.
 template <class T>
 __attribute__((target(SEDLOSS_AVX512_TARGET))) inline void vexp_avx512(const T* x, T* y,
                                                                        std::size_t n) {
   vexp_body<T, 64>(x, y, n);
 }
 template <class T>
-__attribute__((target("avx2,fma"))) inline void vexp_avx2(const T* x, T* y, std::size_t n) {
+__attribute__((target(SEDLOSS_AVX2_TARGET))) inline void vexp_avx2(const T* x, T* y,
+                                                                   std::size_t n) {
   vexp_body<T, 32>(x, y, n);
-}
-
-/// 2 = AVX-512 (x86-64-v4), 1 = AVX2 + FMA, 0 = the compile-time baseline: the widest the CPU runs,
-/// or lower if the environment variable SEDLOSS_VECTOR_LEVEL (0, 1 or 2) says so (the tests run
-/// every level this way; it is read once per process).
-inline int level() noexcept {
-  static const int value = [] {
-    __builtin_cpu_init();
-    int cpu = 0;
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-        __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
-        __builtin_cpu_supports("avx512cd") && __builtin_cpu_supports("fma")) {
-      cpu = 2;
-    } else if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
-      cpu = 1;
-    }
-    const char* requested = std::getenv("SEDLOSS_VECTOR_LEVEL");
-    if (requested != nullptr && requested[0] >= '0' && requested[0] <= '2' && requested[1] == 0)
-      cpu = std::min(cpu, requested[0] - '0');
-    return cpu;
-  }();
-  return value;
 }
 #endif
 
@@ -391,13 +347,6 @@ inline packet<T> exp_packet(const packet<T>& x) {
 }  // namespace eigen_simd
 #endif
 
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
-/// Widest vector the compiler flags of this translation unit enable.
-inline constexpr std::size_t native_vector_bytes = vexp_kernel::native_bytes;
-#else
-inline constexpr std::size_t native_vector_bytes = 0;
-#endif
-
 template <class T>
 inline void vexp(const T* x, T* y, std::size_t n);
 
@@ -405,7 +354,7 @@ inline void vexp(const T* x, T* y, std::size_t n);
 /// set (fused_kernels.hpp): inlined into them, so no second dispatch. Bytes = 0: vexp.
 template <std::size_t Bytes, class T>
 SEDLOSS_ALWAYS_INLINE void vexp_for(const T* x, T* y, std::size_t n) {
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS) && !defined(SEDLOSS_HAS_EIGEN_SIMD)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS) && !defined(SEDLOSS_HAS_EIGEN_SIMD)
   if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
     vexp_kernel::vexp_body<T, Bytes>(x, y, n);
     return;
@@ -419,7 +368,7 @@ SEDLOSS_ALWAYS_INLINE void vexp_for(const T* x, T* y, std::size_t n) {
 /// allowed. The exponentials of the soft-histogram kernels (fused_kernels.hpp) are these.
 template <std::size_t Bytes, class T>
 SEDLOSS_ALWAYS_INLINE void vexp2_nonpositive_for(const T* x, T* y, std::size_t n) {
-#if defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+#if defined(SEDLOSS_VECTOR_EXTENSIONS)
   if constexpr (Bytes > 0 && (std::is_same_v<T, float> || std::is_same_v<T, double>)) {
     vexp_kernel::for_each_vector<T, Bytes>(
         x, y, n,
@@ -429,54 +378,6 @@ SEDLOSS_ALWAYS_INLINE void vexp2_nonpositive_for(const T* x, T* y, std::size_t n
   }
 #endif
   for (std::size_t i = 0; i < n; ++i) y[i] = std::exp2(x[i]);
-}
-
-/// Calls Kernel::template run<Bytes>(args...) with Bytes = the widest vectors the CPU runs
-/// (64 = AVX-512, 32 = AVX2 + FMA, else the compile-time baseline): on x86-64 builds without
-/// AVX-512 flags, Kernel::run (which must be SEDLOSS_ALWAYS_INLINE, with no lambdas inside,
-/// as those do not inherit a target) is compiled three times and the CPU picks one per process,
-/// so an ordinary -O2 build gets the wide vectors too.
-template <class Kernel, class... Args>
-SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args);
-
-#if defined(SEDLOSS_VEXP_DISPATCH)
-namespace vexp_kernel {
-template <class Kernel, class... Args>
-__attribute__((target(SEDLOSS_AVX512_TARGET))) void run_avx512(Args&&... args) {
-  Kernel::template run<64>(std::forward<Args>(args)...);
-}
-template <class Kernel, class... Args>
-__attribute__((target("avx2,fma"))) void run_avx2(Args&&... args) {
-  Kernel::template run<32>(std::forward<Args>(args)...);
-}
-}  // namespace vexp_kernel
-#endif
-
-namespace vexp_kernel {
-/// The compile-time target's variant, also a function of its own: inlined into its caller (an
-/// OpenMP region, say), the histogram kernels measured 1.3× slower with -march=native.
-template <class Kernel, class... Args>
-#if defined(__GNUC__) || defined(__clang__)
-__attribute__((noinline))
-#endif
-void run_native(Args&&... args) {
-  Kernel::template run<native_vector_bytes>(std::forward<Args>(args)...);
-}
-}  // namespace vexp_kernel
-
-template <class Kernel, class... Args>
-SEDLOSS_ALWAYS_INLINE void dispatch(Args&&... args) {
-#if defined(SEDLOSS_VEXP_DISPATCH)
-  switch (vexp_kernel::level()) {
-    case 2:
-      return vexp_kernel::run_avx512<Kernel>(std::forward<Args>(args)...);
-    case 1:
-      return vexp_kernel::run_avx2<Kernel>(std::forward<Args>(args)...);
-    default:
-      break;
-  }
-#endif
-  vexp_kernel::run_native<Kernel>(std::forward<Args>(args)...);
 }
 
 /// vexp2_nonpositive_for on the widest vectors the CPU runs (the exponentials of the
@@ -496,12 +397,12 @@ inline void vexp2_nonpositive(const T* x, T* y, std::size_t n) {
 inline const char* vexp_implementation() noexcept {
 #if defined(SEDLOSS_HAS_EIGEN_SIMD)
   return "eigen-packet (compile-time target)";
-#elif defined(SEDLOSS_VEXP_DISPATCH)
+#elif defined(SEDLOSS_RUNTIME_DISPATCH)
   static const char* const names[] = {"vector-extensions (run-time: baseline)",
                                       "vector-extensions (run-time: avx2+fma)",
                                       "vector-extensions (run-time: avx512 f/dq/bw/vl/cd + fma)"};
-  return names[vexp_kernel::level()];
-#elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
+  return names[vector_level()];
+#elif defined(SEDLOSS_VECTOR_EXTENSIONS)
   return "vector-extensions (compile-time target)";
 #else
   return "scalar std::exp";
@@ -537,17 +438,17 @@ inline void vexp(const T* x, T* y, std::size_t n) {
       }
       return;
     }
-#elif defined(SEDLOSS_VEXP_DISPATCH)
-    switch (vexp_kernel::level()) {
+#elif defined(SEDLOSS_RUNTIME_DISPATCH)
+    switch (vector_level()) {
       case 2:
         return vexp_kernel::vexp_avx512(x, y, n);
       case 1:
         return vexp_kernel::vexp_avx2(x, y, n);
       default:
-        return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
+        return vexp_kernel::vexp_body<T, native_vector_bytes>(x, y, n);
     }
-#elif defined(SEDLOSS_VEXP_VECTOR_EXTENSIONS)
-    return vexp_kernel::vexp_body<T, vexp_kernel::native_bytes>(x, y, n);
+#elif defined(SEDLOSS_VECTOR_EXTENSIONS)
+    return vexp_kernel::vexp_body<T, native_vector_bytes>(x, y, n);
 #endif
   }
   for (std::size_t i = 0; i < n; ++i) y[i] = std::exp(x[i]);

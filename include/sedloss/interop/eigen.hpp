@@ -4,12 +4,11 @@
 /// Include this header only when you use Eigen (target Eigen3::Eigen); the core never does.
 ///
 /// Contiguous inputs with direct access (Array, Matrix, Map, contiguous blocks) are viewed
-/// without a copy; other expressions and strided blocks are evaluated into a temporary first. Gradient outputs must be writable
-/// and contiguous. All arguments must have the same shape and, for 2-D shapes, the same storage
-/// order, so that element i means the same pixel everywhere.
+/// without a copy; other expressions and strided blocks are evaluated into a temporary first.
+/// Gradient outputs must be writable and contiguous. All arguments must have the same shape and,
+/// for 2-D shapes, the same storage order, so that element i means the same pixel everywhere.
 
 #include <Eigen/Core>
-
 #include <type_traits>
 
 #include "sedloss/error.hpp"
@@ -39,9 +38,9 @@ void check_layout(const char* name, const Eigen::DenseBase<Derived>& a, Eigen::I
                 "sedloss::eigen: argument '" << name << "' is " << a.rows() << "x" << a.cols()
                                              << ", 'pred' is " << rows << "x" << cols);
   const bool is_2d = rows > 1 && cols > 1;
-  SEDLOSS_CHECK(!is_2d || bool(Derived::IsRowMajor) == row_major,
-                "sedloss::eigen: argument '" << name
-                                             << "' has a different storage order than 'pred'");
+  SEDLOSS_CHECK(
+      !is_2d || bool(Derived::IsRowMajor) == row_major,
+      "sedloss::eigen: argument '" << name << "' has a different storage order than 'pred'");
 }
 
 /// View of a contiguous direct-access object, or of `storage` holding its evaluation (other
@@ -91,8 +90,7 @@ scale_breakdown sed_loss_scale(const Eigen::DenseBase<Pred>& pred, const Eigen::
   detail::plain_t<LogSigma> sigma_tmp;
   return sedloss::sed_loss_scale<Scalar>(detail::input_view(pred, pred_tmp),
                                          detail::input_view(gt, gt_tmp),
-                                         detail::input_view(log_sigma, sigma_tmp),
-                                         options);
+                                         detail::input_view(log_sigma, sigma_tmp), options);
 }
 
 /// As above, also writing ∂loss/∂pred and ∂loss/∂log_sigma (times grad_scale) into

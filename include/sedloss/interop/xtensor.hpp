@@ -7,13 +7,12 @@
 /// are viewed without a copy; other expressions are evaluated into a temporary first. Gradient
 /// outputs must be contiguous row-major containers. All shapes must equal pred's.
 
+#include <algorithm>
+#include <type_traits>
 #include <xtensor/xarray.hpp>
 #include <xtensor/xeval.hpp>
 #include <xtensor/xexpression.hpp>
 #include <xtensor/xutils.hpp>
-
-#include <algorithm>
-#include <type_traits>
 
 #include "sedloss/error.hpp"
 #include "sedloss/losses/sed_loss.hpp"
@@ -32,11 +31,10 @@ template <class E, class F>
 void check_shape(const char* name, const E& e, const F& pred) {
   const bool same = e.dimension() == pred.dimension() &&
                     std::equal(e.shape().begin(), e.shape().end(), pred.shape().begin());
-  SEDLOSS_CHECK(same, "sedloss::xtensor: argument '" << name << "' has shape of size " << e.size()
-                                                     << " and " << e.dimension()
-                                                     << " dimensions, differing from 'pred' ("
-                                                     << pred.size() << " elements, "
-                                                     << pred.dimension() << " dimensions)");
+  SEDLOSS_CHECK(same, "sedloss::xtensor: argument '"
+                          << name << "' has shape of size " << e.size() << " and " << e.dimension()
+                          << " dimensions, differing from 'pred' (" << pred.size() << " elements, "
+                          << pred.dimension() << " dimensions)");
 }
 
 /// View of e's elements in row-major order; evaluates into `storage` when e has no contiguous
@@ -80,8 +78,7 @@ scale_breakdown sed_loss_scale(const xt::xexpression<Pred>& pred, const xt::xexp
   xt::xarray<Scalar> pt, gtt, st;
   return sedloss::sed_loss_scale<Scalar>(detail::input_view(p, pt),
                                          detail::input_view(gt.derived_cast(), gtt),
-                                         detail::input_view(log_sigma.derived_cast(), st),
-                                         options);
+                                         detail::input_view(log_sigma.derived_cast(), st), options);
 }
 
 /// As above, also writing both gradients (times grad_scale) into caller-allocated containers of
@@ -104,10 +101,9 @@ scale_breakdown sed_loss_scale(const xt::xexpression<Pred>& pred, const xt::xexp
   xt::xarray<Scalar> pt, gtt, st;
   span<Scalar> gp = detail::output_view("grad_pred", grad_pred.derived_cast());
   span<Scalar> gs = detail::output_view("grad_log_sigma", grad_log_sigma.derived_cast());
-  return sedloss::sed_loss_scale<Scalar>(detail::input_view(p, pt),
-                                         detail::input_view(gt.derived_cast(), gtt),
-                                         detail::input_view(log_sigma.derived_cast(), st),
-                                         options, gp, gs, {}, grad_scale);
+  return sedloss::sed_loss_scale<Scalar>(
+      detail::input_view(p, pt), detail::input_view(gt.derived_cast(), gtt),
+      detail::input_view(log_sigma.derived_cast(), st), options, gp, gs, {}, grad_scale);
 }
 
 }  // namespace sedloss::xtensor

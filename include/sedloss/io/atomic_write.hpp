@@ -16,6 +16,11 @@ namespace sedloss::io {
 /// removed and sedloss::io_error names `path` and the reason.
 void write_file_atomically(const std::string& path, const void* data, std::size_t size);
 
+/// Removes the temporary files that write_file_atomically leaves in `directory` when its process
+/// is killed during a write (`.<name>.tmp<pid>.<n>`), unless that process is still running.
+/// Returns how many were removed; a directory that cannot be listed removes nothing.
+int remove_stale_temporaries(const std::string& directory);
+
 /// write_file_atomically of a text.
 inline void write_file_atomically(const std::string& path, const std::string& text) {
   write_file_atomically(path, text.data(), text.size());

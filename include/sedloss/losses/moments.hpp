@@ -1,6 +1,6 @@
 #pragma once
 /// \file moments.hpp
-/// Mean and unbiased standard deviation of the errors (SPEC "Notation"), with their
+/// Mean and unbiased standard deviation of the errors (paper §3.2), with their
 /// vector–Jacobian product. Two deterministic passes, accumulated in double.
 
 #include <cmath>
@@ -25,9 +25,9 @@ struct moments {
 /// \throws invalid_argument if sizes differ or x holds NaN/Inf (first index named).
 template <class Scalar>
 moments compute_moments(span<const Scalar> x, mask_view mask = {}, int threads = 0) {
-  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(),
-                "compute_moments: argument 'mask' has " << mask.size()
-                                                        << " elements, 'x' has " << x.size());
+  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(), "compute_moments: argument 'mask' has "
+                                                             << mask.size() << " elements, 'x' has "
+                                                             << x.size());
   const std::size_t bad = detail::first_non_finite(x.data(), 0, x.size());
   SEDLOSS_CHECK(bad == x.size(), "compute_moments: argument 'x' is not finite at index " << bad);
   const detail::block_partition blocks = detail::partition_blocks(x.size());
@@ -91,15 +91,15 @@ void moments_backward(span<const Scalar> x, const moments& m, double d_loss_d_me
   SEDLOSS_CHECK(grad_x.size() == x.size(), "moments_backward: argument 'grad_x' has "
                                                << grad_x.size() << " elements, 'x' has "
                                                << x.size());
-  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(),
-                "moments_backward: argument 'mask' has " << mask.size()
-                                                         << " elements, 'x' has " << x.size());
+  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(), "moments_backward: argument 'mask' has "
+                                                             << mask.size() << " elements, 'x' has "
+                                                             << x.size());
   const moments_vjp v = moments_vjp_coefficients(m, d_loss_d_mean, d_loss_d_std);
   for (std::size_t i = 0; i < x.size(); ++i)
-    grad_x[i] = (mask.empty() || mask[i])
-                    ? detail::saturate<Scalar>(v.constant +
-                                               v.slope * (static_cast<double>(x[i]) - m.mean))
-                    : Scalar(0);
+    grad_x[i] =
+        (mask.empty() || mask[i])
+            ? detail::saturate<Scalar>(v.constant + v.slope * (static_cast<double>(x[i]) - m.mean))
+            : Scalar(0);
 }
 
 }  // namespace sedloss

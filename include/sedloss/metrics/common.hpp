@@ -3,8 +3,8 @@
 /// Options, the validity rule and the gathering of valid pixels shared by every metric.
 ///
 /// Every metric of sedloss::metrics is defined over the *valid* pixels of an image:
-/// `0 < gt < max_disp` (SPEC "Metrics"), or the nonzero entries of an explicit mask_view.
-/// Inputs are span<const Scalar> with Scalar = float or double; all results are double.
+/// `0 < gt < max_disp` (definitions in tools/README.md), or the nonzero entries of an explicit
+/// mask_view. Inputs are span<const Scalar> with Scalar = float or double; all results are double.
 
 #include <cmath>
 #include <cstddef>
@@ -26,15 +26,16 @@ enum class uncertainty_kind {
 
 /// Settings shared by all metrics. Defaults reproduce the reference evaluation.
 struct metric_options {
-  double max_disp = 192.0;             ///< validity rule 0 < gt < max_disp (when no mask)
-  int curve_points = 21;               ///< density curve points at 0, 5, ..., 100 %
-  int sparsification_intervals = 50;   ///< I of Poggi et al. (2020)
+  double max_disp = 192.0;            ///< validity rule 0 < gt < max_disp (when no mask)
+  int curve_points = 21;              ///< density curve points at 0, 5, ..., 100 %
+  int sparsification_intervals = 50;  ///< I of Poggi et al. (2020)
   std::vector<double> bad_thresholds{1.0, 2.0, 3.0};  ///< thres-k: fraction with ε > k
-  double ape_fraction = 0.95;          ///< APE median over this fraction of lowest-ε pixels
-  double min_valid_fraction = 0.1;     ///< per-image averaging skips images below this (SPEC)
+  double ape_fraction = 0.95;  ///< APE median over this fraction of lowest-ε pixels
+  double min_valid_fraction =
+      0.1;  ///< per-image averaging skips images below this (as the reference)
 };
 
-/// The validity rule of SPEC "Notation": 0 < gt < max_disp (false for NaN).
+/// The validity rule of the reference: 0 < gt < max_disp (false for NaN).
 inline bool is_valid_gt(double gt, double max_disp) noexcept { return gt > 0.0 && gt < max_disp; }
 
 /// D1 outlier (KITTI 2015): ε > 3 px **and** ε / |gt| > 5 %.
@@ -47,11 +48,12 @@ struct sample_set {
   std::vector<double> error;  ///< ε_i = |d̂_i − d_i|
   std::vector<double> gt;     ///< d_i
   std::vector<double> sigma;  ///< σ_i; empty unless the uncertainty is σ or log σ
-  std::vector<double> key;    ///< sort key, ascending = most certain first (σ, or −confidence); empty if none
-  std::size_t n_gt = 0;       ///< pixels with gt > 0 (any ground truth), for the per-image skip rule
+  std::vector<double>
+      key;  ///< sort key, ascending = most certain first (σ, or −confidence); empty if none
+  std::size_t n_gt = 0;  ///< pixels with gt > 0 (any ground truth), for the per-image skip rule
 
-  bool has_key = false;       ///< an uncertainty was given (key holds one entry per sample)
-  bool has_sigma = false;     ///< that uncertainty is a σ (sigma holds one entry per sample)
+  bool has_key = false;    ///< an uncertainty was given (key holds one entry per sample)
+  bool has_sigma = false;  ///< that uncertainty is a σ (sigma holds one entry per sample)
 
   std::size_t size() const noexcept { return error.size(); }
 
@@ -99,8 +101,8 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
                 "metrics: mask has " << mask.size() << " elements, gt has " << n);
   SEDLOSS_CHECK((kind == uncertainty_kind::none) == uncertainty.empty(),
                 "metrics: uncertainty has " << uncertainty.size()
-                    << " elements but the uncertainty kind is "
-                    << (kind == uncertainty_kind::none ? "none" : "given"));
+                                            << " elements but the uncertainty kind is "
+                                            << (kind == uncertainty_kind::none ? "none" : "given"));
   SEDLOSS_CHECK(uncertainty.empty() || uncertainty.size() == n,
                 "metrics: uncertainty has " << uncertainty.size() << " elements, gt has " << n);
   const bool has_key = kind != uncertainty_kind::none;

@@ -1,6 +1,6 @@
 #pragma once
 /// \file density_curve.hpp
-/// Density–EPE / density–D1 curves and their AUC (paper §4.1, SPEC "Metrics").
+/// Density–EPE / density–D1 curves and their AUC (paper §4.1, definitions in tools/README.md).
 ///
 /// Pixels are ranked by a key, ascending (σ for "Est.", the true error ε for "Opt.", −confidence
 /// for a confidence). Point i of P (i = 0..P−1, P = 21 by default: densities 0, 5, ..., 100 %)

@@ -1,6 +1,6 @@
 #pragma once
 /// \file disparity_errors.hpp
-/// EPE, D1 and bad-k over the valid pixels (SPEC "Metrics", paper §4.1).
+/// EPE, D1 and bad-k over the valid pixels (definitions in tools/README.md, paper §4.1).
 ///   EPE = mean ε,  D1 = #{ε > 3 and ε/|gt| > 0.05} / n,  thres-k = #{ε > k} / n.
 /// No valid pixel: every value is NaN (count = 0).
 
@@ -14,16 +14,17 @@ namespace sedloss::metrics {
 
 /// The disparity metrics of a set of valid pixels.
 struct disparity_errors {
-  std::size_t count = 0;            ///< number of valid pixels n
-  double epe = 0.0;                 ///< mean ε
-  double d1 = 0.0;                  ///< D1 fraction (not %)
-  std::vector<double> thresholds;   ///< the k of bad-k
-  std::vector<double> bad;          ///< fraction with ε > k, one per threshold
+  std::size_t count = 0;           ///< number of valid pixels n
+  double epe = 0.0;                ///< mean ε
+  double d1 = 0.0;                 ///< D1 fraction (not %)
+  std::vector<double> thresholds;  ///< the k of bad-k
+  std::vector<double> bad;         ///< fraction with ε > k, one per threshold
 };
 
 /// Disparity metrics from gathered samples.
 inline disparity_errors compute_disparity_errors(const sample_set& s,
-                                                 const std::vector<double>& bad_thresholds = {1.0, 2.0, 3.0}) {
+                                                 const std::vector<double>& bad_thresholds = {
+                                                     1.0, 2.0, 3.0}) {
   disparity_errors r;
   r.count = s.size();
   r.thresholds = bad_thresholds;
@@ -41,7 +42,8 @@ inline disparity_errors compute_disparity_errors(const sample_set& s,
     const double e = s.error[i];
     sum += e;
     outliers += is_d1_outlier(e, s.gt[i]) ? 1 : 0;
-    for (std::size_t k = 0; k < bad_thresholds.size(); ++k) above[k] += e > bad_thresholds[k] ? 1 : 0;
+    for (std::size_t k = 0; k < bad_thresholds.size(); ++k)
+      above[k] += e > bad_thresholds[k] ? 1 : 0;
   }
   const auto n = static_cast<double>(r.count);
   r.epe = sum / n;
@@ -55,8 +57,9 @@ inline disparity_errors compute_disparity_errors(const sample_set& s,
 template <class Scalar>
 disparity_errors compute_disparity_errors(span<const Scalar> pred, span<const Scalar> gt,
                                           const metric_options& options = {}, mask_view mask = {}) {
-  return compute_disparity_errors(gather(pred, gt, span<const Scalar>{}, uncertainty_kind::none, options, mask),
-                                  options.bad_thresholds);
+  return compute_disparity_errors(
+      gather(pred, gt, span<const Scalar>{}, uncertainty_kind::none, options, mask),
+      options.bad_thresholds);
 }
 
 /// End-point error: mean |d̂ − d| over the valid pixels (NaN if none).

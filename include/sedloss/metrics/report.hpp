@@ -26,7 +26,7 @@ struct metrics_report {
   bool has_uncertainty = false;
   bool has_sigma = false;
 
-  double epe = 0.0, d1 = 0.0;        ///< mean ε; D1 fraction
+  double epe = 0.0, d1 = 0.0;          ///< mean ε; D1 fraction
   std::vector<double> bad_thresholds;  ///< k of thres-k
   std::vector<double> bad;             ///< fraction with ε > k
 
@@ -64,7 +64,8 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   r.bad = e.bad;
 
   std::vector<double> outlier(s.size());
-  for (std::size_t i = 0; i < s.size(); ++i) outlier[i] = is_d1_outlier(s.error[i], s.gt[i]) ? 1.0 : 0.0;
+  for (std::size_t i = 0; i < s.size(); ++i)
+    outlier[i] = is_d1_outlier(s.error[i], s.gt[i]) ? 1.0 : 0.0;
 
   r.curve_opt = density_curve(s.error, s.error, options.curve_points);
   r.curve_d1_opt = density_curve(s.error, outlier, options.curve_points);
@@ -122,18 +123,30 @@ inline void scale_vector(std::vector<double>& v, double f) {
 }  // namespace detail
 
 /// Averages per-image reports. An image whose valid pixel count is below
-/// `min_valid_fraction` × its ground-truth pixel count (or zero) is skipped (SPEC "Metrics").
-/// The pixel counts of the result are totals over the averaged images.
+/// `min_valid_fraction` × its ground-truth pixel count (or zero) is skipped (definitions in
+/// tools/README.md). The pixel counts of the result are totals over the averaged images.
 inline image_average average_over_images(span<const metrics_report> reports,
                                          double min_valid_fraction = 0.1) {
   image_average a;
   metrics_report& m = a.mean;
   m.epe = m.d1 = 0.0;
-  double* scalars_sum[] = {&m.epe, &m.d1, &m.ape_mean, &m.ape_median, &m.pearson, &m.kl.value,
-                           &m.auc_opt, &m.auc_est, &m.auc_d1_opt, &m.auc_d1_opt_curve, &m.auc_d1_est,
-                           &m.sparsification_epe.ause, &m.sparsification_epe.aurg,
-                           &m.sparsification_epe.metric_all, &m.sparsification_d1.ause,
-                           &m.sparsification_d1.aurg, &m.sparsification_d1.metric_all};
+  double* scalars_sum[] = {&m.epe,
+                           &m.d1,
+                           &m.ape_mean,
+                           &m.ape_median,
+                           &m.pearson,
+                           &m.kl.value,
+                           &m.auc_opt,
+                           &m.auc_est,
+                           &m.auc_d1_opt,
+                           &m.auc_d1_opt_curve,
+                           &m.auc_d1_est,
+                           &m.sparsification_epe.ause,
+                           &m.sparsification_epe.aurg,
+                           &m.sparsification_epe.metric_all,
+                           &m.sparsification_d1.ause,
+                           &m.sparsification_d1.aurg,
+                           &m.sparsification_d1.metric_all};
   for (double* p : scalars_sum) *p = 0.0;
   for (const metrics_report& r : reports) {
     if (r.n_pixels == 0 ||
@@ -147,11 +160,23 @@ inline image_average average_over_images(span<const metrics_report> reports,
     m.has_uncertainty = r.has_uncertainty;
     m.has_sigma = r.has_sigma;
     m.bad_thresholds = r.bad_thresholds;
-    const double values[] = {r.epe, r.d1, r.ape_mean, r.ape_median, r.pearson, r.kl.value,
-                             r.auc_opt, r.auc_est, r.auc_d1_opt, r.auc_d1_opt_curve, r.auc_d1_est,
-                             r.sparsification_epe.ause, r.sparsification_epe.aurg,
-                             r.sparsification_epe.metric_all, r.sparsification_d1.ause,
-                             r.sparsification_d1.aurg, r.sparsification_d1.metric_all};
+    const double values[] = {r.epe,
+                             r.d1,
+                             r.ape_mean,
+                             r.ape_median,
+                             r.pearson,
+                             r.kl.value,
+                             r.auc_opt,
+                             r.auc_est,
+                             r.auc_d1_opt,
+                             r.auc_d1_opt_curve,
+                             r.auc_d1_est,
+                             r.sparsification_epe.ause,
+                             r.sparsification_epe.aurg,
+                             r.sparsification_epe.metric_all,
+                             r.sparsification_d1.ause,
+                             r.sparsification_d1.aurg,
+                             r.sparsification_d1.metric_all};
     for (std::size_t i = 0; i < std::size(values); ++i) *scalars_sum[i] += values[i];
     detail::accumulate_vector(m.bad, r.bad);
     detail::accumulate_vector(m.curve_opt, r.curve_opt);

@@ -1,7 +1,7 @@
 #pragma once
 /// \file sparsification.hpp
 /// Sparsification curves, AUSE and AURG (Poggi et al., CVPR 2020, "On the uncertainty of
-/// self-supervised monocular depth estimation"; SPEC "Metrics").
+/// self-supervised monocular depth estimation"; definitions in tools/README.md).
 ///
 /// With I intervals, for t = 0..I−1 the most uncertain fraction t/I is removed: with u = −key,
 /// thr_t = percentile(u, 100·t/I) (linear interpolation, as numpy.percentile) and the pixels with
@@ -10,7 +10,8 @@
 /// the D1 indicator for D1). Thresholding keeps every pixel tied at thr_t, so the curve does not
 /// depend on any sort either.
 ///   AUSE = trapz(sparsification) − trapz(oracle),   AURG = metric(all) − trapz(sparsification)
-/// (trapz over x ∈ [0, 1], not ×100). The density–EPE AUC reads the same ranking from the other end.
+/// (trapz over x ∈ [0, 1], not ×100). The density–EPE AUC reads the same ranking from the other
+/// end.
 
 #include <algorithm>
 #include <cmath>
@@ -29,7 +30,8 @@ inline std::vector<double> sparsification_curve(span<const double> key, span<con
                                                 int intervals = 50) {
   SEDLOSS_CHECK(intervals >= 1, "sparsification_curve: intervals = " << intervals << ", need >= 1");
   SEDLOSS_CHECK(key.size() == value.size(), "sparsification_curve: key has "
-                                                << key.size() << " elements, value has " << value.size());
+                                                << key.size() << " elements, value has "
+                                                << value.size());
   const std::size_t n = key.size();
   const auto m = static_cast<std::size_t>(intervals);
   std::vector<double> curve(m + 1, std::numeric_limits<double>::quiet_NaN());

@@ -1,6 +1,6 @@
 #pragma once
 /// \file uncertainty_errors.hpp
-/// How well σ matches ε pixel by pixel (paper §4.1, Table 1; SPEC "Metrics"):
+/// How well σ matches ε pixel by pixel (paper §4.1, Table 1; definitions in tools/README.md):
 ///   APE mean   = mean |ε − σ|
 ///   APE median = median of |ε − σ| over the ⌊0.95·n⌋ pixels with the smallest ε
 ///   Pearson r  = Σ(ε−ε̄)(σ−σ̄) / √(Σ(ε−ε̄)² Σ(σ−σ̄)²)
@@ -46,10 +46,13 @@ inline double weighted_median(std::vector<std::pair<double, double>> value_weigh
 /// Median of |ε − σ| over the c = ⌊fraction·n⌋ pixels with the smallest ε (the reference's
 /// `int(0.95 * n)`). Pixels tied in ε at the cut take part with the fractional weight
 /// (c − #{ε < t}) / #{ε = t} each (tie rule of ranking.hpp). NaN when c = 0.
-inline double ape_median(span<const double> error, span<const double> sigma, double fraction = 0.95) {
-  SEDLOSS_CHECK(error.size() == sigma.size(),
-                "ape_median: error has " << error.size() << " elements, sigma has " << sigma.size());
-  SEDLOSS_CHECK(fraction > 0.0 && fraction <= 1.0, "ape_median: fraction = " << fraction << " is outside (0, 1]");
+inline double ape_median(span<const double> error, span<const double> sigma,
+                         double fraction = 0.95) {
+  SEDLOSS_CHECK(error.size() == sigma.size(), "ape_median: error has " << error.size()
+                                                                       << " elements, sigma has "
+                                                                       << sigma.size());
+  SEDLOSS_CHECK(fraction > 0.0 && fraction <= 1.0,
+                "ape_median: fraction = " << fraction << " is outside (0, 1]");
   const auto c = static_cast<std::size_t>(fraction * static_cast<double>(error.size()));
   if (c == 0) return std::numeric_limits<double>::quiet_NaN();
   const double t = order_statistics(error, {c - 1})[0];
@@ -62,15 +65,18 @@ inline double ape_median(span<const double> error, span<const double> sigma, dou
   std::vector<std::pair<double, double>> kept;
   kept.reserve(c + equal);
   for (std::size_t i = 0; i < error.size(); ++i) {
-    if (error[i] < t) kept.emplace_back(std::fabs(error[i] - sigma[i]), 1.0);
-    else if (error[i] == t) kept.emplace_back(std::fabs(error[i] - sigma[i]), tie_weight);
+    if (error[i] < t)
+      kept.emplace_back(std::fabs(error[i] - sigma[i]), 1.0);
+    else if (error[i] == t)
+      kept.emplace_back(std::fabs(error[i] - sigma[i]), tie_weight);
   }
   return weighted_median(std::move(kept), static_cast<double>(c));
 }
 
 /// Pearson correlation of ε and σ (two passes; NaN for n < 2 or zero variance).
 inline double pearson(span<const double> x, span<const double> y) {
-  SEDLOSS_CHECK(x.size() == y.size(), "pearson: x has " << x.size() << " elements, y has " << y.size());
+  SEDLOSS_CHECK(x.size() == y.size(),
+                "pearson: x has " << x.size() << " elements, y has " << y.size());
   const double nan = std::numeric_limits<double>::quiet_NaN();
   if (x.size() < 2) return nan;
   double mx = 0.0, my = 0.0;

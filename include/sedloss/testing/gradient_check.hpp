@@ -82,14 +82,13 @@ gradient_check_result check_gradient(Function&& f, span<const Scalar> x, const A
   r.numeric = numeric_gradient<Scalar>(f, x, options.step, options.order);
   double scale = 0.0;
   for (double v : r.numeric) scale = std::max(scale, std::fabs(v));
-  const double floor = std::max(options.relative_floor * scale,
-                                std::numeric_limits<double>::min());
+  const double floor = std::max(options.relative_floor * scale, std::numeric_limits<double>::min());
   for (std::size_t i = 0; i < x.size(); ++i) {
     const double a = static_cast<double>(analytic[i]), nu = r.numeric[i];
     const double err = std::fabs(a - nu) / std::max({std::fabs(a), std::fabs(nu), floor});
     // A NaN error is the worst possible and stays reported.
-    const bool worse = std::isnan(err) ? !std::isnan(r.max_relative_error)
-                                       : err > r.max_relative_error;
+    const bool worse =
+        std::isnan(err) ? !std::isnan(r.max_relative_error) : err > r.max_relative_error;
     if (i == 0 || worse) {
       r.max_relative_error = err;
       r.worst_index = i;
@@ -100,9 +99,9 @@ gradient_check_result check_gradient(Function&& f, span<const Scalar> x, const A
   r.ok = r.max_relative_error <= options.tolerance;
   std::ostringstream s;
   s << "gradient check " << (r.ok ? "passed" : "FAILED") << ": max relative error "
-    << r.max_relative_error << " (tolerance " << options.tolerance << ") at index "
-    << r.worst_index << " of " << x.size() << ": analytic " << r.analytic_at_worst
-    << ", numeric " << r.numeric_at_worst << ", scale " << scale;
+    << r.max_relative_error << " (tolerance " << options.tolerance << ") at index " << r.worst_index
+    << " of " << x.size() << ": analytic " << r.analytic_at_worst << ", numeric "
+    << r.numeric_at_worst << ", scale " << scale;
   r.report = s.str();
   return r;
 }

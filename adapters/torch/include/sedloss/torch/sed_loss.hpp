@@ -9,8 +9,9 @@
 /// the formula). float32 and float64 are computed in their own precision (the fused path
 /// accumulates in double); float16 / bfloat16 inputs are upcast to float32.
 ///
-/// Semantics (SPEC.md, reference SEDNet `models/loss.py`), per scale with the n valid pixels
-/// (`mask`, or `0 < gt < max_disp` when no mask is given), ε = |d̂ − d|, s = log σ:
+/// Semantics (paper eq. 2–6 and §3.4, reference SEDNet `models/loss.py`; docs/design.md), per
+/// scale with the n valid pixels (`mask`, or `0 < gt < max_disp` when no mask is given),
+/// ε = |d̂ − d|, s = log σ:
 ///   μ = mean ε, b = unbiased std ε, C_j = μ + α_j·b (gradient flows through μ and b; by
 ///   default rounded to float32 as the reference does, see SEDLossOptions::float32_centres),
 ///   H(j) = (1/n) Σ_i softmax_j(λ1·exp(−(C_j − x_i)²/λ2)) for x = ε and x = σ = e^s,
@@ -34,12 +35,14 @@
 
 #include "sedloss/losses/reducer.hpp"
 
-namespace sedloss {
-namespace torch {
+namespace sedloss::torch {
 
 /// Options of SEDLoss, fluent (`SEDLossOptions().loss_type("KG").n_bins(50)`).
-/// Defaults reproduce the published SEDNet configuration (reference `UC` loss, 11 log bins,
-/// adaptive two-sided inliers with k = 3, scale weights 0.5, 0.5, 0.7, 1.0).
+/// Defaults are the published SEDNet configuration (reference `UC` loss, 11 log bins,
+/// adaptive two-sided inliers with k = 3, scale weights 0.5, 0.5, 0.7, 1.0) with the
+/// reference's float32 bin centres (float32_centres); the numeric options are checked by the
+/// core's option checks (sedloss::check_bin_options, check_soft_histogram_options,
+/// check_inlier_options).
 struct SEDLossOptions {
   /// "UC" (SEDNet: NLL + KL), "KG" (NLL only), "smooth_l1" (GwcNet baseline, no uncertainty).
   TORCH_ARG(std::string, loss_type) = "UC";
@@ -57,8 +60,8 @@ struct SEDLossOptions {
   /// reference, two-sided); "soft_one_sided" (ε < μ + k·b, the paper's wording).
   TORCH_ARG(std::string, inliers) = "soft";
   TORCH_ARG(double, k) = 3.0;
-  /// Scale weights c_k, coarsest first. The call uses the first K of them for K scales
-  /// (as the reference's zip), so there must be at least as many weights as scales.
+  /// Scale weights c_k, coarsest first: exactly one per scale (as sedloss::sed_loss_multi_scale;
+  /// the defaults are sedloss::default_scale_weights(), for the reference's K = 4 scales).
   TORCH_ARG(std::vector<double>, weights) = std::vector<double>{0.5, 0.5, 0.7, 1.0};
   /// Validity rule 0 < gt < max_disp, used when no mask is passed.
   TORCH_ARG(double, max_disp) = 192.0;
@@ -69,7 +72,12 @@ struct SEDLossOptions {
   /// `μ + α·b` stays float32 since the 1-d float32 α wins type promotion over the 0-d μ, b):
   /// α_j as torch's float32 logspace/linspace, C_j = fl32(fl32(μ) + fl32(α_j·fl32(b))), used
   /// in the input dtype; the gradient flows with the same float α_j. false: exact double
-  /// centres μ + α_j·b (the core's default, sedloss::bin_options::float32_centres).
+  /// centres μ + α_j·b (the core's default, sedloss::bin_options::float32_centres). The
+  /// reference is reproduced only with true: then the loss agrees to ~1e-16 relative and the
+  /// gradients to ~1e-8 (max-norm relative; the reference's autograd also rounds ∂L/∂C_j to
+  /// float32). With false the loss differs by up to ~1.5e-8 relative (at 50 bins), the log σ
+  /// gradients by up to ~1.2e-5 and single disparity-gradient elements by up to ~1e-4
+  /// (tests/torch/test_sed_loss.cpp prints the differences on its data).
   TORCH_ARG(bool, float32_centres) = true;
   /// "laplace" (ε/σ + log σ, the paper) or "gaussian" (ε²/(2σ²) + log σ).
   TORCH_ARG(std::string, likelihood) = "laplace";
@@ -116,6 +124,7 @@ class SEDLossImpl : public ::torch::nn::Cloneable<SEDLossImpl> {
 
   /// \param disp_scales      K ≥ 1 predicted disparity maps, coarsest first, each of gt's shape
   ///                         (typically [B,H,W]); floating point, any strides.
+  ///                         options.weights must hold exactly K values.
   /// \param log_sigma_scales K predicted log-uncertainty maps s = log σ (same shapes); may be
   ///                         empty for smooth_l1 (ignored there).
   /// \param gt               ground-truth disparity.
@@ -158,20 +167,21 @@ ScaleOutput sed_loss_scale(const ::torch::Tensor& pred, const ::torch::Tensor& l
                                const ::torch::Tensor& mask = {}, bool force_aten = false);
 
 /// KL(p ‖ q) = Σ_j p_j (log p_j − log q_j) of two [m] histograms (paper eq. 6, the reference's
-/// kl_div(log q, p, reduction='sum')); 0-d, differentiable in both.
-::torch::Tensor histogram_kl(const ::torch::Tensor& p, const ::torch::Tensor& q,
-                             bool force_aten = false);
+/// kl_div(log q, p, reduction='sum'); sedloss::kl_divergence on CPU); 0-d, differentiable in
+/// both.
+::torch::Tensor kl_divergence(const ::torch::Tensor& p, const ::torch::Tensor& q,
+                              bool force_aten = false);
 
-/// Laplace negative log-likelihood mean_i(ε_i·e^{−s_i} + s_i) over the elements where `mask`
-/// is nonzero (all when undefined); 0-d, differentiable in `error` and `log_sigma`.
-/// No element → 0.
+/// Laplace negative log-likelihood mean_i(ε_i·e^{−s_i} + s_i) (paper eq. 2; the core's
+/// sedloss::nll per element on CPU) over the elements where `mask` is nonzero (all when
+/// undefined); 0-d, differentiable in `error` and `log_sigma`. No element → 0.
 ::torch::Tensor laplace_nll(const ::torch::Tensor& error, const ::torch::Tensor& log_sigma,
                             const ::torch::Tensor& mask = {}, bool force_aten = false);
 
 // ------------------------------------------------------------------ autograd Functions
 
 namespace detail {
-struct scale_config;  // parsed options + bin coefficients (src/detail.hpp)
+struct scale_config;  // parsed options + bin coefficients (src/detail.hpp, src/options.cpp)
 }  // namespace detail
 
 /// Soft histogram; inputs contiguous, same dtype/device; mask uint8/bool or absent.
@@ -186,7 +196,7 @@ struct SoftHistogramFunction : public ::torch::autograd::Function<SoftHistogramF
 };
 
 /// Histogram KL divergence KL(p ‖ q); inputs [m], same dtype/device.
-struct HistogramKLFunction : public ::torch::autograd::Function<HistogramKLFunction> {
+struct KLDivergenceFunction : public ::torch::autograd::Function<KLDivergenceFunction> {
   static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx, const ::torch::Tensor& p,
                                  const ::torch::Tensor& q, bool force_aten);
   static ::torch::autograd::variable_list backward(::torch::autograd::AutogradContext* ctx,
@@ -219,5 +229,4 @@ struct SEDLossScaleFunction : public ::torch::autograd::Function<SEDLossScaleFun
                                                    ::torch::autograd::variable_list grad_outputs);
 };
 
-}  // namespace torch
-}  // namespace sedloss
+}  // namespace sedloss::torch

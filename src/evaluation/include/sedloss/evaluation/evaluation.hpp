@@ -4,7 +4,8 @@
 /// images are added one at a time (name, disparity, ground truth, optional σ / log σ /
 /// confidence), pooled into a sedloss::metrics::accumulator and also evaluated one by one;
 /// the report is written as a table, JSON, CSV and gnuplot-rendered plots.
-/// Library target sedloss::evaluation (links sedloss::io; nlohmann-json stays private).
+/// Library target sedloss::evaluation (src/evaluation; links sedloss::io, nlohmann-json stays
+/// private).
 
 #include <cstddef>
 #include <string>

@@ -5,7 +5,7 @@
 #include <filesystem>
 #include <sstream>
 
-#include "evaluation.hpp"
+#include "sedloss/evaluation/evaluation.hpp"
 #include "sedloss/io/colormap.hpp"
 
 #ifndef SEDLOSS_GNUPLOT_EXECUTABLE

@@ -1,10 +1,11 @@
 #pragma once
-/// \file progress.hpp
-/// A small progress bar on stderr (standard library only, plus isatty where POSIX has it).
+/// \file progress_bar.hpp
+/// The progress bar of the programs (sedloss-eval, sednet), on stderr; standard library only,
+/// plus isatty where POSIX has it. Target sedloss::cli (src/cli), not part of the core library.
 /// On a terminal it redraws one line with '\r' (at most 10 times a second); otherwise (logs,
 /// CI) it prints a plain line every 10 %. Shows done/total, percentage, rate, ETA and a status.
 ///
-///   sedloss::progress_bar bar(total, "eval");
+///   sedloss::cli::progress_bar bar(total, "eval");
 ///   for (...) bar.update(done, "epe 0.71");
 ///   bar.finish();
 
@@ -17,11 +18,11 @@
 #if defined(__has_include)
 #if __has_include(<unistd.h>)
 #include <unistd.h>
-#define SEDLOSS_PROGRESS_HAS_ISATTY 1
+#define SEDLOSS_CLI_HAS_ISATTY 1
 #endif
 #endif
 
-namespace sedloss {
+namespace sedloss::cli {
 
 class progress_bar {
  public:
@@ -29,9 +30,13 @@ class progress_bar {
   /// \param label   printed in front of the bar
   /// \param enabled false: print nothing at all
   progress_bar(std::size_t total, std::string label, bool enabled = true, std::FILE* out = stderr)
-      : total_(total), label_(std::move(label)), enabled_(enabled), out_(out),
-        start_(clock::now()), last_draw_(start_) {
-#ifdef SEDLOSS_PROGRESS_HAS_ISATTY
+      : total_(total),
+        label_(std::move(label)),
+        enabled_(enabled),
+        out_(out),
+        start_(clock::now()),
+        last_draw_(start_) {
+#ifdef SEDLOSS_CLI_HAS_ISATTY
     tty_ = ::isatty(::fileno(out_)) != 0;
 #endif
   }
@@ -67,8 +72,10 @@ class progress_bar {
     finished_ = true;
     if (!enabled_) return;
     const auto now = clock::now();
-    if (tty_) std::fprintf(out_, "\r%s\033[K\n", line(done_, status, now).c_str());
-    else if (!printed_total_) std::fprintf(out_, "%s\n", line(done_, status, now).c_str());
+    if (tty_)
+      std::fprintf(out_, "\r%s\033[K\n", line(done_, status, now).c_str());
+    else if (!printed_total_)
+      std::fprintf(out_, "%s\n", line(done_, status, now).c_str());
     std::fflush(out_);
   }
 
@@ -79,8 +86,10 @@ class progress_bar {
     if (!(seconds >= 0.0) || seconds > 1e7) return "--:--";
     const long s = static_cast<long>(seconds + 0.5);
     char buf[32];
-    if (s >= 3600) std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", s / 3600, s / 60 % 60, s % 60);
-    else std::snprintf(buf, sizeof buf, "%02ld:%02ld", s / 60, s % 60);
+    if (s >= 3600)
+      std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", s / 3600, s / 60 % 60, s % 60);
+    else
+      std::snprintf(buf, sizeof buf, "%02ld:%02ld", s / 60, s % 60);
     return buf;
   }
 
@@ -96,8 +105,8 @@ class progress_bar {
       s += "[";
       for (int i = 0; i < width; ++i) s += i < filled ? "#" : (i == filled ? ">" : ".");
       const double eta = rate > 0.0 ? static_cast<double>(total_ - done) / rate : -1.0;
-      std::snprintf(buf, sizeof buf, "] %zu/%zu %3.0f%% %.2f/s %s<%s", done, total_, 100.0 * f, rate,
-                    format_duration(elapsed).c_str(), format_duration(eta).c_str());
+      std::snprintf(buf, sizeof buf, "] %zu/%zu %3.0f%% %.2f/s %s<%s", done, total_, 100.0 * f,
+                    rate, format_duration(elapsed).c_str(), format_duration(eta).c_str());
     } else {
       std::snprintf(buf, sizeof buf, "%zu %.2f/s %s", done, rate, format_duration(elapsed).c_str());
     }
@@ -113,4 +122,4 @@ class progress_bar {
   clock::time_point start_, last_draw_;
 };
 
-}  // namespace sedloss
+}  // namespace sedloss::cli

@@ -7,8 +7,8 @@
 #include <cstring>
 #include <vector>
 
+#include "losses/test_data.hpp"
 #include "sedloss/sedloss.hpp"
-#include "test_data.hpp"
 
 using sedloss::span;
 using test_data::max_rel_diff;
@@ -42,10 +42,10 @@ bool tabulates(const sedloss::scale_breakdown& b, const sedloss::sed_loss_option
   const auto alpha = sedloss::bin_coefficients(o.bins);
   std::vector<double> centres(alpha.size());
   sedloss::bin_centres(alpha, b.mean, b.std, centres, o.bins.float32_centres);
-  const auto grid =
-      sedloss::detail::make_histogram_grid(centres.data(), centres.size(), o.histogram.lambda1,
-                                           o.histogram.lambda2, sedloss::tabulation_max_nodes);
-  return grid.cells > 0 && b.n_valid >= sedloss::tabulation_samples_per_node * grid.nodes();
+  const auto grid = sedloss::detail::make_histogram_grid(centres.data(), centres.size(),
+                                                         o.histogram.lambda1, o.histogram.lambda2,
+                                                         sedloss::detail::tabulation_max_nodes);
+  return grid.cells > 0 && b.n_valid >= sedloss::detail::tabulation_samples_per_node * grid.nodes();
 }
 
 /// Tolerances of float against double (the core issue's): values 1e-6 relative (KL: 1e-6 of

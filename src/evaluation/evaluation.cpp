@@ -1,4 +1,4 @@
-#include "evaluation.hpp"
+#include "sedloss/evaluation/evaluation.hpp"
 
 #include <algorithm>
 #include <cmath>
