@@ -259,6 +259,43 @@ TEST_CASE("loading is strict about names and shapes") {
                        sedloss::io_error);
 }
 
+TEST_CASE("the nn.DataParallel prefix 'module.': all, some or none of the keys may carry it") {
+  torch::set_num_threads(2);
+  scratch tmp("prefix");
+  sednet::GwcNet source = trained_looking_model(7);
+  const auto entries = sednet::state_dict(*source);
+  auto save_with = [&](const std::string& path, auto prefix_of) {
+    c10::Dict<std::string, at::Tensor> model;
+    for (std::size_t i = 0; i < entries.size(); ++i)
+      model.insert(prefix_of(i) + entries[i].first, entries[i].second);
+    sednet::save_torch_dict(path, {{"epoch", int64_t{0}}, {"model", model}});
+  };
+  save_with(tmp.file("all.ckpt"), [](std::size_t) { return std::string("module."); });
+  save_with(tmp.file("some.ckpt"),
+            [](std::size_t i) { return std::string(i % 2 ? "module." : ""); });
+  for (const char* name : {"all.ckpt", "some.ckpt"}) {
+    INFO(name);
+    sednet::GwcNet loaded = trained_looking_model(8);
+    sednet::load_model_weights(*loaded, tmp.file(name));
+    check_equal_states(*source, *loaded);
+  }
+  // one key with and without the prefix is ambiguous
+  c10::Dict<std::string, at::Tensor> twice;
+  for (const auto& [name, t] : entries) twice.insert(name, t);
+  twice.insert("module." + entries[0].first, entries[0].second);
+  sednet::save_torch_dict(tmp.file("twice.ckpt"), {{"model", twice}});
+  sednet::GwcNet loaded = trained_looking_model(8);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*loaded, tmp.file("twice.ckpt")),
+                       doctest::Contains("'" + entries[0].first + "' appears twice"),
+                       sedloss::io_error);
+  // only one leading prefix is removed
+  c10::Dict<std::string, at::Tensor> doubled;
+  for (const auto& [name, t] : entries) doubled.insert("module.module." + name, t);
+  sednet::save_torch_dict(tmp.file("doubled.ckpt"), {{"model", doubled}});
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*loaded, tmp.file("doubled.ckpt")),
+                       doctest::Contains("unexpected keys 'module."), sedloss::io_error);
+}
+
 TEST_CASE("corrupt, truncated and missing files give a clear error naming the file") {
   torch::set_num_threads(2);
   scratch tmp("corrupt");
