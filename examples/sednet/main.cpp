@@ -198,7 +198,7 @@ int main(int argc, char** argv) {
   // ------------------------------------------------------------ compare
   sednet::compare_options c;
   // Defaults: the reduced-width networks on 128x64 synthetic pairs with disparities below 32 px,
-  // 600 steps each: the four systems train and evaluate in about half an hour on two cores.
+  // 600 steps each: the four systems train and evaluate in about 13 minutes on two cores.
   c.train.net.width_divisor = 4;
   c.train.net.maxdisp = 32;
   c.train.crop_w = 128;
