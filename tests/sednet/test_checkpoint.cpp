@@ -285,9 +285,9 @@ TEST_CASE("the nn.DataParallel prefix 'module.': all, some or none of the keys m
   twice.insert("module." + entries[0].first, entries[0].second);
   sednet::save_torch_dict(tmp.file("twice.ckpt"), {{"model", twice}});
   sednet::GwcNet loaded = trained_looking_model(8);
+  const std::string ambiguous = "'" + entries[0].first + "' appears twice";
   CHECK_THROWS_WITH_AS(sednet::load_model_weights(*loaded, tmp.file("twice.ckpt")),
-                       doctest::Contains("'" + entries[0].first + "' appears twice"),
-                       sedloss::io_error);
+                       doctest::Contains(ambiguous.c_str()), sedloss::io_error);
   // only one leading prefix is removed
   c10::Dict<std::string, at::Tensor> doubled;
   for (const auto& [name, t] : entries) doubled.insert("module.module." + name, t);
