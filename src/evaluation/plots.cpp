@@ -213,13 +213,15 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
   bool ok = true;
   for (const char* script :
        {"density_epe.gp", "density_d1.gp", "distribution.gp", "sparsification.gp"}) {
-    if (!fs::exists(d / script)) continue;
-    const std::string cmd = "cd " + shell_quote(d.string()) +
-                            " && " SEDLOSS_GNUPLOT_EXECUTABLE " " + script + " 2> " +
-                            shell_quote(std::string(script) + ".log");
-    if (std::system(cmd.c_str()) != 0) ok = false;
+    if (fs::exists(d / script) && !render_gnuplot(dir, script)) ok = false;
   }
   return ok;
+}
+
+bool render_gnuplot(const std::string& dir, const std::string& script) {
+  const std::string cmd = "cd " + shell_quote(dir) + " && " SEDLOSS_GNUPLOT_EXECUTABLE " " +
+                          shell_quote(script) + " 2> " + shell_quote(script + ".log");
+  return std::system(cmd.c_str()) == 0;
 }
 
 void write_image_maps(const std::string& dir, const std::string& name,

@@ -17,29 +17,11 @@
 #include "checkpoint.hpp"
 #include "lafnet.hpp"
 #include "model.hpp"
+#include "reference_lists.hpp"
 #include "sednet_test_util.hpp"
 #include "support/torch_doctest.hpp"
 
 namespace {
-
-/// (name, shape) rows of tests/data/state_dicts/<file> (after an optional "key<TAB>shape"
-/// header); "scalar" = an empty shape.
-std::vector<std::pair<std::string, std::vector<int64_t>>> reference_list(const std::string& file) {
-  std::ifstream in(std::string(SEDNET_REFERENCE_DIR) + "/" + file);
-  REQUIRE_MESSAGE(in.good(), "cannot open the reference list " << file);
-  std::vector<std::pair<std::string, std::vector<int64_t>>> rows;
-  for (std::string line; std::getline(in, line);) {
-    if (line.empty() || line == "key\tshape") continue;
-    const auto tab = line.find('\t');
-    REQUIRE(tab != std::string::npos);
-    std::vector<int64_t> shape;
-    std::istringstream dims(line.substr(tab + 1));
-    for (std::string d; std::getline(dims, d, 'x');)
-      if (d != "scalar") shape.push_back(std::stoll(d));
-    rows.emplace_back(line.substr(0, tab), shape);
-  }
-  return rows;
-}
 
 /// Random BatchNorm affine parameters and running statistics, and a scale head that varies per
 /// pixel (at initialisation it is the constant 1), so that every path of the forward matters.
@@ -107,18 +89,18 @@ torch::Tensor read_confidence(const std::string& path) {
 TEST_CASE("LAF-Net: state dict names, order and shapes equal the reference's; 539,603 parameters") {
   sednet::LafNet net;
   const auto ours = sednet::state_dict(*net);
-  const auto reference = reference_list("lafnet_state_dict.tsv");
+  const auto reference = sednet_test::read_reference_list("lafnet_state_dict.tsv");
   for (std::size_t i = 0; i < std::max(ours.size(), reference.size()); ++i)
-    if (i >= ours.size() || i >= reference.size() || ours[i].first != reference[i].first)
+    if (i >= ours.size() || i >= reference.size() || ours[i].first != reference[i].name)
       FAIL_CHECK("entry " << i << ": ours '" << (i < ours.size() ? ours[i].first : "-")
-                          << "', reference '" << (i < reference.size() ? reference[i].first : "-")
+                          << "', reference '" << (i < reference.size() ? reference[i].name : "-")
                           << "'");
   REQUIRE(ours.size() == reference.size());
   CHECK(ours.size() == 191);  // 23 convolutions (weight, bias), 29 BatchNorms (5 entries)
   for (std::size_t i = 0; i < ours.size(); ++i) {
     CAPTURE(i);
-    CHECK(ours[i].first == reference[i].first);
-    CHECK(ours[i].second.sizes().vec() == reference[i].second);
+    CHECK(ours[i].first == reference[i].name);
+    CHECK(ours[i].second.sizes().vec() == reference[i].shape);
   }
   CHECK(sednet::count_parameters(*net) == 539603);
 }

@@ -16,37 +16,14 @@
 
 #include "checkpoint.hpp"
 #include "model.hpp"
+#include "reference_lists.hpp"
 #include "sednet_test_util.hpp"
 #include "support/torch_doctest.hpp"
 
 namespace {
 
-struct reference_entry {
-  std::string name;
-  std::vector<int64_t> shape;
-};
-
-std::vector<reference_entry> read_reference_list(const std::string& file) {
-  std::ifstream in(std::string(SEDNET_REFERENCE_DIR) + "/" + file);
-  REQUIRE_MESSAGE(in.good(), "cannot open reference list " << file);
-  std::vector<reference_entry> entries;
-  std::string line;
-  std::getline(in, line);  // header "key\tshape"
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    const auto tab = line.find('\t');
-    REQUIRE(tab != std::string::npos);
-    reference_entry e{line.substr(0, tab), {}};
-    const std::string shape = line.substr(tab + 1);
-    if (shape != "scalar") {
-      std::stringstream s(shape);
-      std::string dim;
-      while (std::getline(s, dim, 'x')) e.shape.push_back(std::stoll(dim));
-    }
-    entries.push_back(e);
-  }
-  return entries;
-}
+using sednet_test::read_reference_list;
+using sednet_test::reference_entry;
 
 sednet::ModelConfig config_of(const std::string& name, int64_t maxdisp, int64_t divisor = 1) {
   sednet::ModelConfig c;

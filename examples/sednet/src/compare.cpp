@@ -303,11 +303,8 @@ bool write_figures(const std::string& dir, const std::vector<system_spec>& syste
 
   bool ok = true;
   for (const std::string script : {"density_epe.gp", "distributions.gp"}) {
-    const std::string log = dir + "/" + script + ".log";
-    const std::string command =
-        "cd '" + dir + "' && gnuplot " + script + " > /dev/null 2> '" + script + ".log'";
-    const bool ran = std::system(command.c_str()) == 0;
-    if (ran) fs::remove(log);  // kept only to say why a figure is missing
+    const bool ran = sedloss::evaluation::render_gnuplot(dir, script);
+    if (ran) fs::remove(dir + "/" + script + ".log");  // kept only to say why a figure is missing
     ok = ok && ran;
   }
   return ok;

@@ -115,6 +115,10 @@ void write_csv(const std::string& path, const evaluation_report& r);
 /// sparsification curves; gnuplot (pngcairo) renders DIR/*.png from DIR/*.dat + DIR/*.gp.
 /// Returns false (after writing the data and scripts) when gnuplot could not be run.
 bool write_plots(const std::string& dir, const evaluation_report& r);
+
+/// Runs gnuplot (the one found at configure time) on DIR/`script` inside DIR, its messages in
+/// DIR/`script`.log. Returns whether it succeeded.
+bool render_gnuplot(const std::string& dir, const std::string& script);
 /// Colour-mapped disparity, ground truth, KITTI-colour error and uncertainty PNGs of one image,
 /// plus DIR/<name>_overview.png stacking them.
 void write_image_maps(const std::string& dir, const std::string& name,
