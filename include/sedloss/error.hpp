@@ -6,6 +6,7 @@
 /// internal invariants use SEDLOSS_ASSERT, which compiles away under NDEBUG.
 
 #include <cassert>
+#include <cstddef>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -41,6 +42,26 @@ namespace detail {
 
 [[noreturn]] SEDLOSS_COLD inline void throw_io_error(const std::string& message) {
   throw ::sedloss::io_error(message);
+}
+
+[[noreturn]] SEDLOSS_COLD inline void throw_size_mismatch(const char* function,
+                                                          const char* argument, std::size_t size,
+                                                          const char* reference,
+                                                          std::size_t expected, const char* unit) {
+  std::ostringstream message;
+  message << function << ": argument '" << argument << "' has " << size << ' ' << unit << ", '"
+          << reference << "' has " << expected;
+  throw ::sedloss::invalid_argument(message.str());
+}
+
+/// The size check of every array argument: `size` must be `expected` (or 0, where the argument
+/// is optional). \throws invalid_argument "<function>: argument '<argument>' has <size>
+/// <unit>, '<reference>' has <expected>".
+inline void check_size(const char* function, const char* argument, std::size_t size,
+                       const char* reference, std::size_t expected, bool optional = false,
+                       const char* unit = "elements") {
+  if (size != expected && !(optional && size == 0))
+    throw_size_mismatch(function, argument, size, reference, expected, unit);
 }
 
 }  // namespace detail

@@ -9,6 +9,7 @@
 #include "sedloss/losses/kl_divergence.hpp"
 #include "sedloss/losses/moments.hpp"
 #include "sedloss/losses/nll.hpp"
+#include "sedloss/losses/option_names.hpp"
 #include "sedloss/losses/reducer.hpp"
 #include "sedloss/losses/sed_loss.hpp"
 #include "sedloss/losses/soft_histogram.hpp"

@@ -359,3 +359,176 @@ TEST_CASE("float32 over 4M pixels agrees with double to 1e-6 relative") {
                                    << " double " << bd.kl << " rel diff "
                                    << rel_diff(bf.kl, bd.kl));
 }
+
+namespace {
+// The reference trainer's logged statistics of one pixel set, straight from their definitions
+// (two-pass means and unbiased standard deviations in double).
+struct logged_set {
+  std::size_t count = 0;
+  double nll = 0, distance = 0, log_sigma = 0, error = 0, std_error = 0, std_sigma = 0;
+};
+
+logged_set logged(const std::vector<double>& error, const std::vector<double>& log_sigma,
+                  const std::vector<bool>& in_set, sedloss::likelihood kind) {
+  logged_set r;
+  std::vector<double> e, s, sigma;
+  for (std::size_t i = 0; i < error.size(); ++i)
+    if (in_set[i]) {
+      e.push_back(error[i]);
+      s.push_back(log_sigma[i]);
+      sigma.push_back(std::exp(log_sigma[i]));
+    }
+  r.count = e.size();
+  if (e.empty()) return r;
+  const double n = static_cast<double>(e.size());
+  auto mean = [&](const std::vector<double>& v) {
+    double sum = 0;
+    for (double x : v) sum += x;
+    return sum / n;
+  };
+  auto stdev = [&](const std::vector<double>& v) {
+    if (v.size() < 2) return 0.0;
+    const double mu = mean(v);
+    double sum = 0;
+    for (double x : v) sum += (x - mu) * (x - mu);
+    return std::sqrt(sum / (n - 1));
+  };
+  std::vector<double> distance(e.size());
+  for (std::size_t i = 0; i < e.size(); ++i)
+    distance[i] = kind == sedloss::likelihood::laplace ? e[i] / sigma[i]
+                                                       : 0.5 * e[i] * e[i] / (sigma[i] * sigma[i]);
+  r.distance = mean(distance);
+  r.log_sigma = mean(s);
+  r.nll = r.distance + r.log_sigma;
+  r.error = mean(e);
+  r.std_error = stdev(e);
+  r.std_sigma = stdev(sigma);
+  return r;
+}
+
+void check_set(const sedloss::pixel_set_statistics& got, const logged_set& want, double tol) {
+  CHECK(got.count == want.count);
+  CHECK(rel_diff(got.mean_nll, want.nll) <= tol);
+  CHECK(rel_diff(got.mean_distance, want.distance) <= tol);
+  CHECK(rel_diff(got.mean_log_sigma, want.log_sigma) <= tol);
+  CHECK(rel_diff(got.mean_error, want.error) <= tol);
+  CHECK(rel_diff(got.std_error, want.std_error) <= tol);
+  CHECK(rel_diff(got.std_sigma, want.std_sigma) <= tol);
+}
+}  // namespace
+
+TEST_CASE_TEMPLATE("the breakdown carries what the reference logs, over valid pixels and inliers",
+                   T, double, float) {
+  using namespace sedloss;
+  const auto d = test_data::make(20000, 91);
+  const auto pred = test_data::cast<T>(d.pred), gt = test_data::cast<T>(d.gt),
+             ls = test_data::cast<T>(d.log_sigma);
+  // the definitions on the Scalar-rounded inputs
+  std::vector<double> error(pred.size()), log_sigma(ls.begin(), ls.end());
+  std::vector<bool> valid(pred.size());
+  double sum = 0, count = 0;
+  for (std::size_t i = 0; i < pred.size(); ++i) {
+    error[i] = std::fabs(static_cast<double>(pred[i]) - static_cast<double>(gt[i]));
+    valid[i] = gt[i] > T(0) && gt[i] < T(192);
+    sum += valid[i] ? error[i] : 0.0;
+    count += valid[i] ? 1.0 : 0.0;
+  }
+  const double mu = sum / count;
+  double squares = 0;
+  for (std::size_t i = 0; i < pred.size(); ++i)
+    if (valid[i]) squares += (error[i] - mu) * (error[i] - mu);
+  const double b = std::sqrt(squares / (count - 1));
+  for (const likelihood kind : {likelihood::laplace, likelihood::gaussian})
+    for (const inlier_rule rule : {inlier_rule::adaptive, inlier_rule::fixed, inlier_rule::none}) {
+      CAPTURE(static_cast<int>(kind));
+      CAPTURE(static_cast<int>(rule));
+      sed_loss_options o;
+      o.nll = kind;
+      o.inliers.rule = rule;
+      std::vector<bool> inlier(pred.size());
+      for (std::size_t i = 0; i < pred.size(); ++i)
+        inlier[i] = valid[i] && (rule == inlier_rule::none    ? true
+                                 : rule == inlier_rule::fixed ? error[i] < 3.0
+                                                              : std::fabs(error[i] - mu) < 3.0 * b);
+      const scale_breakdown r = sed_loss_scale<T>(pred, gt, ls, o);
+      const logged_set want_valid = logged(error, log_sigma, valid, kind);
+      const logged_set want_inliers = logged(error, log_sigma, inlier, kind);
+      check_set(r.valid, want_valid, 1e-11);
+      check_set(r.inliers, want_inliers, 1e-11);
+      CHECK(r.nll == r.inliers.mean_nll);
+      CHECK(r.loss == r.inliers.mean_nll + r.kl);
+      CHECK(r.inlier_fraction == static_cast<double>(want_inliers.count) / count);
+    }
+  // smooth_l1: the error statistics only; log σ is not used
+  sed_loss_options o;
+  o.type = loss_type::smooth_l1;
+  const scale_breakdown r = sed_loss_scale<T>(pred, gt, {}, o);
+  CHECK(r.valid.count == static_cast<std::size_t>(count));
+  CHECK(rel_diff(r.valid.mean_error, mu) <= 1e-13);
+  CHECK(rel_diff(r.valid.std_error, b) <= 1e-12);
+  CHECK(r.valid.mean_log_sigma == 0.0);
+  CHECK(r.valid.std_sigma == 0.0);
+  CHECK(r.inliers.mean_distance == 0.0);
+}
+
+TEST_CASE("logged statistics: degenerate sets are defined") {
+  using namespace sedloss;
+  sed_loss_options o;
+  // one valid pixel: standard deviations 0
+  const std::vector<double> pred{11.0, 3.0}, gt{10.0, 0.0}, ls{0.5, 0.1};
+  scale_breakdown r = sed_loss_scale<double>(pred, gt, ls, o);
+  CHECK(r.valid.count == 1);
+  CHECK(r.valid.std_error == 0.0);
+  CHECK(r.valid.std_sigma == 0.0);
+  CHECK(r.valid.mean_log_sigma == 0.5);
+  CHECK(r.valid.mean_distance == doctest::Approx(std::exp(-0.5)).epsilon(1e-15));
+  // no inlier (fixed k below every error): the inlier set is empty and all zero
+  o.inliers.rule = inlier_rule::fixed;
+  o.inliers.k = 0.5;
+  r = sed_loss_scale<double>(pred, gt, ls, o);
+  CHECK(r.inliers.count == 0);
+  CHECK(r.inliers.mean_nll == 0.0);
+  CHECK(r.inliers.std_sigma == 0.0);
+  CHECK(r.nll == r.valid.mean_nll);
+  // σ beyond double: its standard deviation is +∞, the means stay finite
+  const std::vector<double> big_pred{11.0, 12.0, 13.0}, big_gt{10.0, 10.0, 10.0},
+      big_ls{1.0, 800.0, 2.0};
+  o = sed_loss_options();
+  r = sed_loss_scale<double>(big_pred, big_gt, big_ls, o);
+  CHECK(std::isinf(r.valid.std_sigma));
+  CHECK(r.valid.mean_log_sigma == doctest::Approx(803.0 / 3.0));
+  // no valid pixel: everything 0
+  r = sed_loss_scale<double>(std::vector<double>{1.0}, std::vector<double>{0.0},
+                             std::vector<double>{0.0}, o);
+  CHECK(r.valid.count == 0);
+  CHECK(r.valid.mean_nll == 0.0);
+}
+
+TEST_CASE("multi-scale on containers of maps equals the span form") {
+  using namespace sedloss;
+  std::vector<std::vector<double>> preds, sigmas;
+  for (unsigned k = 0; k < 4; ++k) {
+    const auto s = test_data::make(300, 70 + k);
+    preds.push_back(s.pred);
+    sigmas.push_back(s.log_sigma);
+  }
+  const std::vector<double> gt = test_data::make(300, 73).gt;
+  sed_loss_options o;
+  std::vector<std::vector<double>> gp(4, std::vector<double>(300)), gs = gp;
+  const multi_scale_breakdown a = sed_loss_multi_scale(preds, gt, sigmas, o, {}, &gp, &gs);
+  std::vector<span<const double>> p, s;
+  std::vector<std::vector<double>> hp = gp, hs = gs;
+  std::vector<span<double>> vp, vs;
+  for (std::size_t k = 0; k < 4; ++k) {
+    p.emplace_back(preds[k]);
+    s.emplace_back(sigmas[k]);
+    vp.emplace_back(hp[k]);
+    vs.emplace_back(hs[k]);
+  }
+  const multi_scale_breakdown b = sed_loss_multi_scale<double>(p, gt, s, o, {}, vp, vs);
+  CHECK(a.total == b.total);
+  CHECK(gp == hp);
+  CHECK(gs == hs);
+  // without gradient outputs
+  CHECK(sed_loss_multi_scale(preds, gt, sigmas, o).total == b.total);
+}

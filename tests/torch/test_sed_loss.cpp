@@ -318,6 +318,45 @@ TEST_CASE("ATen-op path (forced on CPU) equals the fused path") {
   }
 }
 
+TEST_CASE("logged statistics: both paths equal the reference trainer's definitions") {
+  // The reference's logged values, written out in torch ops on the valid pixels (double).
+  const oracle::scales d = oracle::make_data(4, {2, 24, 20}, 7, 192.0, torch::kDouble);
+  for (const bool aten : {false, true})
+    for (const std::string rule : {"soft", "hard"}) {
+      CAPTURE(aten);
+      CAPTURE(rule);
+      SEDLoss loss(SEDLossOptions().force_aten(aten).inliers(rule));
+      const auto scales = loss(d.preds, d.log_sigmas, d.gt).scales;
+      const Tensor valid = d.gt.gt(0).logical_and(d.gt.lt(192.0));
+      for (std::size_t k = 0; k < scales.size(); ++k) {
+        const Tensor e = (d.preds[k] - d.gt).masked_select(valid).detach().abs();
+        const Tensor s = d.log_sigmas[k].masked_select(valid).detach();
+        const Tensor sigma = s.exp(), mdist = e / sigma;
+        const Tensor in = rule == "soft" ? (e - e.mean()).abs().lt(3.0 * e.std()) : e.lt(3.0);
+        const auto close = [](const Tensor& got, const Tensor& want) {
+          CHECK(got.item<double>() ==
+                doctest::Approx(want.item<double>()).epsilon(1e-11).scale(1e-300));
+        };
+        const sedloss::torch::ScaleStats& st = scales[k];
+        close(st.valid.count, torch::scalar_tensor(static_cast<double>(e.numel())));
+        close(st.valid.mean_distance, mdist.mean());
+        close(st.valid.mean_log_sigma, s.mean());
+        close(st.valid.mean_nll, (mdist + s).mean());
+        close(st.valid.mean_error, e.mean());
+        close(st.valid.std_error, e.std());
+        close(st.valid.std_sigma, sigma.std());
+        close(st.inliers.count, in.sum().to(torch::kDouble));
+        close(st.inliers.mean_distance, mdist.masked_select(in).mean());
+        close(st.inliers.mean_log_sigma, s.masked_select(in).mean());
+        close(st.inliers.mean_nll, (mdist + s).masked_select(in).mean());
+        close(st.inliers.mean_error, e.masked_select(in).mean());
+        close(st.inliers.std_error, e.masked_select(in).std());
+        close(st.inliers.std_sigma, sigma.masked_select(in).std());
+        close(st.loss, (mdist + s).masked_select(in).mean() + st.kl);
+      }
+    }
+}
+
 TEST_CASE(
     "float32 is close to float64; float16/bfloat16 are upcast; gradients keep the input dtype") {
   const oracle::scales d = oracle::make_data(4, {2, 8, 8}, 3);

@@ -105,13 +105,18 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
   const Tensor d = pred.masked_select(valid) - gt.masked_select(valid);
   const Tensor e = d.abs();
 
-  // Stage 1: count and Σε → μ.
-  std::vector<double> stage1{static_cast<double>(e.numel()), e.sum().item<double>()};
+  // Stage 1: count, Σε and Σs → μ and the reference of σ's logged moments.
+  std::vector<double> stage1{
+      static_cast<double>(e.numel()), e.sum().item<double>(),
+      uses_sigma ? log_sigma.masked_select(valid).sum().item<double>() : 0.0};
   all_reduce(o.reduce, stage1);
   const double n = stage1[0];
   if (n == 0.0) return out;
   const double mean = stage1[1] / n;
   out.mean = mean;
+  // As the core's pass 2: σ's moments about K = e^{mean s} (detail/sed_loss/tile_kernels.hpp).
+  const sedloss::detail::pixel_statistics_settings references{
+      mean, std::exp(std::clamp(stage1[2] / n, -700.0, 700.0)), uses_sigma};
 
   // Stage 2: Σ(ε − μ)² → b (unbiased).
   std::vector<double> stage2{(e - mean).square().sum().item<double>()};
@@ -140,7 +145,9 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
                                    .to(e.scalar_type())
                              : from_host(config.alpha, e.options()) * std_dev + mean;
   soft_assignment for_error, for_sigma;
-  std::vector<double> stage3(2 * m + 3, 0.0);
+  using namespace sedloss::detail;  // the pixel_sum layout of the core's pass 2
+  std::vector<double> stage3(2 * m + pixel_sum_count, 0.0);
+  double* pixel = stage3.data() + 2 * m;
   if (is_uc) {
     for_error = soft_assign(e, centres, lambda1, lambda2);
     for_sigma = soft_assign(sigma, centres, lambda1, lambda2);
@@ -149,15 +156,34 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
     std::copy(h_error.begin(), h_error.end(), stage3.begin());
     std::copy(h_sigma.begin(), h_sigma.end(), stage3.begin() + static_cast<std::ptrdiff_t>(m));
   }
-  stage3[2 * m] = ell.masked_select(inliers).sum().item<double>();
-  stage3[2 * m + 1] = ell.sum().item<double>();
-  stage3[2 * m + 2] = inliers.sum().item<double>();
+  const auto sum = [](const Tensor& t) { return t.sum().item<double>(); };
+  pixel[nll_inliers] = sum(ell.masked_select(inliers));
+  pixel[nll_valid] = sum(ell);
+  pixel[inlier_count] = sum(inliers);
+  const Tensor inlier_error = e.masked_select(inliers) - mean;
+  pixel[error_inliers] = sum(inlier_error);
+  pixel[error_squares_inliers] = sum(inlier_error.square());
+  if (uses_sigma) {
+    const Tensor shifted = sigma - references.sigma_reference;
+    const Tensor inlier_shifted = shifted.masked_select(inliers);
+    pixel[log_sigma_valid] = sum(s);
+    pixel[log_sigma_inliers] = sum(s.masked_select(inliers));
+    pixel[sigma_valid] = sum(shifted);
+    pixel[sigma_squares_valid] = sum(shifted.square());
+    pixel[sigma_inliers] = sum(inlier_shifted);
+    pixel[sigma_squares_inliers] = sum(inlier_shifted.square());
+  }
   all_reduce(o.reduce, stage3);
 
-  const double n_inliers = stage3[2 * m + 2];
+  const double n_inliers = pixel[inlier_count];
   const bool no_inlier = n_inliers == 0.0;
   out.inlier_fraction = n_inliers / n;
-  out.nll = no_inlier ? stage3[2 * m + 1] / n : stage3[2 * m] / n_inliers;
+  sedloss::scale_breakdown logged;
+  pixel_statistics(n, sedloss::moments{static_cast<std::size_t>(n), mean, std_dev}, pixel,
+                   references, logged);
+  out.valid = logged.valid;
+  out.inliers = logged.inliers;
+  out.nll = no_inlier ? out.valid.mean_nll : out.inliers.mean_nll;
   const bool kl_active = is_uc && !no_inlier && std_dev > 0.0;
   std::vector<double> grad_hist_error(m, 0.0), grad_hist_sigma(m, 0.0);
   if (kl_active) {

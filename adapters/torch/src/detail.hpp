@@ -36,7 +36,8 @@ scale_config make_scale_config(const SEDLossOptions& options);
 /// One scale's values and (when requested) its gradients for an upstream gradient of 1.
 struct scale_result {
   double loss = 0.0, nll = 0.0, kl = 0.0, inlier_fraction = 0.0, mean = 0.0, std = 0.0;
-  at::Tensor grad_pred;       // undefined unless requested
+  sedloss::pixel_set_statistics valid, inliers;  // what the reference logs
+  at::Tensor grad_pred;                          // undefined unless requested
   at::Tensor grad_log_sigma;  // undefined unless requested (and never for smooth_l1)
 };
 

@@ -133,9 +133,11 @@ variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& 
                                           need_grad_log_sigma);
   // Gradients for an upstream gradient of 1, computed in the same pass as the value.
   save_input_gradients(ctx, r.grad_pred, r.grad_log_sigma);
-  Tensor stats =
-      at::tensor(std::vector<double>{r.loss, r.nll, r.kl, r.inlier_fraction, r.mean, r.std},
-                 at::dtype(at::kDouble));
+  std::vector<double> values{r.loss, r.nll, r.kl, r.inlier_fraction, r.mean, r.std};
+  for (const sedloss::pixel_set_statistics& set : {r.valid, r.inliers})
+    values.insert(values.end(), {static_cast<double>(set.count), set.mean_nll, set.mean_distance,
+                                 set.mean_log_sigma, set.mean_error, set.std_error, set.std_sigma});
+  Tensor stats = at::tensor(values, at::dtype(at::kDouble));
   ctx->mark_non_differentiable({stats});
   return {at::scalar_tensor(r.loss, pred.options()), stats};
 }
@@ -293,7 +295,12 @@ ScaleOutput run_scale(const Tensor& pred, const Tensor& log_sigma, const Tensor&
   ScaleOutput out;
   out.loss = outputs[0];
   const auto scalar = [](double x) { return at::scalar_tensor(x, at::dtype(at::kDouble)); };
-  out.stats = {scalar(v[0]), scalar(v[1]), scalar(v[2]), scalar(v[3]), scalar(v[4]), scalar(v[5])};
+  const auto set = [&](const double* w) {
+    return PixelSetStats{scalar(w[0]), scalar(w[1]), scalar(w[2]), scalar(w[3]),
+                         scalar(w[4]), scalar(w[5]), scalar(w[6])};
+  };
+  out.stats = {scalar(v[0]), scalar(v[1]), scalar(v[2]), scalar(v[3]),
+               scalar(v[4]), scalar(v[5]), set(v + 6),   set(v + 13)};
   return out;
 }
 

@@ -32,6 +32,8 @@ scale_result fused_scale(const at::Tensor& pred, const at::Tensor& log_sigma, co
   out.inlier_fraction = b.inlier_fraction;
   out.mean = b.mean;
   out.std = b.std;
+  out.valid = b.valid;
+  out.inliers = b.inliers;
   return out;
 }
 

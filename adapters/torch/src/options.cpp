@@ -1,58 +1,35 @@
 /// \file options.cpp
-/// SEDLossOptions → the core's sed_loss_options: the string options are parsed here, the
-/// numeric ones are checked by the core's own option checks (bins.hpp, soft_histogram.hpp,
-/// inliers.hpp), whose messages are passed on with the adapter's option names in front.
+/// SEDLossOptions → the core's sed_loss_options: the string options are parsed by the core's
+/// option_names.hpp, the numeric ones checked by its option checks (bins.hpp,
+/// soft_histogram.hpp, inliers.hpp); their messages are passed on with the adapter's option
+/// names in front.
 
 #include <cmath>
 #include <limits>
 
 #include "detail.hpp"
+#include "sedloss/losses/option_names.hpp"
 
 namespace sedloss::torch::detail {
 
 namespace {
 
-sedloss::loss_type parse_loss_type(const std::string& type) {
-  if (type == "UC" || type == "uc") return sedloss::loss_type::uc;
-  if (type == "KG" || type == "kg") return sedloss::loss_type::kg;
-  TORCH_CHECK(type == "smooth_l1",
-              "SEDLossOptions: loss_type must be \"UC\", \"KG\" or \"smooth_l1\", got \"", type,
-              "\"");
-  return sedloss::loss_type::smooth_l1;
-}
-
-sedloss::bin_schedule parse_bin_scale(const std::string& scale) {
-  TORCH_CHECK(scale == "log" || scale == "line" || scale == "linear",
-              "SEDLossOptions: bin_scale must be \"log\" or \"line\", got \"", scale, "\"");
-  return scale == "log" ? sedloss::bin_schedule::log : sedloss::bin_schedule::linear;
-}
-
-sedloss::inlier_rule parse_inliers(const std::string& rule) {
-  if (rule == "none") return sedloss::inlier_rule::none;
-  if (rule == "hard") return sedloss::inlier_rule::fixed;
-  if (rule == "soft") return sedloss::inlier_rule::adaptive;
-  TORCH_CHECK(rule == "soft_one_sided",
-              "SEDLossOptions: inliers must be \"none\", \"hard\", \"soft\" or "
-              "\"soft_one_sided\", got \"",
-              rule, "\"");
-  return sedloss::inlier_rule::adaptive_one_sided;
-}
-
-sedloss::likelihood parse_likelihood(const std::string& nll) {
-  TORCH_CHECK(nll == "laplace" || nll == "gaussian",
-              "SEDLossOptions: likelihood must be \"laplace\" or \"gaussian\", got \"", nll, "\"");
-  return nll == "laplace" ? sedloss::likelihood::laplace : sedloss::likelihood::gaussian;
-}
-
-/// Runs one of the core's option checks; its message is prefixed with the adapter options that
-/// feed the checked struct (the core names its own fields, e.g. bin_options 'count' = n_bins).
+/// Runs one of the core's option checks or parsers (option_names.hpp); its message is prefixed
+/// with the adapter options that feed the checked struct (the core names its own fields, e.g.
+/// bin_options 'count' = n_bins), none for the parsers, which name the option themselves.
 template <class Check>
 void core_check(const char* adapter_options, Check&& check) {
   try {
     check();
   } catch (const sedloss::invalid_argument& e) {
+    if (adapter_options == nullptr) TORCH_CHECK(false, "SEDLossOptions: ", e.what());
     TORCH_CHECK(false, "SEDLossOptions (", adapter_options, "): ", e.what());
   }
+}
+
+template <class Check>
+void core_check(Check&& check) {
+  core_check(nullptr, check);
 }
 
 }  // namespace
@@ -60,8 +37,12 @@ void core_check(const char* adapter_options, Check&& check) {
 scale_config make_scale_config(const SEDLossOptions& options) {
   scale_config c;
   sedloss::sed_loss_options& o = c.core;
-  o.type = parse_loss_type(options.loss_type());
-  o.bins.schedule = parse_bin_scale(options.bin_scale());
+  core_check([&] {
+    o.type = sedloss::parse_loss_type(options.loss_type());
+    o.bins.schedule = sedloss::parse_bin_schedule(options.bin_scale());
+    o.inliers.rule = sedloss::parse_inlier_rule(options.inliers());
+    o.nll = sedloss::parse_likelihood(options.likelihood());
+  });
   TORCH_CHECK(options.n_bins() >= std::numeric_limits<int>::min() &&
                   options.n_bins() <= std::numeric_limits<int>::max(),
               "SEDLossOptions: n_bins is ", options.n_bins(), ", outside the range of int");
@@ -72,10 +53,8 @@ scale_config make_scale_config(const SEDLossOptions& options) {
   o.histogram.lambda1 = options.lambda1();
   o.histogram.lambda2 = options.lambda2();
   core_check("lambda1, lambda2", [&] { sedloss::check_soft_histogram_options(o.histogram); });
-  o.inliers.rule = parse_inliers(options.inliers());
   o.inliers.k = options.k();
   core_check("k", [&] { sedloss::check_inlier_options(o.inliers); });
-  o.nll = parse_likelihood(options.likelihood());
   // The core checks max_disp and the scale weights inside sed_loss_scale and
   // sed_loss_multi_scale; the ATen path runs neither, so both are checked here once.
   TORCH_CHECK(!std::isnan(options.max_disp()), "SEDLossOptions: max_disp is NaN");

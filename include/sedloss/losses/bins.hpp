@@ -109,9 +109,7 @@ inline std::vector<double> bin_coefficients(const bin_options& options) {
 /// fl32(fl32(mean) + fl32(fl32(alpha[j])·fl32(std))), as torch's float32 ops compute it.
 inline void bin_centres(span<const double> alpha, double mean, double std, span<double> centres,
                         bool float32_centres = false) {
-  SEDLOSS_CHECK(centres.size() == alpha.size(), "bin_centres: argument 'centres' has "
-                                                    << centres.size() << " elements, 'alpha' has "
-                                                    << alpha.size());
+  detail::check_size("bin_centres", "centres", centres.size(), "alpha", alpha.size());
   if (!float32_centres) {
     for (std::size_t j = 0; j < alpha.size(); ++j) centres[j] = mean + alpha[j] * std;
     return;
@@ -134,9 +132,8 @@ struct centre_gradient {
 
 inline centre_gradient bin_centres_backward(span<const double> alpha,
                                             span<const double> grad_centres) {
-  SEDLOSS_CHECK(grad_centres.size() == alpha.size(),
-                "bin_centres_backward: argument 'grad_centres' has "
-                    << grad_centres.size() << " elements, 'alpha' has " << alpha.size());
+  detail::check_size("bin_centres_backward", "grad_centres", grad_centres.size(), "alpha",
+                     alpha.size());
   centre_gradient g;
   for (std::size_t j = 0; j < alpha.size(); ++j) {
     g.d_loss_d_mean += grad_centres[j];

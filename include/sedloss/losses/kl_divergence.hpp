@@ -19,14 +19,9 @@ namespace sedloss {
 inline double kl_divergence(span<const double> p, span<const double> q, span<double> grad_p = {},
                             span<double> grad_q = {}) {
   const std::size_t m = p.size();
-  SEDLOSS_CHECK(q.size() == m,
-                "kl_divergence: argument 'q' has " << q.size() << " elements, 'p' has " << m);
-  SEDLOSS_CHECK(grad_p.empty() || grad_p.size() == m, "kl_divergence: argument 'grad_p' has "
-                                                          << grad_p.size() << " elements, 'p' has "
-                                                          << m);
-  SEDLOSS_CHECK(grad_q.empty() || grad_q.size() == m, "kl_divergence: argument 'grad_q' has "
-                                                          << grad_q.size() << " elements, 'q' has "
-                                                          << m);
+  detail::check_size("kl_divergence", "q", q.size(), "p", m);
+  detail::check_size("kl_divergence", "grad_p", grad_p.size(), "p", m, /*optional=*/true);
+  detail::check_size("kl_divergence", "grad_q", grad_q.size(), "q", m, /*optional=*/true);
   double value = 0.0;
   for (std::size_t j = 0; j < m; ++j) {
     SEDLOSS_CHECK(std::isfinite(p[j]) && p[j] >= 0.0,

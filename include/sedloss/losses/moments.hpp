@@ -25,9 +25,7 @@ struct moments {
 /// \throws invalid_argument if sizes differ or x holds NaN/Inf (first index named).
 template <class Scalar>
 moments compute_moments(span<const Scalar> x, mask_view mask = {}, int threads = 0) {
-  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(), "compute_moments: argument 'mask' has "
-                                                             << mask.size() << " elements, 'x' has "
-                                                             << x.size());
+  detail::check_size("compute_moments", "mask", mask.size(), "x", x.size(), /*optional=*/true);
   const std::size_t bad = detail::first_non_finite(x.data(), 0, x.size());
   SEDLOSS_CHECK(bad == x.size(), "compute_moments: argument 'x' is not finite at index " << bad);
   const detail::block_partition blocks = detail::partition_blocks(x.size());
@@ -88,12 +86,8 @@ inline moments_vjp moments_vjp_coefficients(const moments& m, double d_loss_d_me
 template <class Scalar>
 void moments_backward(span<const Scalar> x, const moments& m, double d_loss_d_mean,
                       double d_loss_d_std, span<Scalar> grad_x, mask_view mask = {}) {
-  SEDLOSS_CHECK(grad_x.size() == x.size(), "moments_backward: argument 'grad_x' has "
-                                               << grad_x.size() << " elements, 'x' has "
-                                               << x.size());
-  SEDLOSS_CHECK(mask.empty() || mask.size() == x.size(), "moments_backward: argument 'mask' has "
-                                                             << mask.size() << " elements, 'x' has "
-                                                             << x.size());
+  detail::check_size("moments_backward", "grad_x", grad_x.size(), "x", x.size());
+  detail::check_size("moments_backward", "mask", mask.size(), "x", x.size(), /*optional=*/true);
   const moments_vjp v = moments_vjp_coefficients(m, d_loss_d_mean, d_loss_d_std);
   for (std::size_t i = 0; i < x.size(); ++i)
     grad_x[i] =

@@ -19,6 +19,8 @@
 
 #include <cmath>
 #include <cstddef>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "sedloss/error.hpp"
@@ -69,7 +71,23 @@ struct sed_loss_options {
   histogram_evaluation evaluation = histogram_evaluation::automatic;
 };
 
+/// Statistics of one set of pixels (all valid pixels, or the inliers) for logging: what the
+/// reference trainer logs per scale (its key in brackets). Means are 0 for an empty set; the
+/// standard deviations are unbiased (n − 1) and 0 for fewer than two pixels, and +∞ where σ
+/// overflows double. For smooth_l1 (log σ unused) the σ and log σ entries are 0.
+struct pixel_set_statistics {
+  std::size_t count = 0;
+  double mean_nll = 0.0;        ///< mean ℓ (smooth-L1 for smooth_l1) ["loss" minus the KL]
+  double mean_distance = 0.0;   ///< mean of ℓ − s: ε/σ (laplace), ε²/(2σ²) ["loss_mdist"]
+  double mean_log_sigma = 0.0;  ///< mean s ["loss_logs"]
+  double mean_error = 0.0;      ///< mean ε ["avg_epe"]
+  double std_error = 0.0;       ///< std of ε ["std_epe"]
+  double std_sigma = 0.0;       ///< std of σ = e^s ["std_s"]
+};
+
 /// What one scale contributed, for logging. Values are not multiplied by grad_scale.
+/// The reference's per-scale "loss" is valid.mean_nll + kl, its "loss/inlier" inliers.mean_nll
+/// + kl (= loss when some inlier exists), its "% of inliers" 100·inlier_fraction.
 struct scale_breakdown {
   double loss = 0.0;  ///< nll + kl
   double nll = 0.0;   ///< likelihood (or smooth-L1) mean over inliers (or valid, see below)
@@ -81,6 +99,8 @@ struct scale_breakdown {
   double inlier_fraction = 0.0;    ///< n_inliers / n_valid (0 when n_valid = 0)
   std::vector<double> hist_error;  ///< H_ε (m values; type uc only)
   std::vector<double> hist_sigma;  ///< H_σ (m values; type uc only)
+  pixel_set_statistics valid;      ///< over the valid pixels
+  pixel_set_statistics inliers;    ///< over the inliers (count 0 when there is none)
 };
 
 }  // namespace sedloss
@@ -176,18 +196,13 @@ multi_scale_breakdown sed_loss_multi_scale(
   const std::vector<double> defaults = default_scale_weights();
   const span<const double> c = weights.empty() ? span<const double>(defaults) : weights;
   const std::size_t k = preds.size();
-  SEDLOSS_CHECK(c.size() == k, "sed_loss_multi_scale: argument 'weights' has "
-                                   << c.size() << " elements, 'preds' has " << k << " scales");
-  SEDLOSS_CHECK(
-      log_sigmas.size() == k || (log_sigmas.empty() && options.type == loss_type::smooth_l1),
-      "sed_loss_multi_scale: argument 'log_sigmas' has " << log_sigmas.size()
-                                                         << " scales, 'preds' has " << k);
-  SEDLOSS_CHECK(grad_preds.empty() || grad_preds.size() == k,
-                "sed_loss_multi_scale: argument 'grad_preds' has " << grad_preds.size()
-                                                                   << " scales, 'preds' has " << k);
-  SEDLOSS_CHECK(grad_log_sigmas.empty() || grad_log_sigmas.size() == k,
-                "sed_loss_multi_scale: argument 'grad_log_sigmas' has "
-                    << grad_log_sigmas.size() << " scales, 'preds' has " << k);
+  constexpr const char* f = "sed_loss_multi_scale";
+  detail::check_size(f, "weights", c.size(), "preds", k);
+  detail::check_size(f, "log_sigmas", log_sigmas.size(), "preds", k,
+                     /*optional=*/options.type == loss_type::smooth_l1, "scales");
+  detail::check_size(f, "grad_preds", grad_preds.size(), "preds", k, /*optional=*/true, "scales");
+  detail::check_size(f, "grad_log_sigmas", grad_log_sigmas.size(), "preds", k, /*optional=*/true,
+                     "scales");
   for (std::size_t s = 0; s < k; ++s)
     SEDLOSS_CHECK(std::isfinite(c[s]),
                   "sed_loss_multi_scale: argument 'weights' is " << c[s] << " at index " << s);
@@ -201,6 +216,40 @@ multi_scale_breakdown sed_loss_multi_scale(
     out.total += c[s] * out.scales.back().loss;
   }
   return out;
+}
+
+namespace detail {
+/// One span per map of a container of maps.
+template <class T, class Maps>
+std::vector<span<T>> map_views(Maps& maps) {
+  std::vector<span<T>> out;
+  for (auto& map : maps) out.emplace_back(map.data(), static_cast<std::size_t>(map.size()));
+  return out;
+}
+}  // namespace detail
+
+/// sed_loss_multi_scale on containers of maps, e.g. std::vector<std::vector<float>> or
+/// std::array<Eigen::ArrayXf, 4>: any range whose elements have data() and size(); Scalar is
+/// the element type of `gt`. Optional gradient outputs: null = skip, else a container of K maps
+/// (each of gt's size, or empty to skip that scale).
+///   auto out = sed_loss_multi_scale(preds, gt, log_sigmas, options);   // K = 4, default c_k
+template <class Maps, class Map,
+          class Scalar = std::remove_const_t<
+              std::remove_pointer_t<decltype(std::declval<const Map&>().data())>>,
+          class GradMaps = std::vector<std::vector<Scalar>>>
+multi_scale_breakdown sed_loss_multi_scale(const Maps& preds, const Map& gt, const Maps& log_sigmas,
+                                           const sed_loss_options& options,
+                                           span<const double> weights = {},
+                                           GradMaps* grad_preds = nullptr,
+                                           GradMaps* grad_log_sigmas = nullptr,
+                                           mask_view mask = {}) {
+  const auto p = detail::map_views<const Scalar>(preds),
+             s = detail::map_views<const Scalar>(log_sigmas);
+  std::vector<span<Scalar>> gp, gs;
+  if (grad_preds != nullptr) gp = detail::map_views<Scalar>(*grad_preds);
+  if (grad_log_sigmas != nullptr) gs = detail::map_views<Scalar>(*grad_log_sigmas);
+  return sed_loss_multi_scale<Scalar>(p, span<const Scalar>(gt.data(), gt.size()), s, options,
+                                      weights, gp, gs, mask);
 }
 
 }  // namespace sedloss

@@ -110,8 +110,7 @@ void soft_histogram(span<const Scalar> x, span<const double> centres,
                     int threads = 0) {
   detail::check_histogram_arguments("soft_histogram", x, centres, options, mask);
   const std::size_t m = centres.size();
-  SEDLOSS_CHECK(hist.size() == m, "soft_histogram: argument 'hist' has "
-                                      << hist.size() << " elements, 'centres' has " << m);
+  detail::check_size("soft_histogram", "hist", hist.size(), "centres", m);
   const detail::block_partition blocks = detail::partition_blocks(x.size());
   const std::size_t width = m + 1;  // bins, then the sample count
   std::vector<double> partials(width * blocks.count);
@@ -146,14 +145,10 @@ void soft_histogram_backward(span<const Scalar> x, span<const double> centres,
                              int threads = 0) {
   detail::check_histogram_arguments("soft_histogram_backward", x, centres, options, mask);
   const std::size_t m = centres.size();
-  SEDLOSS_CHECK(grad_hist.size() == m, "soft_histogram_backward: argument 'grad_hist' has "
-                                           << grad_hist.size() << " elements, 'centres' has " << m);
-  SEDLOSS_CHECK(grad_x.empty() || grad_x.size() == x.size(),
-                "soft_histogram_backward: argument 'grad_x' has "
-                    << grad_x.size() << " elements, 'x' has " << x.size());
-  SEDLOSS_CHECK(grad_centres.empty() || grad_centres.size() == m,
-                "soft_histogram_backward: argument 'grad_centres' has "
-                    << grad_centres.size() << " elements, 'centres' has " << m);
+  constexpr const char* f = "soft_histogram_backward";
+  detail::check_size(f, "grad_hist", grad_hist.size(), "centres", m);
+  detail::check_size(f, "grad_x", grad_x.size(), "x", x.size(), /*optional=*/true);
+  detail::check_size(f, "grad_centres", grad_centres.size(), "centres", m, /*optional=*/true);
   std::size_t n = 0;
   if (mask.empty()) {
     n = x.size();

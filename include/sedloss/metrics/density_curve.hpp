@@ -25,8 +25,7 @@ namespace sedloss::metrics {
 inline std::vector<double> density_curve(span<const double> key, span<const double> value,
                                          int points = 21) {
   SEDLOSS_CHECK(points >= 2, "density_curve: points = " << points << ", need at least 2");
-  SEDLOSS_CHECK(key.size() == value.size(),
-                "density_curve: key has " << key.size() << " elements, value has " << value.size());
+  sedloss::detail::check_size("density_curve", "value", value.size(), "key", key.size());
   const std::size_t n = key.size();
   const auto steps = static_cast<std::size_t>(points - 1);
   std::vector<double> curve(static_cast<std::size_t>(points),

@@ -128,9 +128,8 @@ inline distribution_match weighted_distribution_match(
 inline distribution_match compute_distribution_match(
     span<const double> error, span<const double> sigma,
     const distribution_match_options& options = {}) {
-  SEDLOSS_CHECK(error.size() == sigma.size(), "compute_distribution_match: error has "
-                                                  << error.size() << " elements, sigma has "
-                                                  << sigma.size());
+  sedloss::detail::check_size("compute_distribution_match", "sigma", sigma.size(), "error",
+                              error.size());
   if (error.empty() || !detail::all_finite(error) || !detail::all_finite(sigma)) return {};
   const std::vector<double> ones(error.size(), 1.0);
   distribution_match r = detail::with_centres(error, ones, options);

@@ -79,9 +79,7 @@ inline std::vector<double> order_statistics(span<const double> key,
 /// deduplicated here.
 inline threshold_sums sums_at_thresholds(span<const double> key, span<const double> value,
                                          std::vector<double> thresholds) {
-  SEDLOSS_CHECK(key.size() == value.size(), "sums_at_thresholds: key has "
-                                                << key.size() << " elements, value has "
-                                                << value.size());
+  sedloss::detail::check_size("sums_at_thresholds", "value", value.size(), "key", key.size());
   std::sort(thresholds.begin(), thresholds.end());
   thresholds.erase(std::unique(thresholds.begin(), thresholds.end()), thresholds.end());
   const std::size_t m = thresholds.size();
@@ -139,9 +137,7 @@ inline std::uint64_t ordered_bits64(double x) noexcept {
 /// spanning that range); pass 3: gather the pixels of the cut buckets.
 inline std::vector<double> tie_rule_prefix_sums(span<const double> key, span<const double> value,
                                                 const std::vector<std::size_t>& counts) {
-  SEDLOSS_CHECK(key.size() == value.size(), "tie_rule_prefix_sums: key has "
-                                                << key.size() << " elements, value has "
-                                                << value.size());
+  sedloss::detail::check_size("tie_rule_prefix_sums", "value", value.size(), "key", key.size());
   const std::size_t n = key.size();
   for (std::size_t k = 0; k < counts.size(); ++k)
     SEDLOSS_CHECK(counts[k] <= n && (k == 0 || counts[k - 1] <= counts[k]),

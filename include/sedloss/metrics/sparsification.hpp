@@ -29,9 +29,7 @@ namespace sedloss::metrics {
 inline std::vector<double> sparsification_curve(span<const double> key, span<const double> value,
                                                 int intervals = 50) {
   SEDLOSS_CHECK(intervals >= 1, "sparsification_curve: intervals = " << intervals << ", need >= 1");
-  SEDLOSS_CHECK(key.size() == value.size(), "sparsification_curve: key has "
-                                                << key.size() << " elements, value has "
-                                                << value.size());
+  sedloss::detail::check_size("sparsification_curve", "value", value.size(), "key", key.size());
   const std::size_t n = key.size();
   const auto m = static_cast<std::size_t>(intervals);
   std::vector<double> curve(m + 1, std::numeric_limits<double>::quiet_NaN());

@@ -19,8 +19,7 @@ namespace sedloss::metrics {
 
 /// mean |ε − σ| (NaN for no pixel).
 inline double ape_mean(span<const double> error, span<const double> sigma) {
-  SEDLOSS_CHECK(error.size() == sigma.size(),
-                "ape_mean: error has " << error.size() << " elements, sigma has " << sigma.size());
+  sedloss::detail::check_size("ape_mean", "sigma", sigma.size(), "error", error.size());
   if (error.empty()) return std::numeric_limits<double>::quiet_NaN();
   double sum = 0.0;
   for (std::size_t i = 0; i < error.size(); ++i) sum += std::fabs(error[i] - sigma[i]);
@@ -48,9 +47,7 @@ inline double weighted_median(std::vector<std::pair<double, double>> value_weigh
 /// (c − #{ε < t}) / #{ε = t} each (tie rule of ranking.hpp). NaN when c = 0.
 inline double ape_median(span<const double> error, span<const double> sigma,
                          double fraction = 0.95) {
-  SEDLOSS_CHECK(error.size() == sigma.size(), "ape_median: error has " << error.size()
-                                                                       << " elements, sigma has "
-                                                                       << sigma.size());
+  sedloss::detail::check_size("ape_median", "sigma", sigma.size(), "error", error.size());
   SEDLOSS_CHECK(fraction > 0.0 && fraction <= 1.0,
                 "ape_median: fraction = " << fraction << " is outside (0, 1]");
   const auto c = static_cast<std::size_t>(fraction * static_cast<double>(error.size()));
@@ -75,8 +72,7 @@ inline double ape_median(span<const double> error, span<const double> sigma,
 
 /// Pearson correlation of ε and σ (two passes; NaN for n < 2 or zero variance).
 inline double pearson(span<const double> x, span<const double> y) {
-  SEDLOSS_CHECK(x.size() == y.size(),
-                "pearson: x has " << x.size() << " elements, y has " << y.size());
+  sedloss::detail::check_size("pearson", "y", y.size(), "x", x.size());
   const double nan = std::numeric_limits<double>::quiet_NaN();
   if (x.size() < 2) return nan;
   double mx = 0.0, my = 0.0;

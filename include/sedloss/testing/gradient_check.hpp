@@ -75,9 +75,8 @@ std::vector<double> numeric_gradient(Function&& f, span<const Scalar> x, double 
 template <class Scalar, class Function, class Analytic>
 gradient_check_result check_gradient(Function&& f, span<const Scalar> x, const Analytic& analytic,
                                      const gradient_check_options& options = {}) {
-  SEDLOSS_CHECK(static_cast<std::size_t>(analytic.size()) == x.size(),
-                "check_gradient: argument 'analytic' has " << analytic.size()
-                                                           << " elements, 'x' has " << x.size());
+  detail::check_size("check_gradient", "analytic", static_cast<std::size_t>(analytic.size()), "x",
+                     x.size());
   gradient_check_result r;
   r.numeric = numeric_gradient<Scalar>(f, x, options.step, options.order);
   double scale = 0.0;

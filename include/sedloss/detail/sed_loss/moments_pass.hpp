@@ -29,10 +29,11 @@ inline double shifted_squares(double squares, double deviation, double count,
 }
 
 /// Pass 1 over one block: the valid pixels' count n, Σε and, about a reference K (the mean of
-/// the block's first tile with a valid pixel), Σ(ε − K) and Σ(ε − K)²; and whether every
-/// pred, gt (and log σ, where used) is finite.
+/// the block's first tile with a valid pixel), Σ(ε − K) and Σ(ε − K)²; Σ s over the valid
+/// pixels (where log σ is used); and whether every pred, gt (and log σ) is finite.
 struct block_moments {
   double count = 0.0, sum = 0.0, reference = 0.0, shifted_sum = 0.0, shifted_squares = 0.0;
+  double log_sigma_sum = 0.0;
   bool finite = true;
 };
 
@@ -44,7 +45,7 @@ struct error_moments_kernel {
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_inputs<Scalar>& in, std::size_t begin,
                                         std::size_t end, block_moments& out) {
     constexpr std::size_t N = tile_size;
-    double valid[N], error[N], term[N], square[N];
+    double valid[N], error[N], term[N], square[N], log_sigma[N];
     bool finite = true, referenced = false;
     for (std::size_t start = begin; start < end; start += N) {
       const std::size_t len = std::min(N, end - start);
@@ -54,6 +55,11 @@ struct error_moments_kernel {
       valid_errors(in, start, len, valid, error);
       const double count = sum_by_lanes(valid, len);
       if (count == 0.0) continue;
+      if (in.log_sigma != nullptr) {  // non-finite values throw later
+        for (std::size_t t = 0; t < len; ++t)
+          log_sigma[t] = valid[t] * static_cast<double>(in.log_sigma[start + t]);
+        out.log_sigma_sum += sum_by_lanes(log_sigma, len);
+      }
       for (std::size_t t = 0; t < len; ++t) term[t] = valid[t] * error[t];
       const double sum = sum_by_lanes(term, len), tile_mean = sum / count;
       for (std::size_t t = 0; t < len; ++t) {  // non-finite inputs throw later
@@ -100,11 +106,13 @@ struct pass_inputs {
   }
 };
 
-/// The reduced result of pass 1: the valid count as summed over blocks and processes, and the
-/// moments (mean and std are 0 when no pixel is valid).
+/// The reduced result of pass 1: the valid count as summed over blocks and processes, the
+/// moments (mean and std are 0 when no pixel is valid) and the mean of log σ over the valid
+/// pixels (0 without log σ).
 struct error_moments_result {
   double count = 0.0;
   moments stats;
+  double mean_log_sigma = 0.0;
 };
 
 /// \throws invalid_argument at the first non-finite pred, gt or log σ (where used) of the first
@@ -141,7 +149,7 @@ void check_error_limit(const pass_inputs<Scalar>& in, const std::vector<block_mo
   }
 }
 
-/// Pass 1: per block the count, Σε and the squares about a reference (block_moments), the
+/// Pass 1: per block the count, Σε, Σ s and the squares about a reference (block_moments), the
 /// checks of the inputs, then μ = Σε / n and b = √(Σ(ε − μ)² / (n − 1)) (0 for n < 2), the
 /// blocks' squares moved from their references to μ (shifted_squares) in block order.
 /// \throws invalid_argument on non-finite inputs or an error above max_error.
@@ -156,18 +164,20 @@ error_moments_result error_moments_pass(const pass_inputs<Scalar>& in, double ma
       });
   check_finite_inputs(in, block_stats);
   check_error_limit(in, block_stats, max_error);
-  double totals[2] = {0.0, 0.0};
+  double totals[3] = {0.0, 0.0, 0.0};
   for (const block_moments& s : block_stats) {
     totals[0] += s.count;
     totals[1] += s.sum;
+    totals[2] += s.log_sigma_sum;
   }
-  in.all_reduce(totals, 2);
+  in.all_reduce(totals, 3);
 
   error_moments_result out;
   out.count = totals[0];
   out.stats.count = static_cast<std::size_t>(out.count);
   if (out.stats.count == 0) return out;
   const double mean = totals[1] / out.count;
+  out.mean_log_sigma = totals[2] / out.count;
   double squares = 0.0;
   for (const block_moments& s : block_stats)
     if (s.count > 0.0)

@@ -53,20 +53,12 @@ void check_scale_arguments(span<const Scalar> pred, span<const Scalar> gt,
                            double grad_scale) {
   const std::size_t size = pred.size();
   const bool uses_sigma = options.type != loss_type::smooth_l1;
-  SEDLOSS_CHECK(gt.size() == size, "sed_loss_scale: argument 'gt' has "
-                                       << gt.size() << " elements, 'pred' has " << size);
-  SEDLOSS_CHECK(log_sigma.size() == size || (!uses_sigma && log_sigma.empty()),
-                "sed_loss_scale: argument 'log_sigma' has " << log_sigma.size()
-                                                            << " elements, 'pred' has " << size);
-  SEDLOSS_CHECK(grad_pred.empty() || grad_pred.size() == size,
-                "sed_loss_scale: argument 'grad_pred' has " << grad_pred.size()
-                                                            << " elements, 'pred' has " << size);
-  SEDLOSS_CHECK(grad_log_sigma.empty() || grad_log_sigma.size() == size,
-                "sed_loss_scale: argument 'grad_log_sigma' has "
-                    << grad_log_sigma.size() << " elements, 'pred' has " << size);
-  SEDLOSS_CHECK(mask.empty() || mask.size() == size, "sed_loss_scale: argument 'mask' has "
-                                                         << mask.size() << " elements, 'pred' has "
-                                                         << size);
+  constexpr const char* f = "sed_loss_scale";
+  check_size(f, "gt", gt.size(), "pred", size);
+  check_size(f, "log_sigma", log_sigma.size(), "pred", size, /*optional=*/!uses_sigma);
+  check_size(f, "grad_pred", grad_pred.size(), "pred", size, /*optional=*/true);
+  check_size(f, "grad_log_sigma", grad_log_sigma.size(), "pred", size, /*optional=*/true);
+  check_size(f, "mask", mask.size(), "pred", size, /*optional=*/true);
   check_bin_options(options.bins);
   check_soft_histogram_options(options.histogram);
   check_soft_histogram_range<Scalar>(options.histogram, "sed_loss_scale");

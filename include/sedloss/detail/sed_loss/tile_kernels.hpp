@@ -62,21 +62,78 @@ struct tile_likelihood_kernel {
   }
 };
 
-/// Σ_t inlier·ℓ, Σ_t weight·ℓ and Σ_t inlier over a tile, added to sums[0..2] (the order of
-/// the reduced statistics, docs/design.md; selects: ℓ may be ∞ where the weight is 0).
-struct tile_nll_sums_kernel {
+/// The order of pass 2's reduced sums behind the two histograms' 2m (docs/design.md): ℓ, s and
+/// the shifted moments of ε and σ over the inliers and the valid pixels, and the inlier count
+/// last. error_squares are Σ(ε − μ)², sigma Σ(σ − K) and sigma_squares Σ(σ − K)², about the
+/// reference K of pixel_statistics_settings.
+enum pixel_sum : std::size_t {
+  nll_inliers,
+  nll_valid,
+  log_sigma_inliers,
+  log_sigma_valid,
+  error_inliers,
+  error_squares_inliers,
+  sigma_inliers,
+  sigma_squares_inliers,
+  sigma_valid,
+  sigma_squares_valid,
+  inlier_count,
+  pixel_sum_count
+};
+
+/// The references the shifted sums of tile_statistics_kernel are taken about: μ for ε, and for
+/// σ K = e^{mean s} (the geometric mean of σ, inside the range of the σ), so that the variances
+/// from these sums lose no more than a few digits; uses_sigma = false leaves the s and σ sums 0.
+struct pixel_statistics_settings {
+  double mean_error = 0.0;
+  double sigma_reference = 1.0;
+  bool uses_sigma = true;
+};
+
+/// The sums of pixel_sum over a tile, added to sums[0..pixel_sum_count). Selects, not
+/// products: ℓ and σ may be ∞ where the weight is 0.
+struct tile_statistics_kernel {
   template <std::size_t Bytes>
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
-                                        const double* __restrict value, double* sums) {
+                                        const double* __restrict value,
+                                        const pixel_statistics_settings& settings, double* sums) {
     double of_valid[tile_size], of_inliers[tile_size];
+    auto add = [&](pixel_sum inliers, pixel_sum valid) {
+      sums[inliers] += sum_by_lanes(of_inliers, cnt);
+      if (valid != pixel_sum_count) sums[valid] += sum_by_lanes(of_valid, cnt);
+    };
     for (std::size_t t = 0; t < cnt; ++t) {
       const double v = value[t];
       of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
       of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
     }
-    sums[0] += sum_by_lanes(of_inliers, cnt);
-    sums[1] += sum_by_lanes(of_valid, cnt);
-    sums[2] += sum_by_lanes(tile.inlier, cnt);
+    add(nll_inliers, nll_valid);
+    sums[inlier_count] += sum_by_lanes(tile.inlier, cnt);
+    const double mean = settings.mean_error;
+    for (std::size_t t = 0; t < cnt; ++t)
+      of_inliers[t] = tile.inlier[t] != 0.0 ? tile.error[t] - mean : 0.0;
+    add(error_inliers, pixel_sum_count);
+    for (std::size_t t = 0; t < cnt; ++t) of_inliers[t] *= of_inliers[t];
+    add(error_squares_inliers, pixel_sum_count);
+    if (!settings.uses_sigma) return;
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const double v = tile.log_sigma[t];
+      of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
+      of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
+    }
+    add(log_sigma_inliers, log_sigma_valid);
+    const double reference = settings.sigma_reference;
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const double v = tile.sigma[t] - reference;
+      of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
+      of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
+    }
+    add(sigma_inliers, sigma_valid);
+    for (std::size_t t = 0; t < cnt; ++t) {
+      of_valid[t] *= of_valid[t];
+      of_inliers[t] *= of_inliers[t];
+    }
+    add(sigma_squares_inliers, sigma_squares_valid);
   }
 };
 

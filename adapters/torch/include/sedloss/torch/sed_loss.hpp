@@ -93,7 +93,22 @@ struct SEDLossOptions {
   TORCH_ARG(bool, exact_histograms) = false;
 };
 
-/// Per-scale breakdown for logging: detached 0-d float64 CPU tensors.
+/// Statistics of one set of pixels (the valid ones or the inliers), as the reference trainer
+/// logs them (its key in brackets): detached 0-d float64 CPU tensors (sedloss::
+/// pixel_set_statistics; means 0 for an empty set, unbiased standard deviations, 0 below two
+/// pixels).
+struct PixelSetStats {
+  ::torch::Tensor count;           ///< pixels in the set
+  ::torch::Tensor mean_nll;        ///< mean ℓ ["loss" minus the KL]
+  ::torch::Tensor mean_distance;   ///< mean ε/σ (laplace) or ε²/(2σ²) ["loss_mdist"]
+  ::torch::Tensor mean_log_sigma;  ///< mean s ["loss_logs"]
+  ::torch::Tensor mean_error;      ///< mean ε ["avg_epe"]
+  ::torch::Tensor std_error;       ///< std of ε ["std_epe"]
+  ::torch::Tensor std_sigma;       ///< std of σ ["std_s"]
+};
+
+/// Per-scale breakdown for logging: detached 0-d float64 CPU tensors. The reference's "loss/k"
+/// is valid.mean_nll + kl, its "loss/inlier/k" inliers.mean_nll + kl.
 struct ScaleStats {
   ::torch::Tensor loss;             ///< loss_k (before the scale weight)
   ::torch::Tensor nll;              ///< the likelihood mean (smooth-L1 mean for smooth_l1)
@@ -101,6 +116,8 @@ struct ScaleStats {
   ::torch::Tensor inlier_fraction;  ///< inliers / valid pixels, in [0, 1] (reference logs ×100)
   ::torch::Tensor mean;             ///< μ of the errors
   ::torch::Tensor std;              ///< unbiased b of the errors
+  PixelSetStats valid;              ///< over the valid pixels
+  PixelSetStats inliers;            ///< over the inliers
 };
 
 /// Result of SEDLoss::forward.
