@@ -1,7 +1,7 @@
 # One file per header of losses/ (and testing/gradient_check.hpp), in one binary.
 sedloss_add_test(sedloss_test_losses_ops test_bins.cpp test_moments.cpp test_soft_histogram.cpp
                  test_kl_divergence.cpp test_nll.cpp test_inliers.cpp test_gradient_check.cpp
-                 test_option_names.cpp
+                 test_option_names.cpp test_ape.cpp test_soft_auc.cpp
                  LABELS core)
 sedloss_add_test(sedloss_test_losses_sed_loss test_sed_loss.cpp LABELS core)
 sedloss_add_test(sedloss_test_losses_edge_cases test_edge_cases.cpp LABELS core)

@@ -23,6 +23,7 @@
 #include <utility>
 #include <vector>
 
+#include "sedloss/detail/sed_loss/moments_pass.hpp"
 #include "sedloss/error.hpp"
 #include "sedloss/losses/bins.hpp"
 #include "sedloss/losses/inliers.hpp"
@@ -53,7 +54,7 @@ enum class histogram_evaluation { automatic, exact };
 /// Largest error |pred − gt| of a valid pixel that sed_loss_scale accepts (2^64 ≈ 1.8e19 px):
 /// beyond it Σε and Σ(ε − μ)² could overflow double and μ, b would be ∞ or NaN
 /// (docs/limits.md). Far beyond any disparity; an error this large means a diverged network.
-inline constexpr double sed_loss_max_error = 0x1p64;
+inline constexpr double sed_loss_max_error = detail::moments_max_error;
 
 /// Defaults are the reference implementation's options. Its results are reproduced with
 /// bins.float32_centres = true; without it single gradient elements differ by up to ~1e-5

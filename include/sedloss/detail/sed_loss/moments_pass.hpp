@@ -20,6 +20,10 @@
 
 namespace sedloss::detail {
 
+/// Largest error |pred − gt| of a valid pixel that the moments accept (2^64): beyond it Σε and
+/// Σ(ε − μ)² could overflow double (sed_loss_max_error, docs/limits.md).
+inline constexpr double moments_max_error = 0x1p64;
+
 /// Σ(x − K)² of a group from its Σ(x − c)² and Σ(x − c) about any c, shift = c − K:
 ///   Σ(x − K)² = Σ(x − c)² + 2(c − K)·Σ(x − c) + n (c − K)²,
 /// exact for any c, so the rounding of c cancels (the middle term, ≈ 0, carries it).
@@ -98,8 +102,9 @@ template <class Scalar>
 struct pass_inputs {
   pixel_inputs<Scalar> pixels;
   block_partition blocks;
-  int threads = 0;                  ///< 0 = OpenMP default (for_each_block)
-  const reducer* reduce = nullptr;  ///< optional cross-process sum
+  int threads = 0;                          ///< 0 = OpenMP default (for_each_block)
+  const reducer* reduce = nullptr;          ///< optional cross-process sum
+  const char* function = "sed_loss_scale";  ///< the public function, for the messages
   /// data[k] = Σ over processes data[k], k < count (nothing without a reducer).
   void all_reduce(double* data, std::size_t count) const {
     if (reduce != nullptr) reduce->all_reduce_sum(data, count);
@@ -126,8 +131,8 @@ void check_finite_inputs(const pass_inputs<Scalar>& in, const std::vector<block_
     if (blocks[b].finite) continue;
     for (std::size_t a = 0; a < used; ++a) {
       const std::size_t bad = first_non_finite(arrays[a], in.blocks.begin(b), in.blocks.end(b));
-      SEDLOSS_CHECK(bad == in.blocks.end(b),
-                    "sed_loss_scale: argument '" << names[a] << "' is not finite at index " << bad);
+      SEDLOSS_CHECK(bad == in.blocks.end(b), in.function << ": argument '" << names[a]
+                                                         << "' is not finite at index " << bad);
     }
   }
 }
@@ -141,11 +146,11 @@ void check_error_limit(const pass_inputs<Scalar>& in, const std::vector<block_mo
     if (blocks[b].sum <= max_error) continue;
     const std::size_t bad =
         first_large_error(in.pixels, in.blocks.begin(b), in.blocks.end(b), max_error);
-    SEDLOSS_CHECK(bad == in.blocks.end(b), "sed_loss_scale: argument 'pred' is "
-                                               << in.pixels.pred[bad] << " at index " << bad
-                                               << " where 'gt' is " << in.pixels.gt[bad]
-                                               << ": the error |pred - gt| exceeds the limit "
-                                               << max_error << " of the moments (docs/limits.md)");
+    SEDLOSS_CHECK(bad == in.blocks.end(b),
+                  in.function << ": argument 'pred' is " << in.pixels.pred[bad] << " at index "
+                              << bad << " where 'gt' is " << in.pixels.gt[bad]
+                              << ": the error |pred - gt| exceeds the limit " << max_error
+                              << " of the moments (docs/limits.md)");
   }
 }
 
