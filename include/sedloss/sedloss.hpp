@@ -4,6 +4,7 @@
 /// sedloss/interop/ (Eigen, xtensor) and adapters/torch; the testing header is separate.
 
 #include "sedloss/error.hpp"
+#include "sedloss/losses/ape.hpp"
 #include "sedloss/losses/bins.hpp"
 #include "sedloss/losses/inliers.hpp"
 #include "sedloss/losses/kl_divergence.hpp"
@@ -12,6 +13,7 @@
 #include "sedloss/losses/option_names.hpp"
 #include "sedloss/losses/reducer.hpp"
 #include "sedloss/losses/sed_loss.hpp"
+#include "sedloss/losses/soft_auc.hpp"
 #include "sedloss/losses/soft_histogram.hpp"
 #include "sedloss/metrics/metrics.hpp"
 #include "sedloss/view.hpp"

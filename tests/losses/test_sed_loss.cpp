@@ -532,3 +532,43 @@ TEST_CASE("multi-scale on containers of maps equals the span form") {
   // without gradient outputs
   CHECK(sed_loss_multi_scale(preds, gt, sigmas, o).total == b.total);
 }
+
+TEST_CASE_TEMPLATE(
+    "lambda_auc: 0 leaves the loss as it was; otherwise adds λ·soft AUC, values and "
+    "gradients",
+    T, double, float) {
+  using namespace sedloss;
+  const auto d = test_data::make(5000, 17);
+  const auto pred = test_data::cast<T>(d.pred), gt = test_data::cast<T>(d.gt),
+             ls = test_data::cast<T>(d.log_sigma);
+  const std::size_t n = pred.size();
+  sed_loss_options o;
+  std::vector<T> gp(n), gs(n), hp(n), hs(n), ap(n), as(n);
+  const scale_breakdown base = sed_loss_scale<T>(pred, gt, ls, o, gp, gs);
+  CHECK(base.soft_auc == 0.0);
+  o.lambda_auc = 0.05;
+  o.auc.temperature = 0.25;
+  const scale_breakdown with = sed_loss_scale<T>(pred, gt, ls, o, hp, hs, {}, 2.0);
+  soft_auc_options a;
+  a.temperature = 0.25;
+  const soft_auc_result alone = soft_auc<T>(pred, gt, ls, a, ap, as);
+  CHECK(with.soft_auc == alone.auc);
+  CHECK(with.loss == doctest::Approx(base.loss + 0.05 * alone.auc).epsilon(1e-15));
+  CHECK(with.nll == base.nll);
+  CHECK(with.kl == base.kl);
+  // relative to the largest gradient (float stores each sum rounded, near 0 too)
+  const double tol = std::is_same_v<T, double> ? 1e-13 : 1e-6;
+  std::vector<double> want_p(n), want_s(n), got_p(n), got_s(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    want_p[i] = 2.0 * (double(gp[i]) + 0.05 * double(ap[i]));
+    want_s[i] = 2.0 * (double(gs[i]) + 0.05 * double(as[i]));
+    got_p[i] = double(hp[i]);
+    got_s[i] = double(hs[i]);
+  }
+  CHECK(max_rel_diff(got_p, want_p) <= tol);
+  CHECK(max_rel_diff(got_s, want_s) <= tol);
+  // the term needs log σ and no reducer
+  o.type = loss_type::smooth_l1;
+  CHECK_THROWS_WITH_AS(sed_loss_scale<T>(pred, gt, {}, o),
+                       doctest::Contains("'lambda_auc' needs log sigma"), invalid_argument);
+}

@@ -64,6 +64,18 @@ image<std::uint8_t> read_png8(const std::string& path);
 /// Writes 1 (gray), 2 (gray+alpha), 3 (RGB) or 4 (RGBA) channels.
 void write_png8(const std::string& path, const image<std::uint8_t>& img);
 
+/// Divisors of read_png_scalar: a 16-bit value v reads as v / scale16, an 8-bit one as
+/// v / scale8. Defaults: 16-bit as KITTI stores disparities (v / 256), 8-bit as a [0, 1] map
+/// (v / 255, e.g. a confidence).
+struct png_scalar_scale {
+  double scale16 = 256.0;
+  double scale8 = 255.0;
+};
+/// A one-channel gray PNG of 8 or 16 bits (1, 2, 4 bits expanded to 8) as values / scale; the
+/// size is checked against `expected` from the header. Colour or alpha PNGs are refused.
+image<float> read_png_scalar(const std::string& path, const png_scalar_scale& scale = {},
+                             const expected_size& expected = {});
+
 // --------------------------------------------------------------------------------------- NPY
 /// Element types NPY files may hold (read); all are converted to double in npy_array.
 enum class npy_dtype {
@@ -77,7 +89,8 @@ enum class npy_dtype {
   int32,
   uint64,
   int64,
-  boolean
+  boolean,
+  float16  ///< '<f2' (IEEE binary16), e.g. a half-precision network's output
 };
 
 /// An n-dimensional NPY array in C order (a Fortran-order file is transposed on reading).
@@ -95,14 +108,16 @@ image<float> read_npy_image(const std::string& path, const expected_size& expect
 void write_npy(const std::string& path, const image<float>& img);
 
 // ------------------------------------------------------------------------------ any disparity
-enum class disparity_format { automatic, kitti, pfm, vkitti2, npy };
-/// "auto", "kitti", "pfm", "vkitti2", "npy" → format. \throws sedloss::invalid_argument.
+/// `png8`: an 8-bit gray PNG, disparity = value / scale (Middlebury's 2001–2006 ground truths;
+/// 0 = no ground truth); read_disparity's `png8_scale` gives the scale.
+enum class disparity_format { automatic, kitti, pfm, vkitti2, npy, png8 };
+/// "auto", "kitti", "pfm", "vkitti2", "npy", "png8" → format. \throws sedloss::invalid_argument.
 disparity_format parse_disparity_format(const std::string& name);
 /// Reads a one-channel disparity (or σ) map. `automatic` picks by extension: .pfm, .npy, and
 /// .png as KITTI — except a file named depth_*.png (Virtual KITTI 2's naming), read as vkitti2.
 /// \throws sedloss::io_error also for more than one channel, or a size other than `expected`.
 image<float> read_disparity(const std::string& path,
                             disparity_format format = disparity_format::automatic,
-                            const expected_size& expected = {});
+                            const expected_size& expected = {}, double png8_scale = 1.0);
 
 }  // namespace sedloss::io

@@ -31,6 +31,7 @@
 #include "sedloss/losses/moments.hpp"
 #include "sedloss/losses/nll.hpp"
 #include "sedloss/losses/reducer.hpp"
+#include "sedloss/losses/soft_auc.hpp"
 #include "sedloss/losses/soft_histogram.hpp"
 #include "sedloss/view.hpp"
 
@@ -70,6 +71,11 @@ struct sed_loss_options {
   int threads = 0;                  ///< 0 = OpenMP default; results identical for any value
   const reducer* reduce = nullptr;  ///< optional cross-process sum of the statistics
   histogram_evaluation evaluation = histogram_evaluation::automatic;
+  /// Weight λ of an extra soft density–EPE AUC term λ·A (losses/soft_auc.hpp): 0 (default) is
+  /// the published loss, unchanged bit for bit. Needs log σ and no reducer.
+  double lambda_auc = 0.0;
+  /// The soft AUC's points and temperature (its max_disp and threads are this struct's).
+  soft_auc_options auc;
 };
 
 /// Statistics of one set of pixels (all valid pixels, or the inliers) for logging: what the
@@ -90,7 +96,7 @@ struct pixel_set_statistics {
 /// The reference's per-scale "loss" is valid.mean_nll + kl, its "loss/inlier" inliers.mean_nll
 /// + kl (= loss when some inlier exists), its "% of inliers" 100·inlier_fraction.
 struct scale_breakdown {
-  double loss = 0.0;  ///< nll + kl
+  double loss = 0.0;  ///< nll + kl (+ lambda_auc·soft_auc)
   double nll = 0.0;   ///< likelihood (or smooth-L1) mean over inliers (or valid, see below)
   double kl = 0.0;    ///< KL(H_ε ‖ H_σ); 0 unless type == uc and some inlier exists
   double mean = 0.0;  ///< μ of ε over valid pixels
@@ -100,6 +106,7 @@ struct scale_breakdown {
   double inlier_fraction = 0.0;    ///< n_inliers / n_valid (0 when n_valid = 0)
   std::vector<double> hist_error;  ///< H_ε (m values; type uc only)
   std::vector<double> hist_sigma;  ///< H_σ (m values; type uc only)
+  double soft_auc = 0.0;           ///< A of the soft-AUC term (×100), when lambda_auc ≠ 0
   pixel_set_statistics valid;      ///< over the valid pixels
   pixel_set_statistics inliers;    ///< over the inliers (count 0 when there is none)
 };
@@ -107,6 +114,7 @@ struct scale_breakdown {
 }  // namespace sedloss
 
 // The passes of sed_loss_scale (they take the options and the breakdown above).
+#include "sedloss/detail/sed_loss/auc_term.hpp"
 #include "sedloss/detail/sed_loss/backward.hpp"
 #include "sedloss/detail/sed_loss/forward.hpp"
 #include "sedloss/detail/sed_loss/moments_pass.hpp"
@@ -117,7 +125,8 @@ namespace sedloss {
 /// Loss of one scale, ε_i = |pred_i − gt_i|, s_i = log_sigma_i, σ_i = e^{s_i}, over valid pixels
 /// (mask nonzero, or 0 < gt < max_disp when `mask` is empty):
 ///   loss = (1/|I|) Σ_{i∈I} ℓ(ε_i, s_i) + Σ_j H_ε(j) log(H_ε(j)/H_σ(j))      (paper eq. 2, 4–6)
-/// with the inlier set I of options.inliers and both histograms on the centres μ + α_j b.
+/// with the inlier set I of options.inliers and both histograms on the centres μ + α_j b,
+/// plus options.lambda_auc times the soft AUC of the valid pixels when that is nonzero.
 /// Defined degenerate cases: no valid pixel → loss 0, all gradients 0; no inlier → mean of ℓ over
 /// all valid pixels and no KL; n = 1 → b = 0; b = 0 → all centres equal μ, both histograms are
 /// uniform, KL = 0 and the gradient through b is 0. ∂|x|/∂x at 0 is 0.
@@ -137,42 +146,49 @@ scale_breakdown sed_loss_scale(span<const Scalar> pred, span<const Scalar> gt,
                                mask_view mask = {}, double grad_scale = 1.0) {
   detail::check_scale_arguments(pred, gt, log_sigma, options, grad_pred, grad_log_sigma, mask,
                                 grad_scale);
-  return detail::with_kernel_precision<Scalar>(options.histogram.lambda1, [&](auto precision) {
-    using K = decltype(precision);  // the arithmetic of the histogram kernels
-    const detail::pass_inputs<Scalar> in =
-        detail::make_pass_inputs(pred, gt, log_sigma, mask, options);
-    scale_breakdown out;
-    // Pass 1: n, μ and b of the errors over the valid pixels; the checks of the inputs.
-    const detail::error_moments_result moments = detail::error_moments_pass(in, sed_loss_max_error);
-    out.n_valid = moments.stats.count;
-    if (out.n_valid == 0) {  // loss 0, all gradients 0
-      for (auto& g : grad_pred) g = Scalar(0);
-      for (auto& g : grad_log_sigma) g = Scalar(0);
-      return out;
-    }
-    out.mean = moments.stats.mean;
-    out.std = moments.stats.std;
-    // The bins on the centres μ + α_j b (eq. 3) and which path each pass takes.
-    const detail::scale_bins<K> bins(options, moments.stats);
-    detail::plan plan =
-        detail::make_plan<Scalar>(options, moments, bins, !log_sigma.empty(), !grad_pred.empty(),
-                                  !grad_log_sigma.empty(), grad_scale);
-    const detail::likelihood_settings likelihood{!plan.uses_sigma, plan.has_sigma, options.nll,
-                                                 options.inliers,  out.mean,       out.std};
-    // Pass 2: both soft histograms, the likelihood sums and the inlier count; then the loss
-    // (eq. 2, 4–6) and ∂KL/∂H for the backward.
-    detail::forward_state forward = detail::forward_pass(in, plan, bins, likelihood, moments);
-    plan.decide_backward(static_cast<std::size_t>(forward.n_inliers()));
-    detail::scale_loss(plan, forward, out);
-    if (!plan.want_pred && !plan.want_sigma) return out;
-    // Pass 3: the per-pixel gradients and the centre gradient Σ_i ∂L/∂C_j.
-    const detail::centre_sums centre =
-        detail::backward_pass(in, plan, bins, likelihood, forward, grad_pred, grad_log_sigma);
-    // Pass 4: the path through μ and b into pred, where pass 3 could not apply it.
-    if (plan.centre_pass)
-      detail::centre_path_pass(in, plan, bins, forward.stats, centre, grad_pred);
-    return out;
-  });
+  detail::check_auc_term(options);
+  scale_breakdown result =
+      detail::with_kernel_precision<Scalar>(options.histogram.lambda1, [&](auto precision) {
+        using K = decltype(precision);  // the arithmetic of the histogram kernels
+        const detail::pass_inputs<Scalar> in =
+            detail::make_pass_inputs(pred, gt, log_sigma, mask, options);
+        scale_breakdown out;
+        // Pass 1: n, μ and b of the errors over the valid pixels; the checks of the inputs.
+        const detail::error_moments_result moments =
+            detail::error_moments_pass(in, sed_loss_max_error);
+        out.n_valid = moments.stats.count;
+        if (out.n_valid == 0) {  // loss 0, all gradients 0
+          for (auto& g : grad_pred) g = Scalar(0);
+          for (auto& g : grad_log_sigma) g = Scalar(0);
+          return out;
+        }
+        out.mean = moments.stats.mean;
+        out.std = moments.stats.std;
+        // The bins on the centres μ + α_j b (eq. 3) and which path each pass takes.
+        const detail::scale_bins<K> bins(options, moments.stats);
+        detail::plan plan =
+            detail::make_plan<Scalar>(options, moments, bins, !log_sigma.empty(),
+                                      !grad_pred.empty(), !grad_log_sigma.empty(), grad_scale);
+        const detail::likelihood_settings likelihood{!plan.uses_sigma, plan.has_sigma, options.nll,
+                                                     options.inliers,  out.mean,       out.std};
+        // Pass 2: both soft histograms, the likelihood sums and the inlier count; then the loss
+        // (eq. 2, 4–6) and ∂KL/∂H for the backward.
+        detail::forward_state forward = detail::forward_pass(in, plan, bins, likelihood, moments);
+        plan.decide_backward(static_cast<std::size_t>(forward.n_inliers()));
+        detail::scale_loss(plan, forward, out);
+        if (!plan.want_pred && !plan.want_sigma) return out;
+        // Pass 3: the per-pixel gradients and the centre gradient Σ_i ∂L/∂C_j.
+        const detail::centre_sums centre =
+            detail::backward_pass(in, plan, bins, likelihood, forward, grad_pred, grad_log_sigma);
+        // Pass 4: the path through μ and b into pred, where pass 3 could not apply it.
+        if (plan.centre_pass)
+          detail::centre_path_pass(in, plan, bins, forward.stats, centre, grad_pred);
+        return out;
+      });
+  if (options.lambda_auc != 0.0)
+    detail::add_auc_term(pred, gt, log_sigma, options, grad_pred, grad_log_sigma, mask, grad_scale,
+                         result);
+  return result;
 }
 
 /// Per-scale weights of the reference for K = 4 scales, coarsest first: {0.5, 0.5, 0.7, 1.0}.

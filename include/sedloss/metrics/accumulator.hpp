@@ -55,6 +55,7 @@
 #include "sedloss/detail/accumulator/buckets.hpp"
 #include "sedloss/detail/accumulator/first_pass.hpp"
 #include "sedloss/detail/accumulator/ordered_bits.hpp"
+#include "sedloss/metrics/calibration.hpp"
 #include "sedloss/metrics/report.hpp"
 
 namespace sedloss::metrics {
@@ -106,6 +107,7 @@ class accumulator {
     if (options_.mode == accumulator_mode::exact) {
       sample_set s = gather(pred, gt, uncertainty, options_.kind, options_.metrics, mask);
       add_exact_sums(s);
+      signed_.merge(s.signed_error);
       exact_.append(s);
       return;
     }
@@ -117,6 +119,14 @@ class accumulator {
 
   /// All metrics over every pixel added (histogram mode: with the error bounds filled in).
   metrics_report report() const;
+
+  /// The stored valid pixels (exact mode), e.g. for compute_offline_report().
+  /// \throws sedloss::invalid_argument in histogram mode, which does not store them.
+  const sample_set& samples() const {
+    SEDLOSS_CHECK(options_.mode == accumulator_mode::exact,
+                  "accumulator::samples: only the exact mode stores the pixels");
+    return exact_;
+  }
 
   std::vector<std::uint8_t> serialize() const;
   /// \throws sedloss::io_error naming what is wrong for truncated or inconsistent bytes.
@@ -167,9 +177,11 @@ class accumulator {
   accumulator_options options_;
   // exact running sums (both modes)
   std::size_t count_ = 0, n_gt_ = 0, outliers_ = 0;
-  double sum_error_ = 0.0, sum_ape_ = 0.0;
+  double sum_error_ = 0.0, sum_ape_ = 0.0, sum_sq_error_ = 0.0;
   std::vector<std::uint64_t> bad_counts_;
   co_moments moments_;
+  running_moments signed_;        // of d − d̂
+  calibration_sums calibration_;  // with a σ
   // exact mode
   sample_set exact_;
   // histogram mode
@@ -187,12 +199,14 @@ inline void accumulator::add_exact_sums(const sample_set& s) {
   for (std::size_t i = 0; i < s.size(); ++i) {
     const double e = s.error[i];
     sum_error_ += e;
+    sum_sq_error_ += e * e;
     outliers_ += is_d1_outlier(e, s.gt[i]) ? 1 : 0;
     for (std::size_t k = 0; k < bad_counts_.size(); ++k)
       bad_counts_[k] += e > options_.metrics.bad_thresholds[k] ? 1 : 0;
     if (s.has_sigma) {
       const double sg = s.sigma[i];
       sum_ape_ += std::fabs(e - sg);
+      calibration_.add(e, sg);
       const double de = e - pe, ds = sg - ps;  // shifted sums: no cancellation
       se += de;
       ss += ds;
@@ -223,10 +237,8 @@ void accumulator::add_histogram(span<const Scalar> pred, span<const Scalar> gt,
   const std::size_t n = gt.size();
   const uncertainty_kind kind = options_.kind;
   // the same argument checks as gather()
-  SEDLOSS_CHECK(pred.size() == n,
-                "accumulator::add: pred has " << pred.size() << " elements, gt has " << n);
-  SEDLOSS_CHECK(mask.empty() || mask.size() == n,
-                "accumulator::add: mask has " << mask.size() << " elements, gt has " << n);
+  sedloss::detail::check_size("accumulator::add", "pred", pred.size(), "gt", n);
+  sedloss::detail::check_size("accumulator::add", "mask", mask.size(), "gt", n, /*optional=*/true);
   SEDLOSS_CHECK(kind == uncertainty_kind::none ? uncertainty.empty() : uncertainty.size() == n,
                 "accumulator::add: uncertainty has " << uncertainty.size() << " elements, expected "
                                                      << (kind == uncertainty_kind::none ? 0 : n));
@@ -307,6 +319,8 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
     // shifted by the chunk's first valid pixel for the co-moments.
     const std::size_t first = s.selected[0];
     const double pe = s.value[first][0], ps = s.value[first][1];
+    const double pd = static_cast<double>(g[first] - p[first]);  // d − d̂, the reference's sign
+    double sum_d = 0.0, sum_dd = 0.0, sum_ee = 0.0;
     double sum_e = 0.0, sum_ape = 0.0, se = 0.0, ss = 0.0, see = 0.0, sss = 0.0, ses = 0.0;
     detail::error_bucket* const by_error = by_error_.data();
     detail::key_bucket* const by_key = by_key_.data();
@@ -322,6 +336,10 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
       b.sum_error += v[0];
       for (int l = 0; l < 2; ++l) b.range[l] = std::min(b.range[l], r[l]);
       sum_e += v[0];
+      sum_ee += v[0] * v[0];
+      const double dd = static_cast<double>(g[i] - p[i]) - pd;
+      sum_d += dd;
+      sum_dd += dd * dd;
       if constexpr (with_key) {
         detail::key_bucket& kb = by_key[s.key_bin[i]];
         kb.count += 1;
@@ -332,6 +350,7 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
         if constexpr (with_sigma) {
           ape_grid[s.ape_cell[i]] += 1;
           sum_ape += std::fabs(v[0] - v[1]);  // the key is σ
+          calibration_.add(v[0], v[1]);
           const double de = v[0] - pe, ds = v[1] - ps;
           se += de;
           ss += ds;
@@ -353,6 +372,8 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
       bad_counts_[k] += c;
     }
     sum_error_ += sum_e;
+    sum_sq_error_ += sum_ee;
+    signed_.add_shifted(static_cast<double>(m), pd, sum_d, sum_dd);
     if constexpr (with_sigma) {
       sum_ape_ += sum_ape;
       const double mm = static_cast<double>(m);
@@ -378,6 +399,7 @@ inline bool same_options(const accumulator_options& a, const accumulator_options
          a.metrics.sparsification_intervals == b.metrics.sparsification_intervals &&
          a.metrics.bad_thresholds == b.metrics.bad_thresholds &&
          a.metrics.ape_fraction == b.metrics.ape_fraction &&
+         a.metrics.quantile_levels == b.metrics.quantile_levels &&
          a.distribution.bins.count == b.distribution.bins.count &&
          a.distribution.bins.schedule == b.distribution.bins.schedule &&
          a.distribution.bins.alpha_max == b.distribution.bins.alpha_max &&
@@ -396,8 +418,11 @@ inline void accumulator::merge(const accumulator& other) {
   outliers_ += other.outliers_;
   sum_error_ += other.sum_error_;
   sum_ape_ += other.sum_ape_;
+  sum_sq_error_ += other.sum_sq_error_;
   for (std::size_t k = 0; k < bad_counts_.size(); ++k) bad_counts_[k] += other.bad_counts_[k];
   moments_.merge(other.moments_);
+  signed_.merge(other.signed_);
+  calibration_.merge(other.calibration_);
   if (options_.mode == accumulator_mode::exact) {
     exact_.append(other.exact_);
     return;

@@ -6,9 +6,11 @@
 /// `0 < gt < max_disp` (definitions in tools/README.md), or the nonzero entries of an explicit
 /// mask_view. Inputs are span<const Scalar> with Scalar = float or double; all results are double.
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "sedloss/error.hpp"
@@ -31,6 +33,8 @@ struct metric_options {
   int sparsification_intervals = 50;  ///< I of Poggi et al. (2020)
   std::vector<double> bad_thresholds{1.0, 2.0, 3.0};  ///< thres-k: fraction with ε > k
   double ape_fraction = 0.95;  ///< APE median over this fraction of lowest-ε pixels
+  /// Levels of the error quantiles (Middlebury A50, A90, A95, A99)
+  std::vector<double> quantile_levels{0.5, 0.9, 0.95, 0.99};
   double min_valid_fraction =
       0.1;  ///< per-image averaging skips images below this (as the reference)
 };
@@ -43,6 +47,37 @@ inline bool is_d1_outlier(double error, double gt) noexcept {
   return error > 3.0 && error > 0.05 * std::fabs(gt);
 }
 
+/// Count, mean and sum of squared deviations of a value, merged by Chan et al.'s rule; the
+/// standard deviation is numpy's (biased, n in the denominator).
+struct running_moments {
+  double n = 0.0, mean = 0.0, m2 = 0.0;
+  /// Adds a block given by its count, its shift `p` and the sums Σ(x − p), Σ(x − p)².
+  void add_shifted(double count, double p, double sum, double sum_sq) {
+    if (count <= 0.0) return;
+    running_moments b;
+    b.n = count;
+    b.mean = p + sum / count;
+    b.m2 = std::max(0.0, sum_sq - sum * sum / count);
+    merge(b);
+  }
+  void merge(const running_moments& o) {
+    if (o.n == 0.0) return;
+    if (n == 0.0) {
+      *this = o;
+      return;
+    }
+    const double total = n + o.n, d = o.mean - mean;
+    m2 += o.m2 + d * d * n * o.n / total;
+    mean += d * o.n / total;
+    n = total;
+  }
+  /// √(m2 / n) (NaN for n = 0).
+  double std_biased() const {
+    return n > 0.0 ? std::sqrt(m2 / n) : std::numeric_limits<double>::quiet_NaN();
+  }
+  double mean_or_nan() const { return n > 0.0 ? mean : std::numeric_limits<double>::quiet_NaN(); }
+};
+
 /// The valid pixels of one image (or of many, concatenated), as the exact metrics consume them.
 struct sample_set {
   std::vector<double> error;  ///< ε_i = |d̂_i − d_i|
@@ -51,6 +86,7 @@ struct sample_set {
   std::vector<double>
       key;  ///< sort key, ascending = most certain first (σ, or −confidence); empty if none
   std::size_t n_gt = 0;  ///< pixels with gt > 0 (any ground truth), for the per-image skip rule
+  running_moments signed_error;  ///< of d − d̂ (the reference's signed error) over the samples
 
   bool has_key = false;    ///< an uncertainty was given (key holds one entry per sample)
   bool has_sigma = false;  ///< that uncertainty is a σ (sigma holds one entry per sample)
@@ -67,6 +103,7 @@ struct sample_set {
     sigma.insert(sigma.end(), other.sigma.begin(), other.sigma.end());
     key.insert(key.end(), other.key.begin(), other.key.end());
     n_gt += other.n_gt;
+    signed_error.merge(other.signed_error);
     has_key = has_key || other.has_key;
     has_sigma = has_sigma || other.has_sigma;
   }
@@ -96,20 +133,20 @@ template <class Scalar>
 sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty,
                   uncertainty_kind kind, const metric_options& options = {}, mask_view mask = {}) {
   const std::size_t n = gt.size();
-  SEDLOSS_CHECK(pred.size() == n, "metrics: pred has " << pred.size() << " elements, gt has " << n);
-  SEDLOSS_CHECK(mask.empty() || mask.size() == n,
-                "metrics: mask has " << mask.size() << " elements, gt has " << n);
+  sedloss::detail::check_size("metrics", "pred", pred.size(), "gt", n);
+  sedloss::detail::check_size("metrics", "mask", mask.size(), "gt", n, /*optional=*/true);
   SEDLOSS_CHECK((kind == uncertainty_kind::none) == uncertainty.empty(),
                 "metrics: uncertainty has " << uncertainty.size()
                                             << " elements but the uncertainty kind is "
                                             << (kind == uncertainty_kind::none ? "none" : "given"));
-  SEDLOSS_CHECK(uncertainty.empty() || uncertainty.size() == n,
-                "metrics: uncertainty has " << uncertainty.size() << " elements, gt has " << n);
+  sedloss::detail::check_size("metrics", "uncertainty", uncertainty.size(), "gt", n,
+                              /*optional=*/true);
   const bool has_key = kind != uncertainty_kind::none;
   const bool has_sigma = kind == uncertainty_kind::sigma || kind == uncertainty_kind::log_sigma;
   sample_set s;
   s.has_key = has_key;
   s.has_sigma = has_sigma;
+  double shift = 0.0, sum = 0.0, sum_sq = 0.0;  // d − d̂, shifted by the first valid pixel's
   for (std::size_t i = 0; i < n; ++i) {
     const double g = static_cast<double>(gt[i]);
     if (g > 0.0) ++s.n_gt;
@@ -120,6 +157,10 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
                   "metrics: prediction or ground truth at valid pixel " << i << " is NaN");
     // ε in the input precision, as the reference computes it (float32 |d̂ − d|).
     s.error.push_back(static_cast<double>(std::fabs(pred[i] - gt[i])));
+    const double signed_error = static_cast<double>(gt[i] - pred[i]);  // input precision
+    if (s.error.size() == 1) shift = signed_error;
+    sum += signed_error - shift;
+    sum_sq += (signed_error - shift) * (signed_error - shift);
     s.gt.push_back(g);
     if (has_key) {
       const double u = detail::checked_uncertainty(uncertainty[i], kind, i);
@@ -127,6 +168,7 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
       s.key.push_back(kind == uncertainty_kind::confidence ? -u : u);
     }
   }
+  s.signed_error.add_shifted(static_cast<double>(s.size()), shift, sum, sum_sq);
   return s;
 }
 

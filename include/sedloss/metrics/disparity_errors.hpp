@@ -4,7 +4,9 @@
 ///   EPE = mean ε,  D1 = #{ε > 3 and ε/|gt| > 0.05} / n,  thres-k = #{ε > k} / n.
 /// No valid pixel: every value is NaN (count = 0).
 
+#include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <vector>
 
@@ -83,6 +85,69 @@ double bad_fraction(span<const Scalar> pred, span<const Scalar> gt, double k,
   metric_options o = options;
   o.bad_thresholds = {k};
   return compute_disparity_errors(pred, gt, o, mask).bad[0];
+}
+
+/// D1 by region and class as the KITTI 2015 devkit prints it: D1-bg, D1-fg, D1-all over the
+/// non-occluded (`disp_noc`) and all (`disp_occ`) ground truth. Counts only: images add up
+/// (pooled over the pixels of the set, as the devkit sums its error counts) and merge.
+struct kitti_d1_counts {
+  enum region { noc = 0, all = 1 };
+  enum cls { bg = 0, fg = 1, both = 2 };
+  std::uint64_t valid[2][3] = {{0, 0, 0}, {0, 0, 0}};
+  std::uint64_t outliers[2][3] = {{0, 0, 0}, {0, 0, 0}};
+  bool has_noc = false, has_objects = false;
+
+  /// Outlier fraction of a region and class (NaN without pixels).
+  double d1(region r, cls c) const {
+    return valid[r][c] ? static_cast<double>(outliers[r][c]) / static_cast<double>(valid[r][c])
+                       : std::numeric_limits<double>::quiet_NaN();
+  }
+  void merge(const kitti_d1_counts& o) {
+    for (int r = 0; r < 2; ++r)
+      for (int c = 0; c < 3; ++c) {
+        valid[r][c] += o.valid[r][c];
+        outliers[r][c] += o.outliers[r][c];
+      }
+    has_noc = has_noc || o.has_noc;
+    has_objects = has_objects || o.has_objects;
+  }
+};
+
+/// Adds one image to `counts`. A pixel belongs to "all" when 0 < gt_all < max_disp, to "noc"
+/// when 0 < gt_noc < max_disp (gt_noc empty: no noc region), and is foreground when obj_map is
+/// nonzero (obj_map empty: everything background); `mask` (optional, nonzero = evaluate) limits
+/// both regions. The D1 rule (ε > 3 and ε > 5 % of |gt|) uses each region's own ground truth.
+/// \throws sedloss::invalid_argument for sizes other than pred's.
+template <class Scalar>
+void add_kitti_d1(span<const Scalar> pred, span<const Scalar> gt_all, span<const Scalar> gt_noc,
+                  span<const Scalar> obj_map, double max_disp, kitti_d1_counts& counts,
+                  mask_view mask = {}) {
+  const std::size_t n = pred.size();
+  SEDLOSS_CHECK(gt_all.size() == n, "kitti D1: gt has " << gt_all.size() << " pixels, pred " << n);
+  SEDLOSS_CHECK(gt_noc.empty() || gt_noc.size() == n,
+                "kitti D1: noc gt has " << gt_noc.size() << " pixels, pred " << n);
+  SEDLOSS_CHECK(obj_map.empty() || obj_map.size() == n,
+                "kitti D1: obj_map has " << obj_map.size() << " pixels, pred " << n);
+  SEDLOSS_CHECK(mask.empty() || mask.size() == n,
+                "kitti D1: mask has " << mask.size() << " pixels, pred " << n);
+  counts.has_noc = counts.has_noc || !gt_noc.empty();
+  counts.has_objects = counts.has_objects || !obj_map.empty();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!mask.empty() && mask[i] == 0) continue;
+    const int c = !obj_map.empty() && obj_map[i] != Scalar(0) ? kitti_d1_counts::fg
+                                                               : kitti_d1_counts::bg;
+    const auto count = [&](int region, Scalar g) {
+      if (!is_valid_gt(static_cast<double>(g), max_disp)) return;
+      const double e = static_cast<double>(std::fabs(pred[i] - g));
+      const std::uint64_t out = is_d1_outlier(e, static_cast<double>(g)) ? 1 : 0;
+      counts.valid[region][c] += 1;
+      counts.valid[region][kitti_d1_counts::both] += 1;
+      counts.outliers[region][c] += out;
+      counts.outliers[region][kitti_d1_counts::both] += out;
+    };
+    count(kitti_d1_counts::all, gt_all[i]);
+    if (!gt_noc.empty()) count(kitti_d1_counts::noc, gt_noc[i]);
+  }
 }
 
 }  // namespace sedloss::metrics

@@ -4,11 +4,13 @@
 /// `evaluate()` is the exact reference the dataset-scale accumulator (accumulator.hpp) is
 /// tested against; `average_over_images()` gives the reference's per-image averaging.
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <limits>
 #include <vector>
 
+#include "sedloss/metrics/calibration.hpp"
 #include "sedloss/metrics/common.hpp"
 #include "sedloss/metrics/density_curve.hpp"
 #include "sedloss/metrics/disparity_errors.hpp"
@@ -29,6 +31,11 @@ struct metrics_report {
   double epe = 0.0, d1 = 0.0;          ///< mean ε; D1 fraction
   std::vector<double> bad_thresholds;  ///< k of thres-k
   std::vector<double> bad;             ///< fraction with ε > k
+  double rms = 0.0;                    ///< √(mean ε²) (Middlebury "rms")
+  /// Error quantiles (Middlebury A50, A90, A95, A99): for level q the ⌈q·n⌉-th smallest ε
+  /// (numpy's quantile method "inverted_cdf"); the histogram accumulator locates it inside one
+  /// ε bucket (≤ 2^-7 relative).
+  std::vector<double> quantile_levels, quantiles;
 
   double ape_mean = 0.0, ape_median = 0.0;  ///< mean |ε − σ|; its median over the 95 % lowest ε
   double pearson = 0.0;                     ///< correlation of ε and σ
@@ -44,10 +51,36 @@ struct metrics_report {
   sparsification_result sparsification_epe;  ///< AUSE / AURG on EPE
   sparsification_result sparsification_d1;   ///< AUSE / AURG on D1
 
+  /// Mean and (biased) standard deviation of the signed error d − d̂ (the reference's sign).
+  double signed_error_mean = 0.0, signed_error_std = 0.0;
+  /// Coverage, calibration error, Laplace NLL, normalised AUC, ε ≤ k·σ (calibration.hpp);
+  /// NaN without a σ.
+  calibration_result calibration;
+
   /// Guaranteed bounds on |reported − exact| of the AUCs (0 for exact evaluation; the
   /// histogram accumulator fills them in, see accumulator.hpp).
   double auc_opt_error_bound = 0.0, auc_est_error_bound = 0.0, auc_d1_est_error_bound = 0.0;
 };
+
+/// The ⌈q·n⌉-th smallest error for each level q ∈ (0, 1] (NaN for no pixel).
+inline std::vector<double> error_quantiles(span<const double> error,
+                                           const std::vector<double>& levels) {
+  std::vector<double> out(levels.size(), std::numeric_limits<double>::quiet_NaN());
+  if (error.empty() || levels.empty()) return out;
+  std::vector<std::size_t> positions;
+  for (double q : levels) {
+    SEDLOSS_CHECK(q > 0.0 && q <= 1.0, "error quantile level " << q << " is outside (0, 1]");
+    const auto c = static_cast<std::size_t>(std::ceil(q * static_cast<double>(error.size())));
+    positions.push_back(std::max<std::size_t>(c, 1) - 1);
+  }
+  std::vector<std::size_t> sorted = positions;
+  std::sort(sorted.begin(), sorted.end());
+  const std::vector<double> values = order_statistics(error, sorted);
+  for (std::size_t i = 0; i < levels.size(); ++i)
+    out[i] = values[static_cast<std::size_t>(
+        std::lower_bound(sorted.begin(), sorted.end(), positions[i]) - sorted.begin())];
+  return out;
+}
 
 /// Exact evaluation of gathered samples (one image, or many appended).
 inline metrics_report evaluate(const sample_set& s, const metric_options& options = {}) {
@@ -62,6 +95,13 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   r.d1 = e.d1;
   r.bad_thresholds = e.thresholds;
   r.bad = e.bad;
+  r.quantile_levels = options.quantile_levels;
+  r.quantiles = error_quantiles(s.error, options.quantile_levels);
+  {
+    double sq = 0.0;
+    for (double x : s.error) sq += x * x;
+    r.rms = s.size() ? std::sqrt(sq / static_cast<double>(s.size())) : nan;
+  }
 
   std::vector<double> outlier(s.size());
   for (std::size_t i = 0; i < s.size(); ++i)
@@ -86,6 +126,13 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   } else {
     r.sparsification_epe.ause = r.sparsification_epe.aurg = nan;
     r.sparsification_d1.ause = r.sparsification_d1.aurg = nan;
+  }
+  r.signed_error_mean = s.signed_error.mean_or_nan();
+  r.signed_error_std = s.signed_error.std_biased();
+  if (s.has_sigma) {
+    calibration_sums sums;
+    for (std::size_t i = 0; i < s.size(); ++i) sums.add(s.error[i], s.sigma[i]);
+    r.calibration = finish_calibration(sums, r.auc_est, r.epe);
   }
   if (s.has_sigma) {
     r.ape_mean = ape_mean(s.error, s.sigma);
@@ -146,7 +193,13 @@ inline image_average average_over_images(span<const metrics_report> reports,
                            &m.sparsification_epe.metric_all,
                            &m.sparsification_d1.ause,
                            &m.sparsification_d1.aurg,
-                           &m.sparsification_d1.metric_all};
+                           &m.sparsification_d1.metric_all,
+                           &m.rms,
+                           &m.signed_error_mean,
+                           &m.signed_error_std,
+                           &m.calibration.calibration_error,
+                           &m.calibration.nll,
+                           &m.calibration.normalised_auc};
   for (double* p : scalars_sum) *p = 0.0;
   for (const metrics_report& r : reports) {
     if (r.n_pixels == 0 ||
@@ -176,7 +229,13 @@ inline image_average average_over_images(span<const metrics_report> reports,
                              r.sparsification_epe.metric_all,
                              r.sparsification_d1.ause,
                              r.sparsification_d1.aurg,
-                             r.sparsification_d1.metric_all};
+                             r.sparsification_d1.metric_all,
+                             r.rms,
+                             r.signed_error_mean,
+                             r.signed_error_std,
+                             r.calibration.calibration_error,
+                             r.calibration.nll,
+                             r.calibration.normalised_auc};
     for (std::size_t i = 0; i < std::size(values); ++i) *scalars_sum[i] += values[i];
     detail::accumulate_vector(m.bad, r.bad);
     detail::accumulate_vector(m.curve_opt, r.curve_opt);
@@ -187,13 +246,22 @@ inline image_average average_over_images(span<const metrics_report> reports,
     detail::accumulate_vector(m.sparsification_epe.oracle, r.sparsification_epe.oracle);
     detail::accumulate_vector(m.sparsification_d1.curve, r.sparsification_d1.curve);
     detail::accumulate_vector(m.sparsification_d1.oracle, r.sparsification_d1.oracle);
+    detail::accumulate_vector(m.quantiles, r.quantiles);
+    m.quantile_levels = r.quantile_levels;
+    detail::accumulate_vector(m.calibration.coverage, r.calibration.coverage);
+    detail::accumulate_vector(m.calibration.within_fraction, r.calibration.within_fraction);
+    detail::accumulate_vector(m.calibration.within_epe, r.calibration.within_epe);
+    m.calibration.levels = r.calibration.levels;
+    m.calibration.multiples = r.calibration.multiples;
   }
   const double f = a.n_images > 0 ? 1.0 / static_cast<double>(a.n_images)
                                   : std::numeric_limits<double>::quiet_NaN();
   for (double* p : scalars_sum) *p *= f;
   for (auto* v : {&m.bad, &m.curve_opt, &m.curve_est, &m.curve_d1_opt, &m.curve_d1_est,
                   &m.sparsification_epe.curve, &m.sparsification_epe.oracle,
-                  &m.sparsification_d1.curve, &m.sparsification_d1.oracle})
+                  &m.sparsification_d1.curve, &m.sparsification_d1.oracle, &m.quantiles,
+                  &m.calibration.coverage,
+                  &m.calibration.within_fraction, &m.calibration.within_epe})
     detail::scale_vector(*v, f);
   return a;
 }

@@ -17,7 +17,8 @@
 namespace sedloss::metrics::detail {
 
 constexpr char accumulator_magic[8] = {'S', 'E', 'D', 'L', 'A', 'C', 'C', '1'};
-constexpr std::uint32_t accumulator_version = 2;  // 2: compact buckets (error_bucket, key_bucket)
+// 2: compact buckets (error_bucket, key_bucket); 3: signed-error moments, calibration sums
+constexpr std::uint32_t accumulator_version = 3;
 
 /// Writes the fields of a visit.
 struct byte_writer {

@@ -105,6 +105,20 @@ inline metrics_report accumulator::report() const {
   }
   r.epe = sum_error_ / n;
   r.d1 = static_cast<double>(outliers_) / n;
+  r.rms = std::sqrt(sum_sq_error_ / n);
+  r.quantile_levels = mo.quantile_levels;
+  for (double q : mo.quantile_levels) {  // the ⌈q·n⌉-th smallest ε, inside its bucket
+    const auto c = std::max<std::size_t>(
+        1, static_cast<std::size_t>(std::ceil(q * static_cast<double>(count_))));
+    std::size_t below = 0, b = 0;
+    while (below + by_error_[b].count < c) below += by_error_[b++].count;
+    const detail::error_bucket& cut = by_error_[b];
+    const double lo = cut.range[0], hi = -static_cast<double>(cut.range[1]);
+    const double rank = (static_cast<double>(c - below) - 0.5) / static_cast<double>(cut.count);
+    r.quantiles.push_back(cut.single_key() ? lo : lo + (hi - lo) * rank);
+  }
+  r.signed_error_mean = signed_.mean_or_nan();
+  r.signed_error_std = signed_.std_biased();
   for (std::size_t k = 0; k < bad_counts_.size(); ++k)
     r.bad[k] = static_cast<double>(bad_counts_[k]) / n;
 
@@ -180,6 +194,7 @@ inline metrics_report accumulator::report() const {
   if (!r.has_sigma) return r;
 
   r.ape_mean = sum_ape_ / n;
+  r.calibration = finish_calibration(calibration_, r.auc_est, r.epe);
   r.pearson = moments_.m2_e > 0.0 && moments_.m2_s > 0.0
                   ? moments_.c / std::sqrt(moments_.m2_e * moments_.m2_s)
                   : nan;

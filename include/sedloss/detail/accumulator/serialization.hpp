@@ -5,10 +5,13 @@
 /// payloads that follow (the exact mode's samples, the histograms' nonzero buckets) as a writer
 /// and a reader side by side.
 ///
-/// Format (version 2): magic "SEDLACC1", version, the options, the running sums, then either
+/// Format (version 3): magic "SEDLACC1", version, the options, the running sums (version 3
+/// adds the quantile levels, Σε², the signed-error moments and the calibration sums), then
+/// either
 /// the samples (exact mode) or the nonzero buckets of both rankings and the nonzero cells of
 /// the APE grid, each list as (uint64 count, (uint32 index, value)…).
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -34,6 +37,7 @@ void accumulator::visit_options(Io& io, Options& o) {
   io.template field<double>(o.metrics.ape_fraction, "ape_fraction");
   io.template field<double>(o.metrics.min_valid_fraction, "min_valid_fraction");
   io.list(o.metrics.bad_thresholds, "threshold count", "threshold list", "threshold");
+  io.list(o.metrics.quantile_levels, "quantile count", "quantile list", "quantile level");
   io.template field<std::uint32_t>(o.distribution.bins.schedule, "bin schedule");
   io.require(static_cast<std::uint32_t>(o.distribution.bins.schedule) <= 1, "invalid bin schedule");
   io.template field<std::int32_t>(o.distribution.bins.count, "bin count");
@@ -57,6 +61,16 @@ void accumulator::visit_state(Io& io, Self& a) {
   io.template field<double>(a.moments_.m2_e, "moments");
   io.template field<double>(a.moments_.m2_s, "moments");
   io.template field<double>(a.moments_.c, "moments");
+  io.template field<double>(a.sum_sq_error_, "squared error sum");
+  io.template field<double>(a.signed_.n, "signed moments");
+  io.template field<double>(a.signed_.mean, "signed moments");
+  io.template field<double>(a.signed_.m2, "signed moments");
+  for (std::size_t c = 0; c < a.calibration_.count.size(); ++c) {
+    io.template field<std::uint64_t>(a.calibration_.count[c], "calibration count");
+    io.template field<double>(a.calibration_.sum_error[c], "calibration sum");
+  }
+  io.template field<double>(a.calibration_.sum_nll, "calibration nll");
+  io.template field<std::uint64_t>(a.calibration_.zero_sigma, "calibration zero sigma");
 }
 
 inline std::vector<std::uint8_t> accumulator::serialize() const {
@@ -110,7 +124,9 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
       o.metrics.curve_points > 10000 || o.metrics.sparsification_intervals < 1 ||
       o.metrics.sparsification_intervals > 10000 ||
       !(o.metrics.ape_fraction > 0.0 && o.metrics.ape_fraction <= 1.0) ||
-      o.distribution.bins.count < 2 || o.distribution.bins.count > 10000)
+      o.distribution.bins.count < 2 || o.distribution.bins.count > 10000 ||
+      !std::all_of(o.metrics.quantile_levels.begin(), o.metrics.quantile_levels.end(),
+                   [](double q) { return q > 0.0 && q <= 1.0; }))
     ::sedloss::detail::throw_io_error("accumulator::deserialize: option values out of range");
   accumulator a(o);
   visit_state(rd, a);
@@ -118,6 +134,12 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
     ::sedloss::detail::throw_io_error("accumulator::deserialize: " + what);
   };
   if (a.outliers_ > a.count_) fail("more outliers than pixels");
+  if (!(a.signed_.n == static_cast<double>(a.count_)) || !(a.signed_.m2 >= 0.0))
+    fail("signed error moments do not match the pixel count");
+  if (a.calibration_.total() != (a.has_sigma() ? a.count_ : 0) ||
+      a.calibration_.zero_sigma > a.count_)
+    fail("calibration counts do not add up");
+  a.exact_.signed_error = a.signed_;
   for (auto b : a.bad_counts_)
     if (b > a.count_) fail("more bad pixels than pixels");
   if (o.mode == accumulator_mode::exact) {

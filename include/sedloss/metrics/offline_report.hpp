@@ -1,0 +1,220 @@
+#pragma once
+/// \file offline_report.hpp
+/// The tables of the reference's offline report (SEDNet's post_process/generate_statistic.py,
+/// which writes statistic.txt), computed exactly over a pooled set of valid pixels (definitions
+/// in tools/README.md, "The reference's report"). std is numpy's (biased, n in the
+/// denominator) throughout.
+///
+/// - Global statistic: mean and std of ε ("EPE"), σ ("S"), |ε − σ|; D1; "|EPE−S|(mid)" = the
+///   median of |ε − σ| over the ⌊0.95·n⌋ pixels with the smallest ε (= metrics_report::ape_median).
+///   For a confidence: the signed error d − d̂, ε, the confidence, D1. Without an uncertainty:
+///   the signed error, ε, D1, and ε and D1 over the inliers.
+/// - AUC statistic: per ranking (by ε: "gt_error"; by the uncertainty key) the density–EPE AUC,
+///   the density–D1 AUC (closed form for gt_error) and coef = Pearson correlation of the key
+///   with ε (for a confidence the key is −confidence, as the reference ranks it).
+/// - keypoints statistic: for i = 1..20 the key at position c_i − 1 of the ascending order,
+///   c_i = ⌊i·n/20⌋ (point 0 is 0; for c_i = 0, fewer than 20 pixels, the reference's index −1
+///   picks the largest value, and so does this); the same over the inliers.
+/// - S vs. Prediction: for k ∈ {1, 2, 3, 4, 8, 16, 32, 64} the fraction of pixels with ε ≤ k·σ
+///   and their mean ε (from metrics_report::calibration).
+/// - Precision statistic: for t ∈ {1, 3, 5, 7, 9} the pixels with |ε − μ| < t·std(ε): their
+///   fraction, mean and std of ε and of σ.
+/// - inliers: `soft` |ε − μ| < k·std(ε) (the reference's default, k = 3), `fixed` ε < k, or none.
+/// Order statistics do not depend on how ties are broken, so every value here is a function of
+/// the multiset of pixels.
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <vector>
+
+#include "sedloss/metrics/report.hpp"
+
+namespace sedloss::metrics {
+
+/// Which pixels are the report's inliers.
+enum class inlier_rule {
+  none,   ///< every valid pixel
+  fixed,  ///< ε < k ("hard" in the reference)
+  soft,   ///< |ε − μ| < k·std(ε) (the reference's default)
+};
+
+/// Settings of the offline report; defaults are the reference's command-line defaults.
+struct offline_report_options {
+  inlier_rule rule = inlier_rule::soft;                     ///< the reference's --mask soft
+  double inlier_k = 3.0;                                    ///< the reference's --inliers 3
+  std::vector<double> precision_thresholds{1, 3, 5, 7, 9};  ///< t of the Precision statistic
+};
+
+/// A mean and numpy's (biased) standard deviation; NaN for no value.
+struct mean_std {
+  double mean = std::numeric_limits<double>::quiet_NaN();
+  double std = std::numeric_limits<double>::quiet_NaN();
+};
+
+/// The values of the reference's statistic.txt (see the file comment).
+struct offline_report {
+  uncertainty_kind kind = uncertainty_kind::none;
+  std::size_t n_pixels = 0;
+  offline_report_options options;
+  double inlier_fraction = std::numeric_limits<double>::quiet_NaN();
+
+  // Global statistic
+  mean_std signed_error, error, uncertainty, ape;  ///< uncertainty: σ, or the confidence
+  double d1 = std::numeric_limits<double>::quiet_NaN();
+  double ape_median = std::numeric_limits<double>::quiet_NaN();  ///< |EPE−S|(mid)
+  mean_std error_inliers;                                        ///< EPE(in), no uncertainty
+  double d1_inliers = std::numeric_limits<double>::quiet_NaN();  ///< D1(in), no uncertainty
+
+  // AUC statistic
+  double auc_opt = 0, auc_d1_opt = 0, coef_opt = 0;  ///< ranked by ε (AUC(D1): closed form)
+  double auc_est = 0, auc_d1_est = 0, coef_est = 0;  ///< ranked by the uncertainty key
+
+  // keypoints statistic: 21 rows, percent 0, 5, …, 100
+  std::vector<double> percent, key_error, key_uncertainty, key_error_inliers,
+      key_uncertainty_inliers;
+
+  // S vs. Prediction
+  std::vector<double> multiples, within_fraction, within_epe;
+
+  // Precision statistic
+  struct precision_row {
+    double t = 0, fraction = 0;
+    mean_std error, sigma;
+  };
+  std::vector<precision_row> precision;
+};
+
+namespace detail {
+inline mean_std mean_std_of(span<const double> v) {
+  mean_std r;
+  if (v.empty()) return r;
+  double s = 0.0;
+  for (double x : v) s += x;
+  r.mean = s / static_cast<double>(v.size());
+  double ss = 0.0;
+  for (double x : v) ss += (x - r.mean) * (x - r.mean);
+  r.std = std::sqrt(ss / static_cast<double>(v.size()));
+  return r;
+}
+/// The reference's keypoints: 0, then the value at position ⌊i·n/20⌋ − 1 of the ascending order
+/// (the largest when that count is 0).
+inline std::vector<double> keypoints(span<const double> v, int points) {
+  const std::size_t n = v.size(), steps = static_cast<std::size_t>(points - 1);
+  std::vector<double> out(static_cast<std::size_t>(points),
+                          std::numeric_limits<double>::quiet_NaN());
+  if (n == 0) return out;
+  out[0] = 0.0;
+  std::vector<std::size_t> positions;
+  for (std::size_t i = 1; i <= steps; ++i) {
+    const std::size_t c = i * n / steps;
+    positions.push_back(c == 0 ? n - 1 : c - 1);
+  }
+  std::vector<std::size_t> sorted_positions = positions;
+  std::sort(sorted_positions.begin(), sorted_positions.end());
+  const std::vector<double> values = order_statistics(v, sorted_positions);
+  for (std::size_t i = 0; i < positions.size(); ++i) {
+    const auto at =
+        std::lower_bound(sorted_positions.begin(), sorted_positions.end(), positions[i]);
+    out[i + 1] = values[static_cast<std::size_t>(at - sorted_positions.begin())];
+  }
+  return out;
+}
+}  // namespace detail
+
+/// The offline report of the samples `s` whose exact metrics are `r` (= evaluate(s, …)).
+/// \throws sedloss::invalid_argument for inlier_k ≤ 0 (with a rule) or a non-positive threshold.
+inline offline_report compute_offline_report(const sample_set& s, const metrics_report& r,
+                                             const offline_report_options& options = {},
+                                             int curve_points = 21) {
+  SEDLOSS_CHECK(options.rule == inlier_rule::none || options.inlier_k > 0.0,
+                "offline report: inlier k = " << options.inlier_k << ", must be positive");
+  for (double t : options.precision_thresholds)
+    SEDLOSS_CHECK(t > 0.0, "offline report: precision threshold " << t << " must be positive");
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  offline_report o;
+  o.kind = !s.has_key    ? uncertainty_kind::none
+           : s.has_sigma ? uncertainty_kind::sigma
+                         : uncertainty_kind::confidence;
+  o.n_pixels = s.size();
+  o.options = options;
+  const std::size_t n = s.size();
+
+  o.signed_error = {r.signed_error_mean, r.signed_error_std};
+  o.error = detail::mean_std_of(s.error);
+  o.d1 = r.d1;
+  o.ape_median = r.ape_median;
+
+  // inliers
+  std::vector<char> inlier(n, 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (options.rule == inlier_rule::fixed) inlier[i] = s.error[i] < options.inlier_k;
+    if (options.rule == inlier_rule::soft)
+      inlier[i] = std::fabs(s.error[i] - o.error.mean) < options.inlier_k * o.error.std;
+  }
+  std::vector<double> error_in, key_in;
+  std::size_t outliers_in = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (inlier[i]) {
+      error_in.push_back(s.error[i]);
+      if (s.has_key) key_in.push_back(s.key[i]);
+      outliers_in += is_d1_outlier(s.error[i], s.gt[i]) ? 1 : 0;
+    }
+  o.inlier_fraction = n ? static_cast<double>(error_in.size()) / static_cast<double>(n) : nan;
+  o.error_inliers = detail::mean_std_of(error_in);
+  o.d1_inliers = error_in.empty()
+                     ? nan
+                     : static_cast<double>(outliers_in) / static_cast<double>(error_in.size());
+
+  // AUC statistic
+  o.auc_opt = r.auc_opt;
+  o.auc_d1_opt = r.auc_d1_opt;
+  o.coef_opt = o.error.std > 0.0 ? 1.0 : nan;  // Pearson(ε, ε)
+  o.auc_est = r.auc_est;
+  o.auc_d1_est = r.auc_d1_est;
+  o.coef_est = s.has_key ? pearson(s.key, s.error) : nan;
+
+  // keypoints
+  for (int i = 0; i < curve_points; ++i)
+    o.percent.push_back(100.0 * i / static_cast<double>(curve_points - 1));
+  o.key_error = detail::keypoints(s.error, curve_points);
+  o.key_error_inliers = detail::keypoints(error_in, curve_points);
+  if (s.has_key) {
+    o.key_uncertainty = detail::keypoints(s.key, curve_points);
+    o.key_uncertainty_inliers = detail::keypoints(key_in, curve_points);
+  }
+  if (!s.has_key) return o;
+  if (!s.has_sigma) {  // a confidence: the key is −confidence
+    std::vector<double> confidence(s.key.size());
+    for (std::size_t i = 0; i < n; ++i) confidence[i] = -s.key[i];
+    o.uncertainty = detail::mean_std_of(confidence);
+    return o;
+  }
+  o.uncertainty = detail::mean_std_of(s.sigma);
+  std::vector<double> ape(n);
+  for (std::size_t i = 0; i < n; ++i) ape[i] = std::fabs(s.error[i] - s.sigma[i]);
+  o.ape = detail::mean_std_of(ape);
+
+  o.multiples = r.calibration.multiples;
+  o.within_fraction = r.calibration.within_fraction;
+  o.within_epe = r.calibration.within_epe;
+
+  for (double t : options.precision_thresholds) {
+    offline_report::precision_row row;
+    row.t = t;
+    std::vector<double> e, sg;
+    for (std::size_t i = 0; i < n; ++i)
+      if (std::fabs(s.error[i] - o.error.mean) < t * o.error.std) {
+        e.push_back(s.error[i]);
+        sg.push_back(s.sigma[i]);
+      }
+    row.fraction = n ? static_cast<double>(e.size()) / static_cast<double>(n) : nan;
+    row.error = detail::mean_std_of(e);
+    row.sigma = detail::mean_std_of(sg);
+    o.precision.push_back(row);
+  }
+  return o;
+}
+
+}  // namespace sedloss::metrics
