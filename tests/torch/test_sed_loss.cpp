@@ -318,6 +318,103 @@ TEST_CASE("ATen-op path (forced on CPU) equals the fused path") {
   }
 }
 
+namespace {
+// The soft AUC written as plain ATen ops for autograd (the cuts from a sort, detached), and
+// the APE: the references the adapter's analytic gradients are compared with.
+Tensor plain_soft_auc(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt, int points,
+                      double tau) {
+  const Tensor valid = gt.gt(0).logical_and(gt.lt(192.0));
+  const Tensor e = (pred - gt).masked_select(valid).abs();
+  const Tensor s = log_sigma.masked_select(valid);
+  const auto n = s.numel();
+  const Tensor key = std::get<0>(s.detach().sort());
+  auto at = [&](int64_t i) { return key[i].item<double>(); };
+  auto phi = [](const Tensor& x) {
+    const Tensor u = (0.5 * x + 0.5).clamp(0.0, 1.0);
+    return u * u * u * (10.0 + u * (6.0 * u - 15.0));
+  };
+  const int64_t steps = points - 1, h = std::max<int64_t>(1, n / (2 * steps));
+  const double a = 100.0 / static_cast<double>(steps);
+  Tensor auc = 0.5 * a * e.mean();
+  for (int64_t i = 1; i < steps; ++i) {
+    const int64_t c = i * n / steps;
+    if (c == 0) continue;
+    double t = at(c - 1), beta = 1.0;
+    if (at(c - 1) < at(c)) {
+      t = at(c - 1) + 0.5 * (at(c) - at(c - 1));
+      beta = 0.0;
+    } else {
+      const double w = (static_cast<double>(c) - key.lt(t).sum().item<double>()) /
+                       key.eq(t).sum().item<double>();
+      double lo = -1.0, hi = 1.0;
+      for (int k = 0; k < 100; ++k) {
+        const double mid = 0.5 * (lo + hi);
+        (phi(torch::scalar_tensor(mid)).item<double>() < w ? lo : hi) = mid;
+      }
+      beta = 0.5 * (lo + hi);
+    }
+    const double spread = at(std::min(c + h, n - 1)) - at(std::max<int64_t>(c - 1 - h, 0));
+    const Tensor g = phi((t - s) / (tau * spread) + beta);
+    auc = auc + a * (g * e).sum() / g.sum();
+  }
+  return auc;
+}
+}  // namespace
+
+TEST_CASE("soft AUC and APE: the Functions equal autograd of plain ATen implementations") {
+  const oracle::scales d = oracle::make_data(1, {2, 30, 24}, 13, 192.0, torch::kDouble);
+  const Tensor& pred = d.preds[0];
+  const Tensor& ls = d.log_sigmas[0];
+  for (const double tau : {0.25, 1.0}) {
+    CAPTURE(tau);
+    const Tensor want = plain_soft_auc(pred, ls, d.gt, 21, tau);
+    const auto want_grads = torch::autograd::grad({want}, {pred, ls});
+    for (const bool aten : {false, true}) {
+      CAPTURE(aten);
+      const Tensor got = sedloss::torch::soft_auc(pred, ls, d.gt, {}, 21, tau, 192.0, aten);
+      const auto got_grads = torch::autograd::grad({got * 3.0}, {pred, ls});
+      CHECK(got.item<double>() == doctest::Approx(want.item<double>()).epsilon(1e-12));
+      CHECK(oracle::relative_error(got_grads[0], 3.0 * want_grads[0]) <= 1e-9);
+      CHECK(oracle::relative_error(got_grads[1], 3.0 * want_grads[1]) <= 1e-9);
+    }
+  }
+  const Tensor valid = d.gt.gt(0).logical_and(d.gt.lt(192.0));
+  const Tensor plain_ape = ((pred - d.gt).abs() - ls.exp()).abs().masked_select(valid).mean();
+  const auto want_ape = torch::autograd::grad({plain_ape}, {pred, ls});
+  for (const bool aten : {false, true}) {
+    CAPTURE(aten);
+    const Tensor got = sedloss::torch::ape_loss(pred, ls, d.gt, {}, 192.0, aten);
+    const auto got_grads = torch::autograd::grad({got}, {pred, ls});
+    CHECK(got.item<double>() == doctest::Approx(plain_ape.item<double>()).epsilon(1e-13));
+    CHECK(oracle::relative_error(got_grads[0], want_ape[0]) <= 1e-12);
+    CHECK(oracle::relative_error(got_grads[1], want_ape[1]) <= 1e-12);
+  }
+}
+
+TEST_CASE("SEDLoss lambda_auc: both paths agree and add lambda times the soft AUC per scale") {
+  const oracle::scales d = oracle::make_data(4, {2, 24, 20}, 21, 192.0, torch::kDouble);
+  const auto base = SEDLossOptions();
+  const auto with = SEDLossOptions().lambda_auc(0.02).auc_temperature(0.5);
+  const grads fused = module_grads(d, with);
+  const grads aten = module_grads(d, SEDLossOptions(with).force_aten(true));
+  check_close(aten, fused, 1e-10);
+  SEDLoss a(with), b(base);
+  const auto out = a(d.preds, d.log_sigmas, d.gt);
+  const auto plain = b(d.preds, d.log_sigmas, d.gt);
+  double expected = plain.total.item<double>();
+  const double c[4] = {0.5, 0.5, 0.7, 1.0};
+  for (std::size_t k = 0; k < 4; ++k) {
+    const double auc =
+        sedloss::torch::soft_auc(d.preds[k], d.log_sigmas[k], d.gt, {}, 21, 0.5).item<double>();
+    CHECK(out.scales[k].soft_auc.item<double>() == doctest::Approx(auc).epsilon(1e-14));
+    expected += c[k] * 0.02 * auc;
+  }
+  CHECK(out.total.item<double>() == doctest::Approx(expected).epsilon(1e-13));
+  CHECK(plain.scales[0].soft_auc.item<double>() == 0.0);
+  CHECK_THROWS_WITH(SEDLoss(SEDLossOptions().loss_type("smooth_l1").lambda_auc(1.0)),
+                    doctest::Contains("needs log sigma"));
+}
+
 TEST_CASE("logged statistics: both paths equal the reference trainer's definitions") {
   // The reference's logged values, written out in torch ops on the valid pixels (double).
   const oracle::scales d = oracle::make_data(4, {2, 24, 20}, 7, 192.0, torch::kDouble);

@@ -56,11 +56,11 @@ void all_reduce(const sedloss::reducer* r, std::vector<double>& values) {
 }
 
 /// The core's finiteness contract (every element, valid or not), with the first bad index.
-void check_finite(const Tensor& x, const char* name) {
+void check_finite(const Tensor& x, const char* name, const char* where = "sed_loss_scale") {
   if (!x.defined() || at::isfinite(x).all().item<bool>()) return;
   const int64_t index =
       at::logical_not(at::isfinite(x)).reshape(-1).nonzero()[0][0].item<int64_t>();
-  TORCH_CHECK(false, "sed_loss_scale: argument '", name, "' is not finite at index ", index);
+  TORCH_CHECK(false, where, ": argument '", name, "' is not finite at index ", index);
 }
 
 Tensor valid_mask(const Tensor& gt, const Tensor& mask, double max_disp) {
@@ -195,6 +195,13 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
     out.kl = sedloss::kl_divergence(h_error, h_sigma, grad_hist_error, grad_hist_sigma);
   }
   out.loss = out.nll + out.kl;
+  aten_soft_auc_result auc;
+  if (o.lambda_auc != 0.0) {
+    sedloss::soft_auc_options auc_options = o.auc;
+    auc = aten_soft_auc(e, s, auc_options, want_pred || want_sigma);
+    out.soft_auc = auc.auc;
+    out.loss += o.lambda_auc * auc.auc;
+  }
   if (!want_pred && !want_sigma) return out;
 
   // Gradients for an upstream gradient of 1.
@@ -238,8 +245,103 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
       grad_error = grad_error + path.constant + path.slope * (e - mean);
     }
   }
+  if (o.lambda_auc != 0.0) {
+    grad_error = grad_error + o.lambda_auc * auc.grad_error;
+    grad_s = grad_s + o.lambda_auc * auc.grad_log_sigma;
+  }
   if (want_pred) out.grad_pred.masked_scatter_(valid, grad_error * at::sign(d));
   if (want_sigma) out.grad_log_sigma.masked_scatter_(valid, grad_s);
+  return out;
+}
+
+aten_soft_auc_result aten_soft_auc(const Tensor& e, const Tensor& s,
+                                   const sedloss::soft_auc_options& o, bool need_grads) {
+  using namespace sedloss::detail;  // the core's cut construction
+  aten_soft_auc_result out;
+  const auto n = static_cast<std::size_t>(e.numel());
+  if (n == 0) {
+    if (need_grads) out.grad_error = out.grad_log_sigma = at::zeros_like(e);
+    return out;
+  }
+  // In double, as the core: a cut halfway between two float keys must not round onto either.
+  const Tensor ed = e.reshape(-1).to(at::kDouble), sd = s.reshape(-1).detach().to(at::kDouble);
+  const soft_cut_plan plan = plan_soft_cuts(n, o);
+  std::vector<ranked_key> keys(plan.positions.size());
+  if (!plan.positions.empty()) {
+    const Tensor sorted = std::get<0>(sd.sort());
+    const std::vector<int64_t> index(plan.positions.begin(), plan.positions.end());
+    const Tensor values =
+        sorted.index_select(0, at::tensor(index, at::dtype(at::kLong)).to(sorted.device()));
+    const std::vector<double> v = to_host(values);
+    const std::vector<double> less = to_host(at::searchsorted(sorted, values));
+    const std::vector<double> upto =
+        to_host(at::searchsorted(sorted, values, /*out_int32=*/false, /*right=*/true));
+    for (std::size_t k = 0; k < keys.size(); ++k)
+      keys[k] = {v[k], static_cast<std::size_t>(less[k]),
+                 static_cast<std::size_t>(upto[k] - less[k])};
+  }
+  const std::vector<soft_cut> cuts = make_soft_cuts(n, o, plan, keys);
+  const double a = 100.0 / static_cast<double>(o.points - 1), count = static_cast<double>(n);
+  out.auc = 0.5 * a * ed.mean().item<double>();
+  Tensor d_error, d_s;
+  if (need_grads) {
+    d_error = at::full_like(ed, 0.5 * a / count);
+    d_s = at::zeros_like(ed);
+  }
+  for (const soft_cut& cut : cuts) {
+    const Tensor x =
+        cut.hard ? at::where(sd < cut.t, at::ones_like(sd),
+                             at::where(sd > cut.t, -at::ones_like(sd), at::full_like(sd, cut.beta)))
+                 : (cut.t - sd) * cut.inv_tau + cut.beta;
+    const Tensor u = (0.5 * x + 0.5).clamp(0.0, 1.0);
+    const Tensor g = u * u * u * (10.0 + u * (6.0 * u - 15.0));
+    const double f = g.sum().item<double>(), y = (g * ed).sum().item<double>() / f;
+    out.auc += a * y;
+    if (!need_grads) continue;
+    const double coef = a / f;
+    d_error = d_error + coef * g;
+    if (!cut.hard) {
+      const Tensor v = u * (1.0 - u);
+      d_s = d_s - (15.0 * cut.inv_tau * coef) * v * v * (ed - y);
+    }
+  }
+  if (need_grads) {
+    out.grad_error = d_error.to(e.scalar_type()).view_as(e);
+    out.grad_log_sigma = d_s.to(e.scalar_type()).view_as(e);
+  }
+  return out;
+}
+
+pixel_term aten_ape_loss(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
+                         const Tensor& mask, double max_disp) {
+  check_finite(pred, "pred", "ape_loss");
+  check_finite(gt, "gt", "ape_loss");
+  check_finite(log_sigma, "log_sigma", "ape_loss");
+  const Tensor valid = valid_mask(gt, mask, max_disp).to(pred.scalar_type());
+  const Tensor d = pred - gt, sigma = at::exp(log_sigma);
+  const Tensor side = at::sign(d.abs() - sigma) * valid;
+  const double n = valid.sum().item<double>();
+  pixel_term out;
+  out.value = n > 0 ? ((d.abs() - sigma).abs() * valid).sum().item<double>() / n : 0.0;
+  const double coef = n > 0 ? 1.0 / n : 0.0;
+  out.grad_pred = side * at::sign(d) * coef;
+  out.grad_log_sigma = -side * sigma * coef;
+  return out;
+}
+
+pixel_term aten_soft_auc_term(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
+                              const Tensor& mask, const sedloss::soft_auc_options& options) {
+  check_finite(pred, "pred", "soft_auc");
+  check_finite(gt, "gt", "soft_auc");
+  check_finite(log_sigma, "log_sigma", "soft_auc");
+  const Tensor valid = valid_mask(gt, mask, options.max_disp);
+  const Tensor d = pred.masked_select(valid) - gt.masked_select(valid);
+  const aten_soft_auc_result r =
+      aten_soft_auc(d.abs(), log_sigma.masked_select(valid), options, /*need_grads=*/true);
+  pixel_term out;
+  out.value = r.auc;
+  out.grad_pred = at::zeros_like(pred).masked_scatter_(valid, r.grad_error * at::sign(d));
+  out.grad_log_sigma = at::zeros_like(log_sigma).masked_scatter_(valid, r.grad_log_sigma);
   return out;
 }
 

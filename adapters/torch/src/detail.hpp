@@ -37,6 +37,7 @@ scale_config make_scale_config(const SEDLossOptions& options);
 struct scale_result {
   double loss = 0.0, nll = 0.0, kl = 0.0, inlier_fraction = 0.0, mean = 0.0, std = 0.0;
   sedloss::pixel_set_statistics valid, inliers;  // what the reference logs
+  double soft_auc = 0.0;                         // A of the lambda_auc term (0 without)
   at::Tensor grad_pred;                          // undefined unless requested
   at::Tensor grad_log_sigma;  // undefined unless requested (and never for smooth_l1)
 };
@@ -51,6 +52,29 @@ scale_result aten_sed_loss_scale(const at::Tensor& pred, const at::Tensor& log_s
                                  const at::Tensor& gt, const at::Tensor& mask,
                                  const scale_config& config, bool need_grad_pred,
                                  bool need_grad_log_sigma);
+
+/// The soft density–EPE AUC (sedloss/losses/soft_auc.hpp) of the valid pixels' errors `e` and
+/// log σ `s` (1-d, one device) by ATen ops, with its gradients w.r.t. both when asked; the
+/// cuts come from the core's make_soft_cuts on the order statistics of s (sort + searchsorted).
+struct aten_soft_auc_result {
+  double auc = 0.0;
+  at::Tensor grad_error, grad_log_sigma;  // undefined unless asked
+};
+aten_soft_auc_result aten_soft_auc(const at::Tensor& e, const at::Tensor& s,
+                                   const sedloss::soft_auc_options& options, bool need_grads);
+
+/// A per-pixel training term of pred and log σ with its gradients (for an upstream 1).
+struct pixel_term {
+  double value = 0.0;
+  at::Tensor grad_pred, grad_log_sigma;
+};
+/// The APE loss and the soft AUC by ATen ops over the valid pixels (mask nonzero, or
+/// 0 < gt < max_disp): any device, the same formulas as sedloss::ape_loss and soft_auc.
+pixel_term aten_ape_loss(const at::Tensor& pred, const at::Tensor& log_sigma, const at::Tensor& gt,
+                         const at::Tensor& mask, double max_disp);
+pixel_term aten_soft_auc_term(const at::Tensor& pred, const at::Tensor& log_sigma,
+                              const at::Tensor& gt, const at::Tensor& mask,
+                              const sedloss::soft_auc_options& options);
 
 /// ATen soft histogram of x where mask (undefined = all), and its VJP {grad_x, grad_centres}.
 at::Tensor aten_soft_histogram(const at::Tensor& x, const at::Tensor& centres,

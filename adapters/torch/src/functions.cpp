@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "detail.hpp"
+#include "sedloss/losses/ape.hpp"
 
 namespace sedloss::torch {
 
@@ -137,6 +138,7 @@ variable_list SEDLossScaleFunction::forward(AutogradContext* ctx, const Tensor& 
   for (const sedloss::pixel_set_statistics& set : {r.valid, r.inliers})
     values.insert(values.end(), {static_cast<double>(set.count), set.mean_nll, set.mean_distance,
                                  set.mean_log_sigma, set.mean_error, set.std_error, set.std_sigma});
+  values.push_back(r.soft_auc);
   Tensor stats = at::tensor(values, at::dtype(at::kDouble));
   ctx->mark_non_differentiable({stats});
   return {at::scalar_tensor(r.loss, pred.options()), stats};
@@ -275,6 +277,84 @@ variable_list LaplaceNLLFunction::backward(AutogradContext* ctx, variable_list g
   return scaled_input_gradients(ctx, grad_outputs, /*input_count=*/4, "LaplaceNLLFunction");
 }
 
+/// The training terms on CPU: the core's ape_loss or soft_auc with their gradients.
+template <class Scalar, class Term>
+detail::pixel_term fused_pixel_term(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
+                                    const Tensor& mask, Term&& term) {
+  detail::pixel_term out;
+  out.grad_pred = at::empty_like(pred);
+  out.grad_log_sigma = at::empty_like(log_sigma);
+  out.value = detail::rethrow_as_torch([&] {
+    return term(detail::const_view<Scalar>(pred), detail::const_view<Scalar>(log_sigma),
+                detail::const_view<Scalar>(gt), detail::view<Scalar>(out.grad_pred),
+                detail::view<Scalar>(out.grad_log_sigma), detail::mask_bytes(mask));
+  });
+  return out;
+}
+
+Tensor APELossFunction::forward(AutogradContext* ctx, const Tensor& pred, const Tensor& log_sigma,
+                                const Tensor& gt, const c10::optional<Tensor>& mask_or_none,
+                                double max_disp, bool force_aten) {
+  const Tensor mask = mask_or_none.value_or(Tensor());
+  detail::pixel_term r;
+  if (!pred.device().is_cpu() || force_aten) {
+    r = detail::aten_ape_loss(pred, log_sigma, gt, mask, max_disp);
+  } else {
+    sedloss::ape_options o;
+    o.max_disp = max_disp;
+    o.threads = at::get_num_threads();
+    const auto run = [&](auto zero) {
+      using Scalar = decltype(zero);
+      return fused_pixel_term<Scalar>(
+          pred, log_sigma, gt, mask, [&](auto p, auto s, auto g, auto gp, auto gs, auto m) {
+            return sedloss::ape_loss<Scalar>(p, g, s, o, gp, gs, m).loss;
+          });
+    };
+    r = pred.scalar_type() == at::kDouble ? run(double(0)) : run(float(0));
+  }
+  save_input_gradients(ctx, r.grad_pred, r.grad_log_sigma);
+  return at::scalar_tensor(r.value, pred.options());
+}
+
+// By value: the signature torch::autograd::Function calls.
+// NOLINTNEXTLINE(performance-unnecessary-value-param)
+variable_list APELossFunction::backward(AutogradContext* ctx, variable_list grad_outputs) {
+  return scaled_input_gradients(ctx, grad_outputs, /*input_count=*/6, "APELossFunction");
+}
+
+Tensor SoftAUCFunction::forward(AutogradContext* ctx, const Tensor& pred, const Tensor& log_sigma,
+                                const Tensor& gt, const c10::optional<Tensor>& mask_or_none,
+                                int64_t points, double temperature, double max_disp,
+                                bool force_aten) {
+  const Tensor mask = mask_or_none.value_or(Tensor());
+  sedloss::soft_auc_options o;
+  o.points = static_cast<int>(points);
+  o.temperature = temperature;
+  o.max_disp = max_disp;
+  o.threads = at::get_num_threads();
+  detail::pixel_term r;
+  if (!pred.device().is_cpu() || force_aten) {
+    r = detail::aten_soft_auc_term(pred, log_sigma, gt, mask, o);
+  } else {
+    const auto run = [&](auto zero) {
+      using Scalar = decltype(zero);
+      return fused_pixel_term<Scalar>(pred, log_sigma, gt, mask,
+                                      [&](auto p, auto s, auto g, auto gp, auto gs, auto m) {
+                                        return sedloss::soft_auc<Scalar>(p, g, s, o, gp, gs, m).auc;
+                                      });
+    };
+    r = pred.scalar_type() == at::kDouble ? run(double(0)) : run(float(0));
+  }
+  save_input_gradients(ctx, r.grad_pred, r.grad_log_sigma);
+  return at::scalar_tensor(r.value, pred.options());
+}
+
+// By value: the signature torch::autograd::Function calls.
+// NOLINTNEXTLINE(performance-unnecessary-value-param)
+variable_list SoftAUCFunction::backward(AutogradContext* ctx, variable_list grad_outputs) {
+  return scaled_input_gradients(ctx, grad_outputs, /*input_count=*/8, "SoftAUCFunction");
+}
+
 // ------------------------------------------------------------------ functional interface
 
 namespace detail {
@@ -299,8 +379,8 @@ ScaleOutput run_scale(const Tensor& pred, const Tensor& log_sigma, const Tensor&
     return PixelSetStats{scalar(w[0]), scalar(w[1]), scalar(w[2]), scalar(w[3]),
                          scalar(w[4]), scalar(w[5]), scalar(w[6])};
   };
-  out.stats = {scalar(v[0]), scalar(v[1]), scalar(v[2]), scalar(v[3]),
-               scalar(v[4]), scalar(v[5]), set(v + 6),   set(v + 13)};
+  out.stats = {scalar(v[0]), scalar(v[1]), scalar(v[2]), scalar(v[3]), scalar(v[4]),
+               scalar(v[5]), set(v + 6),   set(v + 13),  scalar(v[20])};
   return out;
 }
 
@@ -360,6 +440,50 @@ Tensor laplace_nll(const Tensor& error, const Tensor& log_sigma, const Tensor& m
   return LaplaceNLLFunction::apply(
       error.to(dtype).contiguous(), log_sigma.to(dtype).contiguous(),
       optional(detail::prepare_mask("laplace_nll", mask, "error", error)), force_aten);
+}
+
+namespace {
+/// The checks and preparation of the training terms' inputs: pred, log_sigma, gt floating,
+/// of one shape and device, computed in their common dtype, contiguous.
+struct term_inputs {
+  Tensor pred, log_sigma, gt, mask;
+};
+term_inputs prepare_term(const char* where, const Tensor& pred, const Tensor& log_sigma,
+                         const Tensor& gt, const Tensor& mask) {
+  detail::check_floating(where, "pred", pred);
+  detail::check_floating(where, "log_sigma", log_sigma);
+  detail::check_floating(where, "gt", gt);
+  detail::check_like(where, "pred", pred, "gt", gt);
+  detail::check_like(where, "log_sigma", log_sigma, "gt", gt);
+  const at::ScalarType dtype = detail::compute_dtype(pred, log_sigma);
+  return {pred.to(dtype).contiguous(), log_sigma.to(dtype).contiguous(),
+          gt.detach().to(dtype).contiguous(), detail::prepare_mask(where, mask, "gt", gt)};
+}
+}  // namespace
+
+Tensor ape_loss(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt, const Tensor& mask,
+                double max_disp, bool force_aten) {
+  TORCH_CHECK(!std::isnan(max_disp), "ape_loss: max_disp is NaN");
+  const term_inputs in = prepare_term("ape_loss", pred, log_sigma, gt, mask);
+  return APELossFunction::apply(in.pred, in.log_sigma, in.gt, optional(in.mask), max_disp,
+                                force_aten);
+}
+
+Tensor soft_auc(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt, const Tensor& mask,
+                int64_t points, double temperature, double max_disp, bool force_aten) {
+  TORCH_CHECK(points >= 2 && points <= 1000000, "soft_auc: points is ", points, ", need 2 … 10^6");
+  sedloss::soft_auc_options o;
+  o.points = static_cast<int>(points);
+  o.temperature = temperature;
+  o.max_disp = max_disp;
+  try {
+    sedloss::detail::check_soft_auc_options(o, "soft_auc");
+  } catch (const sedloss::invalid_argument& e) {
+    TORCH_CHECK(false, e.what());
+  }
+  const term_inputs in = prepare_term("soft_auc", pred, log_sigma, gt, mask);
+  return SoftAUCFunction::apply(in.pred, in.log_sigma, in.gt, optional(in.mask), points,
+                                temperature, max_disp, force_aten);
 }
 
 }  // namespace sedloss::torch

@@ -34,6 +34,7 @@ scale_result fused_scale(const at::Tensor& pred, const at::Tensor& log_sigma, co
   out.std = b.std;
   out.valid = b.valid;
   out.inliers = b.inliers;
+  out.soft_auc = b.soft_auc;
   return out;
 }
 

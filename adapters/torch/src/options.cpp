@@ -67,6 +67,12 @@ scale_config make_scale_config(const SEDLossOptions& options) {
                                             : sedloss::histogram_evaluation::automatic;
   c.reducer = options.reducer();
   o.reduce = c.reducer.get();
+  o.lambda_auc = options.lambda_auc();
+  TORCH_CHECK(options.auc_points() >= 2 && options.auc_points() <= 1000000,
+              "SEDLossOptions: auc_points is ", options.auc_points(), ", need 2 … 10^6");
+  o.auc.points = static_cast<int>(options.auc_points());
+  o.auc.temperature = options.auc_temperature();
+  core_check([&] { sedloss::detail::check_auc_term(o); });
   c.alpha = sedloss::bin_coefficients(o.bins);
   c.force_aten = options.force_aten();
   return c;

@@ -186,36 +186,40 @@ struct soft_auc_gradient_kernel {
   }
 };
 
-/// The inner cuts of the soft curve for n valid pixels (see the file comment).
-template <class Scalar>
-std::vector<soft_cut> soft_auc_cuts(const pixel_inputs<Scalar>& in, std::size_t size,
-                                    const key_range& keys_range, const soft_auc_options& o) {
-  const std::size_t n = keys_range.count;
+/// The order statistics the cuts of n valid pixels are made of: for every inner point i with
+/// c_i > 0 (in `points`), the positions c_i − 1, c_i, c_i − 1 − h and c_i + h (clamped to
+/// [0, n)) of the ascending order of s, four per point.
+struct soft_cut_plan {
+  std::vector<std::size_t> points;
+  std::vector<std::size_t> positions;
+};
+
+inline soft_cut_plan plan_soft_cuts(std::size_t n, const soft_auc_options& o) {
   const auto steps = static_cast<std::size_t>(o.points - 1);
   const std::size_t h = std::max<std::size_t>(1, n / (2 * steps));
-  std::vector<std::size_t> counts, positions;
+  soft_cut_plan plan;
   for (std::size_t i = 1; i + 1 <= steps; ++i) {  // inner points 1 … P−2
     const std::size_t c = i * n / steps;
     if (c == 0) continue;
-    counts.push_back(i);
-    positions.insert(positions.end(),
-                     {c - 1, c, c - 1 >= h ? c - 1 - h : 0, std::min(c + h, n - 1)});
+    plan.points.push_back(i);
+    plan.positions.insert(plan.positions.end(),
+                          {c - 1, c, c - 1 >= h ? c - 1 - h : 0, std::min(c + h, n - 1)});
   }
-  std::vector<std::size_t> sorted = positions;
-  std::sort(sorted.begin(), sorted.end());
-  sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
-  const std::vector<ranked_key> keys = select_keys(in, size, keys_range, sorted);
-  auto at = [&](std::size_t position) -> const ranked_key& {
-    return keys[static_cast<std::size_t>(std::lower_bound(sorted.begin(), sorted.end(), position) -
-                                         sorted.begin())];
-  };
+  return plan;
+}
+
+/// The cuts (file comment) from the ranked keys at plan.positions, in that order.
+inline std::vector<soft_cut> make_soft_cuts(std::size_t n, const soft_auc_options& o,
+                                            const soft_cut_plan& plan,
+                                            const std::vector<ranked_key>& keys) {
+  const auto steps = static_cast<std::size_t>(o.points - 1);
   std::vector<soft_cut> cuts;
-  for (std::size_t q = 0; q < counts.size(); ++q) {
-    const std::size_t* p = positions.data() + 4 * q;
-    const std::size_t c = counts[q] * n / steps;
-    const ranked_key &below = at(p[0]), &above = at(p[1]);
+  for (std::size_t q = 0; q < plan.points.size(); ++q) {
+    const ranked_key* k = keys.data() + 4 * q;
+    const ranked_key &below = k[0], &above = k[1];
+    const std::size_t c = plan.points[q] * n / steps;
     soft_cut cut;
-    cut.point = counts[q];
+    cut.point = plan.points[q];
     if (below.key < above.key) {
       cut.t = below.key + 0.5 * (above.key - below.key);
       if (!(below.key < cut.t && cut.t < above.key)) {  // adjacent doubles: cut at the lower one
@@ -227,12 +231,28 @@ std::vector<soft_cut> soft_auc_cuts(const pixel_inputs<Scalar>& in, std::size_t 
       cut.beta = smooth_step_inverse(static_cast<double>(c - below.less) /
                                      static_cast<double>(below.equal));
     }
-    const double tau = o.temperature * (at(p[3]).key - at(p[2]).key);
+    const double tau = o.temperature * (k[3].key - k[2].key);
     cut.inv_tau = tau > 0.0 ? 1.0 / tau : 0.0;
     cut.hard = !(tau > 0.0) || !std::isfinite(cut.inv_tau);
     cuts.push_back(cut);
   }
   return cuts;
+}
+
+/// The cuts of the valid pixels of `in`, whose count and key range `keys_range` holds.
+template <class Scalar>
+std::vector<soft_cut> soft_auc_cuts(const pixel_inputs<Scalar>& in, std::size_t size,
+                                    const key_range& keys_range, const soft_auc_options& o) {
+  const soft_cut_plan plan = plan_soft_cuts(keys_range.count, o);
+  std::vector<std::size_t> sorted = plan.positions;
+  std::sort(sorted.begin(), sorted.end());
+  sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
+  const std::vector<ranked_key> selected = select_keys(in, size, keys_range, sorted);
+  std::vector<ranked_key> keys;
+  for (std::size_t position : plan.positions)
+    keys.push_back(selected[static_cast<std::size_t>(
+        std::lower_bound(sorted.begin(), sorted.end(), position) - sorted.begin())]);
+  return make_soft_cuts(keys_range.count, o, plan, keys);
 }
 
 /// The soft AUC over the pixels of `in` (size of them, inputs checked by the caller) and its

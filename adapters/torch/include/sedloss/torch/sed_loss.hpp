@@ -91,6 +91,13 @@ struct SEDLossOptions {
   /// inputs, which otherwise go through tabulated histograms on large batches
   /// (sedloss::histogram_evaluation; within float's rounding of each other).
   TORCH_ARG(bool, exact_histograms) = false;
+  /// Weight λ of an extra soft density–EPE AUC term λ·A per scale (sedloss/losses/soft_auc.hpp;
+  /// A ×100 as the AUC Est. metric): 0 (default) is the published loss, unchanged bit for bit.
+  /// Needs log σ (UC or KG) and no reducer.
+  TORCH_ARG(double, lambda_auc) = 0.0;
+  /// The soft AUC's points P (densities 0, 1/(P−1), …, 1) and temperature τ.
+  TORCH_ARG(int64_t, auc_points) = 21;
+  TORCH_ARG(double, auc_temperature) = 0.5;
 };
 
 /// Statistics of one set of pixels (the valid ones or the inliers), as the reference trainer
@@ -118,6 +125,7 @@ struct ScaleStats {
   ::torch::Tensor std;              ///< unbiased b of the errors
   PixelSetStats valid;              ///< over the valid pixels
   PixelSetStats inliers;            ///< over the inliers
+  ::torch::Tensor soft_auc;         ///< A of the lambda_auc term (0 when lambda_auc = 0)
 };
 
 /// Result of SEDLoss::forward.
@@ -195,6 +203,21 @@ ScaleOutput sed_loss_scale(const ::torch::Tensor& pred, const ::torch::Tensor& l
 ::torch::Tensor laplace_nll(const ::torch::Tensor& error, const ::torch::Tensor& log_sigma,
                             const ::torch::Tensor& mask = {}, bool force_aten = false);
 
+/// The APE loss mean_I |ε − σ| over the valid pixels I (mask nonzero, or 0 < gt < max_disp),
+/// ε = |pred − gt|, σ = e^{log_sigma} (sedloss::ape_loss on CPU); 0-d, differentiable in pred
+/// and log_sigma (subgradient 0 at ε = σ). No valid pixel → 0.
+::torch::Tensor ape_loss(const ::torch::Tensor& pred, const ::torch::Tensor& log_sigma,
+                         const ::torch::Tensor& gt, const ::torch::Tensor& mask = {},
+                         double max_disp = 192.0, bool force_aten = false);
+
+/// The soft density–EPE AUC (×100) of the valid pixels (sedloss::soft_auc on CPU; its file
+/// comment has the construction and its limit): 0-d, differentiable in pred and log_sigma, the
+/// cuts detached. `points` P ≥ 2, `temperature` τ ≥ 0. No valid pixel → 0.
+::torch::Tensor soft_auc(const ::torch::Tensor& pred, const ::torch::Tensor& log_sigma,
+                         const ::torch::Tensor& gt, const ::torch::Tensor& mask = {},
+                         int64_t points = 21, double temperature = 0.5, double max_disp = 192.0,
+                         bool force_aten = false);
+
 // ------------------------------------------------------------------ autograd Functions
 
 namespace detail {
@@ -229,8 +252,30 @@ struct LaplaceNLLFunction : public ::torch::autograd::Function<LaplaceNLLFunctio
                                                    ::torch::autograd::variable_list grad_outputs);
 };
 
-/// One scale of the SEDNet loss. Outputs {loss (0-d), stats ([6] float64 CPU, not
-/// differentiable: loss, nll, kl, inlier_fraction, mean, std)}. The gradient is computed
+/// APE loss and soft AUC of pred, log σ and gt (contiguous, same shape/dtype/device; mask
+/// uint8/bool or absent); the gradients are computed with the value and scaled in backward.
+struct APELossFunction : public ::torch::autograd::Function<APELossFunction> {
+  static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx,
+                                 const ::torch::Tensor& pred, const ::torch::Tensor& log_sigma,
+                                 const ::torch::Tensor& gt,
+                                 const c10::optional<::torch::Tensor>& mask, double max_disp,
+                                 bool force_aten);
+  static ::torch::autograd::variable_list backward(::torch::autograd::AutogradContext* ctx,
+                                                   ::torch::autograd::variable_list grad_outputs);
+};
+struct SoftAUCFunction : public ::torch::autograd::Function<SoftAUCFunction> {
+  static ::torch::Tensor forward(::torch::autograd::AutogradContext* ctx,
+                                 const ::torch::Tensor& pred, const ::torch::Tensor& log_sigma,
+                                 const ::torch::Tensor& gt,
+                                 const c10::optional<::torch::Tensor>& mask, int64_t points,
+                                 double temperature, double max_disp, bool force_aten);
+  static ::torch::autograd::variable_list backward(::torch::autograd::AutogradContext* ctx,
+                                                   ::torch::autograd::variable_list grad_outputs);
+};
+
+/// One scale of the SEDNet loss. Outputs {loss (0-d), stats ([21] float64 CPU, not
+/// differentiable: loss, nll, kl, inlier_fraction, mean, std, the valid and the inlier
+/// PixelSetStats (7 each), soft_auc)}. The gradient is computed
 /// together with the forward (one fused pass) and scaled by the incoming gradient in backward;
 /// double backward is not supported. Inputs contiguous, same dtype/device (sed_loss_scale()
 /// prepares them).
