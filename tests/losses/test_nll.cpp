@@ -40,3 +40,31 @@ TEST_CASE("NLL kernel: values and derivatives of both likelihoods") {
   v = sedloss::nll(likelihood::gaussian, 3.0, 100.0);
   CHECK(v.value == doctest::Approx(100.0));
 }
+
+TEST_CASE_TEMPLATE("nll_mean: the mean of the kernel over the mask, with its gradients", T, double,
+                   float) {
+  using namespace sedloss;
+  const std::vector<T> e{T(0.5), T(2.0), T(1.0), T(4.0)}, s{T(0.0), T(0.5), T(-1.0), T(2.0)};
+  const std::vector<std::uint8_t> mask{1, 0, 1, 1};
+  for (const likelihood kind : {likelihood::laplace, likelihood::gaussian}) {
+    std::vector<T> ge(4, T(9)), gs(4, T(9));
+    const double mean = nll_mean<T>(kind, e, s, mask, ge, gs);
+    double want = 0;
+    for (int i : {0, 2, 3}) want += nll(kind, double(e[i]), double(s[i])).value;
+    CHECK(mean == doctest::Approx(want / 3.0).epsilon(1e-15));
+    CHECK(ge[1] == T(0));
+    CHECK(gs[1] == T(0));
+    for (int i : {0, 2, 3}) {
+      const nll_value v = nll(kind, double(e[i]), double(s[i]));
+      CHECK(double(ge[i]) == doctest::Approx(v.d_error / 3.0));
+      CHECK(double(gs[i]) == doctest::Approx(v.d_log_sigma / 3.0));
+    }
+  }
+  const std::vector<std::uint8_t> none(4, 0);
+  std::vector<T> ge(4, T(9));
+  CHECK(nll_mean<T>(likelihood::laplace, e, s, none, ge) == 0.0);
+  CHECK(ge == std::vector<T>(4, T(0)));
+  CHECK_THROWS_WITH_AS(nll_mean<T>(likelihood::laplace, e, std::vector<T>(3)),
+                       "nll_mean: argument 'log_sigma' has 3 elements, 'error' has 4",
+                       invalid_argument);
+}

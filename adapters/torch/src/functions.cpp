@@ -89,31 +89,6 @@ variable_list scaled_input_gradients(AutogradContext* ctx, const variable_list& 
   return grads;
 }
 
-/// mean_i ℓ(ε_i, s_i) over the elements where `mask` is nonzero (all when empty), with
-/// ∂/∂ε_i and ∂/∂s_i written to grad_error / grad_log_sigma (0 outside the mask). ℓ is the
-/// core's scalar kernel sedloss::nll, evaluated in double. No element → 0 and zero gradients.
-template <class Scalar>
-double masked_nll_mean(sedloss::likelihood kind, span<const Scalar> error,
-                       span<const Scalar> log_sigma, mask_view mask, span<Scalar> grad_error,
-                       span<Scalar> grad_log_sigma) {
-  const auto used = [&](std::size_t i) { return mask.empty() || mask[i] != 0; };
-  double n = 0.0;
-  for (std::size_t i = 0; i < error.size(); ++i) n += used(i) ? 1.0 : 0.0;
-  double sum = 0.0;
-  for (std::size_t i = 0; i < error.size(); ++i) {
-    if (!used(i)) {
-      grad_error[i] = grad_log_sigma[i] = Scalar(0);
-      continue;
-    }
-    const sedloss::nll_value v =
-        sedloss::nll(kind, static_cast<double>(error[i]), static_cast<double>(log_sigma[i]));
-    sum += v.value;
-    grad_error[i] = static_cast<Scalar>(v.d_error / n);
-    grad_log_sigma[i] = static_cast<Scalar>(v.d_log_sigma / n);
-  }
-  return n > 0 ? sum / n : 0.0;
-}
-
 }  // namespace
 
 // ------------------------------------------------------------------ autograd Functions
@@ -259,7 +234,7 @@ Tensor LaplaceNLLFunction::forward(AutogradContext* ctx, const Tensor& error,
     grad_log_sigma = at::empty_like(log_sigma);
     const auto run = [&](auto zero) {
       using Scalar = decltype(zero);
-      return masked_nll_mean<Scalar>(
+      return sedloss::nll_mean<Scalar>(
           sedloss::likelihood::laplace, detail::const_view<Scalar>(error),
           detail::const_view<Scalar>(log_sigma), detail::mask_bytes(mask),
           detail::view<Scalar>(grad_error), detail::view<Scalar>(grad_log_sigma));
