@@ -20,7 +20,7 @@ if(SEDLOSS_HAS_TORCH)
   target_compile_definitions(sedloss_bench_torch_reference PUBLIC SEDLOSS_BENCH_HAS_TORCH)
 endif()
 
-add_executable(sedloss_bench bench_main.cpp bench_loss.cpp bench_metrics.cpp)
+add_executable(sedloss_bench bench_main.cpp bench_loss.cpp bench_ops.cpp bench_metrics.cpp)
 target_include_directories(sedloss_bench PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(sedloss_bench PRIVATE sedloss::sedloss benchmark::benchmark)
 
@@ -33,6 +33,14 @@ target_link_libraries(sedloss_bench_memory PRIVATE sedloss::sedloss)
 target_include_directories(sedloss_bench_memory PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 sedloss_warnings(sedloss_bench_memory)
 sedloss_warnings(sedloss_bench)
+# The per-frame path of sedloss-eval (decode, per-image metrics, accumulation): needs the
+# evaluation library (libpng, nlohmann-json).
+if(TARGET sedloss::evaluation)
+  add_executable(sedloss_bench_frame bench_main.cpp bench_frame.cpp)
+  target_include_directories(sedloss_bench_frame PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
+  target_link_libraries(sedloss_bench_frame PRIVATE sedloss::evaluation benchmark::benchmark)
+  sedloss_warnings(sedloss_bench_frame)
+endif()
 if(TARGET sedloss_bench_torch_reference)
   target_link_libraries(sedloss_bench PRIVATE sedloss_bench_torch_reference)
   add_executable(sedloss_bench_memory_torch memory.cpp)

@@ -1,5 +1,6 @@
-// Benchmarks of the per-scale loss (fused forward + backward vs LibTorch autograd), the soft
-// histogram alone, and the exp() floor. Args: /<n pixels>[/<threads>]; items/s = pixels/s.
+// Benchmarks of the per-scale loss (fused forward + backward vs LibTorch autograd) and the
+// exp() floor. Args: /<n pixels>[/<threads>]; items/s = pixels/s. The parts one by one are
+// in bench_ops.cpp.
 
 #include <benchmark/benchmark.h>
 
@@ -12,7 +13,6 @@
 #include "sedloss/detail/vector_math.hpp"
 #include "sedloss/losses/bins.hpp"
 #include "sedloss/losses/sed_loss.hpp"
-#include "sedloss/losses/soft_histogram.hpp"
 #ifdef SEDLOSS_BENCH_HAS_TORCH
 #include "torch_reference.hpp"
 #endif
@@ -90,64 +90,6 @@ BENCHMARK(BM_SedLoss_TorchAutograd)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 #endif
-
-// ---------------------------------------------------------------- soft histogram alone
-struct histogram_inputs {
-  std::vector<float> error;     // ε of the valid pixels
-  std::vector<double> centres;  // μ + α_j b
-};
-
-histogram_inputs make_histogram_inputs(std::size_t n) {
-  const loss_inputs& in = loss_inputs_of_size(n);
-  histogram_inputs h;
-  h.error.resize(n);
-  double sum = 0.0, squares = 0.0;
-  for (std::size_t i = 0; i < n; ++i) {
-    h.error[i] = std::fabs(in.pred[i] - in.gt[i]);
-    sum += h.error[i];
-  }
-  const double mean = sum / static_cast<double>(n);
-  for (float e : h.error) squares += (e - mean) * (e - mean);
-  const double std_dev = std::sqrt(squares / static_cast<double>(n - 1));
-  sedloss::bin_options bin_opts;
-  bin_opts.count = bins;
-  h.centres.resize(bins);
-  sedloss::bin_centres(sedloss::bin_coefficients(bin_opts), mean, std_dev, h.centres);
-  return h;
-}
-
-void BM_SoftHistogram_Fwd(benchmark::State& state) {
-  const auto n = static_cast<std::size_t>(state.range(0));
-  const histogram_inputs h = make_histogram_inputs(n);
-  std::vector<double> hist(bins);
-  for (auto _ : state) {
-    sedloss::soft_histogram<float>(h.error, h.centres, {}, hist, {}, 1);
-    benchmark::DoNotOptimize(hist.data());
-    benchmark::ClobberMemory();
-  }
-  set_pixel_counters(state, n);
-}
-BENCHMARK(BM_SoftHistogram_Fwd)->ArgsProduct({sizes})->Unit(benchmark::kMillisecond)->UseRealTime();
-
-void BM_SoftHistogram_FwdBwd(benchmark::State& state) {
-  const auto n = static_cast<std::size_t>(state.range(0));
-  const histogram_inputs h = make_histogram_inputs(n);
-  std::vector<double> hist(bins), grad_hist(bins), grad_centres(bins);
-  for (int j = 0; j < bins; ++j) grad_hist[static_cast<std::size_t>(j)] = std::cos(j);
-  std::vector<float> grad_x(n);
-  for (auto _ : state) {
-    sedloss::soft_histogram<float>(h.error, h.centres, {}, hist, {}, 1);
-    sedloss::soft_histogram_backward<float>(h.error, h.centres, {}, grad_hist, grad_x, grad_centres,
-                                            {}, 1);
-    benchmark::DoNotOptimize(grad_x.data());
-    benchmark::ClobberMemory();
-  }
-  set_pixel_counters(state, n);
-}
-BENCHMARK(BM_SoftHistogram_FwdBwd)
-    ->ArgsProduct({sizes})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
 
 // ---------------------------------------------------------------- exp() floor
 // The fused forward + backward needs 8m + 2 exponentials per pixel: per histogram (error and

@@ -61,6 +61,8 @@ def main():
           "BM_SedLoss_Fused/%d/1" % n20, 25)
     ratio("Fused / ExpFloor, n = 2^20, 1 thread", "BM_SedLoss_Fused/%d/1" % n20,
           "BM_ExpFloor/%d" % n20, 2, higher_is_better=False)
+    ratio("SoftAUC_JAC / SedLoss_JAC, n = 2^20, 1 thread", "BM_SoftAUC_JAC/%d" % n20,
+          "BM_SedLoss_JAC/%d" % n20, 2, higher_is_better=False)
     auc_sizes = sorted(int(k.split("/")[1]) for k in t if k.startswith("BM_Auc_Exact/"))
     if auc_sizes:
         big = auc_sizes[-1]
@@ -81,10 +83,12 @@ def main():
               "BM_SedLoss_Fused/%d/2" % n)
         ratio("Torch 1 thread / 2 threads (speed-up), n = %d" % n, "BM_SedLoss_TorchAutograd/%d/1" % n,
               "BM_SedLoss_TorchAutograd/%d/2" % n)
-        ratio("SoftHistogram FwdBwd / Fwd, n = %d" % n, "BM_SoftHistogram_FwdBwd/%d" % n,
-              "BM_SoftHistogram_Fwd/%d" % n)
     for n in auc_sizes:
         ratio("Auc_Sort / Auc_Exact, n = %d" % n, "BM_Auc_Sort/%d" % n, "BM_Auc_Exact/%d" % n)
+    print("\nEach operation: forward + gradients / forward")
+    for op in ("Moments", "SoftHistogram", "NllMean", "SedLoss", "APELoss", "SoftAUC"):
+        for n in (1 << 16, n20):
+            ratio("%s_JAC / %s, n = %d" % (op, op, n), "BM_%s_JAC/%d" % (op, n), "BM_%s/%d" % (op, n))
     print("\nMedian times")
     for k in sorted(t):
         extra = ("   %.1f M items/s" % (rates[k] / 1e6)) if k in rates else ""

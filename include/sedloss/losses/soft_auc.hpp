@@ -170,18 +170,29 @@ struct soft_auc_gradient_kernel {
           d_s[t] -= slope_scale * (v * v) * (error[t] - cut.y);
         }
       }
+      // ∂A/∂pred = sign(pred − gt)·∂A/∂ε, both times grad_scale, 0 where invalid.
       for (std::size_t t = 0; t < len; ++t) {
-        const std::size_t i = start + t;
-        const double p = static_cast<double>(in.pred[i]), g = static_cast<double>(in.gt[i]);
+        const double p = static_cast<double>(in.pred[start + t]);
+        const double g = static_cast<double>(in.gt[start + t]);
         const double sign = (p > g ? 1.0 : 0.0) - (p < g ? 1.0 : 0.0);
-        const double dp = grad_scale * (valid[t] * (sign * d_error[t])) + 0.0;
-        const double ds = grad_scale * (valid[t] * d_s[t]) + 0.0;
-        if (grad_pred != nullptr)
-          grad_pred[i] = saturate<Scalar>(accumulate ? static_cast<double>(grad_pred[i]) + dp : dp);
-        if (grad_log_sigma != nullptr)
-          grad_log_sigma[i] =
-              saturate<Scalar>(accumulate ? static_cast<double>(grad_log_sigma[i]) + ds : ds);
+        d_error[t] = grad_scale * (valid[t] * (sign * d_error[t])) + 0.0;
+        d_s[t] = grad_scale * (valid[t] * d_s[t]) + 0.0;
       }
+      store(d_error, len, accumulate, grad_pred == nullptr ? nullptr : grad_pred + start);
+      store(d_s, len, accumulate, grad_log_sigma == nullptr ? nullptr : grad_log_sigma + start);
+    }
+  }
+  /// out[t] = saturate(v[t]) or saturate(out[t] + v[t]) (v is clamped in place); nothing when
+  /// out is null.
+  template <class Scalar>
+  SEDLOSS_ALWAYS_INLINE static void store(double* __restrict v, std::size_t len, bool accumulate,
+                                          Scalar* __restrict out) {
+    if (out == nullptr) return;
+    if (accumulate) {
+      for (std::size_t t = 0; t < len; ++t)
+        out[t] = saturate<Scalar>(static_cast<double>(out[t]) + v[t]);
+    } else {
+      saturate_into(v, len, out);
     }
   }
 };
