@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "bench_data.hpp"
+#include "sedloss/detail/dispatch.hpp"
 #include "sedloss/detail/vector_math.hpp"
 #include "sedloss/losses/bins.hpp"
 #include "sedloss/losses/sed_loss.hpp"
@@ -89,6 +90,34 @@ BENCHMARK(BM_SedLoss_TorchAutograd)
     ->ArgsProduct({sizes, {1, 2}})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+
+// ---------------------------------------------------------------- the adapter's ATen path
+void BM_SedLoss_Aten(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const loss_inputs& in = loss_inputs_of_size(n);
+  sedloss_bench::torch_set_threads(static_cast<int>(state.range(1)));
+  sedloss_bench::adapter_aten_path aten(in, bins);
+  sedloss::sed_loss_options options;
+  options.bins.count = bins;
+  const double fused = sedloss::sed_loss_scale<float>(in.pred, in.gt, in.log_sigma, options).loss;
+  const double rel = std::fabs(aten.forward_backward() - fused) / std::fabs(fused);
+  if (!(rel < 1e-4)) {
+    state.SkipWithError("the ATen path's loss differs from the fused loss by more than 1e-4");
+    return;
+  }
+  double loss = 0.0;
+  for (auto _ : state) {
+    loss = aten.forward_backward();
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+  state.counters["loss"] = loss;
+  state.counters["rel_diff_vs_fused"] = rel;
+}
+BENCHMARK(BM_SedLoss_Aten)
+    ->ArgsProduct({sizes, {1, 2}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 #endif
 
 // ---------------------------------------------------------------- exp() floor
@@ -116,5 +145,38 @@ void BM_ExpFloor(benchmark::State& state) {
                          benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_ExpFloor)->ArgsProduct({sizes})->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// ---------------------------------------------------------------- memory-stream floor
+// The least any fused loss must move: read pred, gt and log σ, write the two gradient arrays
+// (20 bytes per pixel), in one pass at the library's vector level (detail::dispatch), with
+// the arithmetic kept trivial so that only memory traffic remains.
+struct stream_kernel {
+  template <std::size_t Bytes>
+  SEDLOSS_ALWAYS_INLINE static void run(const float* __restrict pred, const float* __restrict gt,
+                                        const float* __restrict log_sigma, std::size_t n,
+                                        float* __restrict grad_pred,
+                                        float* __restrict grad_log_sigma) {
+    for (std::size_t i = 0; i < n; ++i) {
+      grad_pred[i] = pred[i] - gt[i];
+      grad_log_sigma[i] = 0.5f * log_sigma[i];
+    }
+  }
+};
+
+void BM_StreamFloor(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const loss_inputs& in = loss_inputs_of_size(n);
+  std::vector<float> grad_pred(n), grad_log_sigma(n);
+  for (auto _ : state) {
+    sedloss::detail::dispatch<stream_kernel>(in.pred.data(), in.gt.data(), in.log_sigma.data(), n,
+                                             grad_pred.data(), grad_log_sigma.data());
+    benchmark::DoNotOptimize(grad_pred.data());
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) *
+                          static_cast<std::int64_t>(20 * n));
+}
+BENCHMARK(BM_StreamFloor)->ArgsProduct({sizes})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace

@@ -3,6 +3,8 @@
 #include <torch/torch.h>
 #include <torch/version.h>
 
+#include "sedloss/torch/sed_loss.hpp"
+
 namespace sedloss_bench {
 
 struct torch_reference::impl {
@@ -69,6 +71,34 @@ std::vector<float> torch_reference::grad_pred() const {
 std::vector<float> torch_reference::grad_log_sigma() const {
   const torch::Tensor g = impl_->log_sigma.grad().contiguous();
   return std::vector<float>(g.data_ptr<float>(), g.data_ptr<float>() + g.numel());
+}
+
+struct adapter_aten_path::impl {
+  torch::Tensor pred, gt, log_sigma;
+  sedloss::torch::SEDLoss loss{nullptr};
+};
+
+adapter_aten_path::adapter_aten_path(const loss_inputs& in, int bins)
+    : impl_(std::make_unique<impl>()) {
+  impl_->pred = vector_tensor(in.pred).requires_grad_(true);
+  impl_->gt = vector_tensor(in.gt);
+  impl_->log_sigma = vector_tensor(in.log_sigma).requires_grad_(true);
+  impl_->loss = sedloss::torch::SEDLoss(sedloss::torch::SEDLossOptions()
+                                            .n_bins(bins)
+                                            .weights({1.0})
+                                            .float32_centres(false)
+                                            .force_aten(true));
+}
+
+adapter_aten_path::~adapter_aten_path() = default;
+
+double adapter_aten_path::forward_backward() {
+  impl& t = *impl_;
+  t.pred.mutable_grad() = torch::Tensor();
+  t.log_sigma.mutable_grad() = torch::Tensor();
+  const torch::Tensor total = t.loss->forward({t.pred}, {t.log_sigma}, t.gt).total;
+  total.backward();
+  return total.item<double>();
 }
 
 void torch_set_threads(int threads) { torch::set_num_threads(threads); }

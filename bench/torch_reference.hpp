@@ -35,6 +35,22 @@ class torch_reference {
   std::unique_ptr<impl> impl_;
 };
 
+/// The LibTorch adapter's ATen-op path (sedloss::torch::SEDLoss with force_aten, one scale of
+/// weight 1, default options, m bins): the path CUDA tensors take, timed on the CPU.
+class adapter_aten_path {
+ public:
+  adapter_aten_path(const loss_inputs& in, int bins);
+  ~adapter_aten_path();
+  adapter_aten_path(const adapter_aten_path&) = delete;
+  adapter_aten_path& operator=(const adapter_aten_path&) = delete;
+  /// One forward + backward; returns the loss.
+  double forward_backward();
+
+ private:
+  struct impl;
+  std::unique_ptr<impl> impl_;
+};
+
 /// torch::set_num_threads (intra-op threads).
 void torch_set_threads(int threads);
 /// TORCH_VERSION of the headers compiled against.

@@ -1,7 +1,8 @@
 /// \file aten_path.cpp
 /// The analytic forward and backward of the loss written with ATen tensor ops, so that it runs
 /// on any device (CUDA, MPS, ...). Same formulas, passes and reducer stages as the fused core
-/// (sedloss/losses/sed_loss.hpp); unlike the core it materialises the n×m soft assignments.
+/// (sedloss/losses/sed_loss.hpp); the soft assignments are made chunk by chunk (a bounded
+/// workspace, no n×m matrix), recomputed in the backward.
 /// Explicit formulas throughout: no autograd is recorded here.
 
 #include <algorithm>
@@ -49,6 +50,40 @@ std::pair<Tensor, Tensor> soft_assign_backward(const soft_assignment& a, const T
   const Tensor grad_w = a.p * (g.unsqueeze(0) - at::mv(a.p, g).unsqueeze(1));
   const Tensor t = grad_w * a.w * a.diff * (2.0 / lambda2);
   return {t.sum(1), -t.sum(0)};
+}
+
+/// The soft assignments are made per chunk of pixels, at most this many (pixel, bin) pairs at
+/// a time: the n×m matrices never exist, and the workspace stays bounded whatever n (a few
+/// such matrices, 2 MiB each in double).
+constexpr int64_t chunk_elements = int64_t{1} << 18;
+
+/// Σ_i p_ij of the soft assignments of x, chunk by chunk.
+Tensor soft_assignment_sums(const Tensor& x, const Tensor& centres, double lambda1,
+                            double lambda2) {
+  const int64_t m = centres.numel(), chunk = std::max<int64_t>(1024, chunk_elements / m);
+  Tensor sums = at::zeros_like(centres);
+  for (int64_t a = 0; a < x.numel(); a += chunk) {
+    const Tensor part = x.slice(0, a, std::min(a + chunk, x.numel()));
+    sums += soft_assign(part, centres, lambda1, lambda2).p.sum(0);
+  }
+  return sums;
+}
+
+/// The VJP of Σ_i p_ij for the upstream g ([m]): {∂/∂x (x's shape), ∂/∂centres ([m])},
+/// recomputing the assignments chunk by chunk.
+std::pair<Tensor, Tensor> soft_assignment_sums_backward(const Tensor& x, const Tensor& centres,
+                                                        double lambda1, double lambda2,
+                                                        const Tensor& g) {
+  const int64_t m = centres.numel(), chunk = std::max<int64_t>(1024, chunk_elements / m);
+  Tensor grad_x = at::empty_like(x), grad_centres = at::zeros_like(centres);
+  for (int64_t a = 0; a < x.numel(); a += chunk) {
+    const int64_t b = std::min(a + chunk, x.numel());
+    auto [dx, dc] =
+        soft_assign_backward(soft_assign(x.slice(0, a, b), centres, lambda1, lambda2), g, lambda2);
+    grad_x.slice(0, a, b).copy_(dx);
+    grad_centres += dc;
+  }
+  return {grad_x, grad_centres};
 }
 
 void all_reduce(const sedloss::reducer* r, std::vector<double>& values) {
@@ -144,15 +179,13 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
                                 static_cast<double>(static_cast<float>(mean)))
                                    .to(e.scalar_type())
                              : from_host(config.alpha, e.options()) * std_dev + mean;
-  soft_assignment for_error, for_sigma;
   using namespace sedloss::detail;  // the pixel_sum layout of the core's pass 2
   std::vector<double> stage3(2 * m + pixel_sum_count, 0.0);
   double* pixel = stage3.data() + 2 * m;
   if (is_uc) {
-    for_error = soft_assign(e, centres, lambda1, lambda2);
-    for_sigma = soft_assign(sigma, centres, lambda1, lambda2);
-    const std::vector<double> h_error = to_host(for_error.p.sum(0));
-    const std::vector<double> h_sigma = to_host(for_sigma.p.sum(0));
+    const std::vector<double> h_error = to_host(soft_assignment_sums(e, centres, lambda1, lambda2));
+    const std::vector<double> h_sigma =
+        to_host(soft_assignment_sums(sigma, centres, lambda1, lambda2));
     std::copy(h_error.begin(), h_error.end(), stage3.begin());
     std::copy(h_sigma.begin(), h_sigma.end(), stage3.begin() + static_cast<std::ptrdiff_t>(m));
   }
@@ -228,10 +261,10 @@ scale_result aten_sed_loss_scale(const Tensor& pred, const Tensor& log_sigma, co
       g_error[j] = grad_hist_error[j] / n;
       g_sigma[j] = grad_hist_sigma[j] / n;
     }
-    auto [dx_error, dc_error] =
-        soft_assign_backward(for_error, from_host(g_error, e.options()), lambda2);
-    auto [dx_sigma, dc_sigma] =
-        soft_assign_backward(for_sigma, from_host(g_sigma, e.options()), lambda2);
+    auto [dx_error, dc_error] = soft_assignment_sums_backward(e, centres, lambda1, lambda2,
+                                                              from_host(g_error, e.options()));
+    auto [dx_sigma, dc_sigma] = soft_assignment_sums_backward(sigma, centres, lambda1, lambda2,
+                                                              from_host(g_sigma, e.options()));
     grad_error = grad_error + dx_error;
     // ∂L/∂s = ∂L/∂σ·σ; 0·∞ guarded as in the core.
     grad_s = grad_s + at::where(dx_sigma.eq(0), at::zeros_like(dx_sigma), dx_sigma * sigma);
@@ -350,7 +383,7 @@ at::Tensor aten_soft_histogram(const Tensor& x, const Tensor& centres, const Ten
   const Tensor samples = mask.defined() ? x.masked_select(mask.ne(0)) : x.reshape(-1);
   const Tensor c = centres.to(x.scalar_type());
   if (samples.numel() == 0) return at::zeros_like(c);
-  return soft_assign(samples, c, lambda1, lambda2).p.sum(0) / static_cast<double>(samples.numel());
+  return soft_assignment_sums(samples, c, lambda1, lambda2) / static_cast<double>(samples.numel());
 }
 
 std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(const Tensor& x,
@@ -362,9 +395,9 @@ std::pair<at::Tensor, at::Tensor> aten_soft_histogram_backward(const Tensor& x,
   const Tensor c = centres.to(x.scalar_type());
   Tensor grad_x = at::zeros_like(x);
   if (samples.numel() == 0) return {grad_x, at::zeros_like(c)};
-  const soft_assignment a = soft_assign(samples, c, lambda1, lambda2);
-  auto [dx, dc] = soft_assign_backward(
-      a, grad_hist.to(x.scalar_type()) / static_cast<double>(samples.numel()), lambda2);
+  auto [dx, dc] = soft_assignment_sums_backward(
+      samples, c, lambda1, lambda2,
+      grad_hist.to(x.scalar_type()) / static_cast<double>(samples.numel()));
   if (mask.defined()) {
     grad_x.masked_scatter_(mask.ne(0), dx);
   } else {
