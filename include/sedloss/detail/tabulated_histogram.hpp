@@ -294,37 +294,45 @@ struct interpolate_kernel {
     std::size_t t = 0;
 #if defined(SEDLOSS_VECTOR_EXTENSIONS)
     using row = float __attribute__((vector_size(32)));
-    using index = std::int32_t __attribute__((vector_size(32)));
     using wide = double __attribute__((vector_size(64)));
     // (a, b) → pairs of lanes 0, 1 (and 4, 5) / 2, 3 (and 6, 7) of a and b, interleaved; then
-    // quadruples; then 128-bit halves.
-    const index pairs_low{0, 8, 1, 9, 4, 12, 5, 13}, pairs_high{2, 10, 3, 11, 6, 14, 7, 15};
-    const index quads_low{0, 1, 8, 9, 4, 5, 12, 13}, quads_high{2, 3, 10, 11, 6, 7, 14, 15};
-    const index halves_low{0, 1, 2, 3, 8, 9, 10, 11}, halves_high{4, 5, 6, 7, 12, 13, 14, 15};
+    // quadruples; then 128-bit halves (__builtin_shufflevector: GCC ≥ 12 and Clang).
+#define SEDLOSS_PAIRS_LOW(a, b) __builtin_shufflevector(a, b, 0, 8, 1, 9, 4, 12, 5, 13)
+#define SEDLOSS_PAIRS_HIGH(a, b) __builtin_shufflevector(a, b, 2, 10, 3, 11, 6, 14, 7, 15)
+#define SEDLOSS_QUADS_LOW(a, b) __builtin_shufflevector(a, b, 0, 1, 8, 9, 4, 5, 12, 13)
+#define SEDLOSS_QUADS_HIGH(a, b) __builtin_shufflevector(a, b, 2, 3, 10, 11, 6, 7, 14, 15)
+#define SEDLOSS_HALVES_LOW(a, b) __builtin_shufflevector(a, b, 0, 1, 2, 3, 8, 9, 10, 11)
+#define SEDLOSS_HALVES_HIGH(a, b) __builtin_shufflevector(a, b, 4, 5, 6, 7, 12, 13, 14, 15)
     for (; t + 8 <= cnt; t += 8) {
       row r[8];
       for (std::size_t k = 0; k < 8; ++k)
         load(r[k], coefficients + table_row * static_cast<std::size_t>(ws.first[t + k]));
       row p[8], u[8];
       for (std::size_t k = 0; k < 8; k += 2) {
-        p[k] = __builtin_shuffle(r[k], r[k + 1], pairs_low);
-        p[k + 1] = __builtin_shuffle(r[k], r[k + 1], pairs_high);
+        p[k] = SEDLOSS_PAIRS_LOW(r[k], r[k + 1]);
+        p[k + 1] = SEDLOSS_PAIRS_HIGH(r[k], r[k + 1]);
       }
       for (std::size_t k = 0; k < 8; k += 4) {  // u[k + d'] holds d' and d' + 4 of 4 rows
-        u[k] = __builtin_shuffle(p[k], p[k + 2], quads_low);
-        u[k + 1] = __builtin_shuffle(p[k], p[k + 2], quads_high);
-        u[k + 2] = __builtin_shuffle(p[k + 1], p[k + 3], quads_low);
-        u[k + 3] = __builtin_shuffle(p[k + 1], p[k + 3], quads_high);
+        u[k] = SEDLOSS_QUADS_LOW(p[k], p[k + 2]);
+        u[k + 1] = SEDLOSS_QUADS_HIGH(p[k], p[k + 2]);
+        u[k + 2] = SEDLOSS_QUADS_LOW(p[k + 1], p[k + 3]);
+        u[k + 3] = SEDLOSS_QUADS_HIGH(p[k + 1], p[k + 3]);
       }
       row c[stencil_points];  // c[d] = coefficient d of the 8 samples
-      for (std::size_t d = 0; d < 4; ++d) c[d] = __builtin_shuffle(u[d], u[d + 4], halves_low);
+      for (std::size_t d = 0; d < 4; ++d) c[d] = SEDLOSS_HALVES_LOW(u[d], u[d + 4]);
       for (std::size_t d = 4; d < stencil_points; ++d)
-        c[d] = __builtin_shuffle(u[d - 4], u[d], halves_high);
+        c[d] = SEDLOSS_HALVES_HIGH(u[d - 4], u[d]);
       row s;
       load(s, ws.position + t);
       const row value = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];
       store(out + t, __builtin_convertvector(value, wide));
     }
+#undef SEDLOSS_PAIRS_LOW
+#undef SEDLOSS_PAIRS_HIGH
+#undef SEDLOSS_QUADS_LOW
+#undef SEDLOSS_QUADS_HIGH
+#undef SEDLOSS_HALVES_LOW
+#undef SEDLOSS_HALVES_HIGH
 #endif
     for (; t < cnt; ++t) {
       const float* c = coefficients + table_row * static_cast<std::size_t>(ws.first[t]);

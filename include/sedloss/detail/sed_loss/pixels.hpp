@@ -50,7 +50,7 @@ SEDLOSS_ALWAYS_INLINE void valid_errors(const pixel_inputs<Scalar>& in, std::siz
   } else {
     const Scalar bound = in.gt_bound;
     for (std::size_t t = 0; t < len; ++t)
-      valid[t] = (gt[t] > Scalar(0)) & (gt[t] < bound) ? 1.0 : 0.0;
+      valid[t] = ((gt[t] > Scalar(0)) & (gt[t] < bound)) ? 1.0 : 0.0;
   }
   for (std::size_t t = 0; t < len; ++t)
     error[t] = std::fabs(static_cast<double>(pred[t]) - static_cast<double>(gt[t]));
