@@ -14,7 +14,8 @@ set(core_headers
     sedloss/sedloss.hpp sedloss/fwd.hpp sedloss/error.hpp sedloss/view.hpp
     sedloss/losses/bins.hpp sedloss/losses/inliers.hpp sedloss/losses/kl_divergence.hpp
     sedloss/losses/moments.hpp sedloss/losses/nll.hpp sedloss/losses/reducer.hpp
-    sedloss/losses/sed_loss.hpp sedloss/losses/soft_histogram.hpp
+    sedloss/losses/sed_loss.hpp sedloss/losses/soft_histogram.hpp sedloss/losses/ape.hpp
+    sedloss/losses/soft_auc.hpp sedloss/losses/option_names.hpp
     sedloss/metrics/accumulator.hpp sedloss/metrics/common.hpp sedloss/metrics/density_curve.hpp
     sedloss/metrics/disparity_errors.hpp sedloss/metrics/distribution_match.hpp
     sedloss/metrics/metrics.hpp sedloss/metrics/ranking.hpp sedloss/metrics/report.hpp
@@ -24,7 +25,8 @@ set(core_headers
     sedloss/detail/fused_kernels.hpp sedloss/detail/tabulated_histogram.hpp
     sedloss/detail/vector_math.hpp
     sedloss/detail/sed_loss/pixels.hpp sedloss/detail/sed_loss/tile_kernels.hpp
-    sedloss/detail/sed_loss/moments_pass.hpp sedloss/detail/sed_loss/tiles.hpp)
+    sedloss/detail/sed_loss/moments_pass.hpp sedloss/detail/sed_loss/tiles.hpp
+    sedloss/detail/key_selection.hpp sedloss/detail/sed_loss/auc_term.hpp)
 set(header_sources)
 foreach(header IN LISTS core_headers)
   string(MAKE_C_IDENTIFIER ${header} stem)
@@ -35,6 +37,15 @@ endforeach()
 add_library(sedloss_header_check OBJECT ${header_sources})
 target_link_libraries(sedloss_header_check PRIVATE sedloss::sedloss)
 sedloss_warnings(sedloss_header_check)
+
+# The core headers with Clang too (their vector code uses GCC and Clang extensions alike).
+find_program(SEDLOSS_CLANGXX clang++)
+if(SEDLOSS_CLANGXX)
+  add_test(NAME sedloss_test_package_clang
+           COMMAND ${SEDLOSS_CLANGXX} -std=c++20 -fsyntax-only -Wall -Wextra -Werror
+                   -I${PROJECT_SOURCE_DIR}/include ${CMAKE_CURRENT_SOURCE_DIR}/cxx20.cpp)
+  set_tests_properties(sedloss_test_package_clang PROPERTIES LABELS package)
+endif()
 
 # Consumers. The install fixture builds a core-only copy (no torch, tools, tests) in the build tree.
 set(package_dir ${CMAKE_CURRENT_BINARY_DIR})
@@ -63,3 +74,13 @@ add_test(NAME sedloss_package_add_subdirectory
                  -DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER} -DCMAKE_BUILD_TYPE=Release
                  --test-command minimal/sedloss_minimal)
 set_tests_properties(sedloss_package_add_subdirectory PROPERTIES LABELS package)
+
+# The LibTorch adapter's package is relocatable: install, copy elsewhere, consume the copy.
+if(SEDLOSS_HAS_TORCH)
+  add_test(NAME sedloss_package_torch_relocatable
+           COMMAND ${CMAKE_COMMAND} -DSOURCE=${PROJECT_SOURCE_DIR} -DWORK=${package_dir}/relocate
+                   "-DGENERATOR=${CMAKE_GENERATOR}" -DCXX=${CMAKE_CXX_COMPILER}
+                   -DLAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER} -DTORCH_DIR=${Torch_DIR}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/relocate_torch.cmake)
+  set_tests_properties(sedloss_package_torch_relocatable PROPERTIES LABELS package TIMEOUT 1800)
+endif()

@@ -53,8 +53,8 @@ struct error_moments_kernel {
     bool finite = true, referenced = false;
     for (std::size_t start = begin; start < end; start += N) {
       const std::size_t len = std::min(N, end - start);
-      finite = finite & all_finite(in.pred, start, start + len) &
-               all_finite(in.gt, start, start + len) &
+      finite = finite && all_finite(in.pred, start, start + len) &&
+               all_finite(in.gt, start, start + len) &&
                (in.log_sigma == nullptr || all_finite(in.log_sigma, start, start + len));
       valid_errors(in, start, len, valid, error);
       const double count = sum_by_lanes(valid, len);
