@@ -15,7 +15,7 @@ configure_file(bench_config.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/bench_config.hpp 
 # The LibTorch baseline, in one translation unit shared by both executables.
 if(SEDLOSS_HAS_TORCH)
   add_library(sedloss_bench_torch_reference STATIC torch_reference.cpp)
-  target_link_libraries(sedloss_bench_torch_reference PUBLIC ${TORCH_LIBRARIES})
+  target_link_libraries(sedloss_bench_torch_reference PUBLIC ${TORCH_LIBRARIES} sedloss::torch)
   target_compile_features(sedloss_bench_torch_reference PUBLIC cxx_std_17)
   target_compile_definitions(sedloss_bench_torch_reference PUBLIC SEDLOSS_BENCH_HAS_TORCH)
 endif()

@@ -57,6 +57,31 @@ BENCHMARK(BM_SedLoss_Fused)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// ---------------------------------------------------------------- scaling in n and m
+// Time per pixel from 2^16 to 2^24 pixels and its growth with the bin count, one thread.
+void BM_SedLoss_Scaling(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const loss_inputs& in = loss_inputs_of_size(n);
+  std::vector<float> grad_pred(n), grad_log_sigma(n);
+  sedloss::sed_loss_options options;
+  options.bins.count = static_cast<int>(state.range(1));
+  options.threads = 1;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(sedloss::sed_loss_scale<float>(in.pred, in.gt, in.log_sigma, options,
+                                                            grad_pred, grad_log_sigma)
+                                 .loss);
+    benchmark::ClobberMemory();
+  }
+  set_pixel_counters(state, n);
+  state.counters["ns_per_pixel"] =
+      benchmark::Counter(static_cast<double>(n) * static_cast<double>(state.iterations()),
+                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_SedLoss_Scaling)
+    ->ArgsProduct({{1L << 16, 1L << 18, 1L << 20, 1L << 22, 1L << 24}, {11, 20, 50, 100}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 // ---------------------------------------------------------------- the same with LibTorch
 #ifdef SEDLOSS_BENCH_HAS_TORCH
 void BM_SedLoss_TorchAutograd(benchmark::State& state) {

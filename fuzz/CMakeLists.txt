@@ -1,6 +1,6 @@
 # libFuzzer targets for the file readers and the accumulator's deserialiser (clang only):
 #   fuzz_read_pfm, fuzz_read_npy, fuzz_read_png8, fuzz_read_kitti_disparity,
-#   fuzz_read_vkitti2_disparity, fuzz_accumulator, fuzz_read_checkpoint
+#   fuzz_read_vkitti2_disparity, fuzz_read_png_scalar, fuzz_accumulator, fuzz_read_checkpoint
 # The I/O sources (and the trainer's LibTorch-free checkpoint reader) are compiled again here
 # with coverage instrumentation and ASan+UBSan.
 # See fuzz/README.md for the commands (bounded runs with -max_total_time).
@@ -36,6 +36,8 @@ sedloss_fuzz_target(fuzz_read_npy sedloss::io::read_npy ".npy" 0)
 sedloss_fuzz_target(fuzz_read_png8 sedloss::io::read_png8 ".png" 0)
 sedloss_fuzz_target(fuzz_read_kitti_disparity sedloss::io::read_kitti_disparity ".png" 0)
 sedloss_fuzz_target(fuzz_read_vkitti2_disparity sedloss::io::read_vkitti2_disparity ".png" 0)
+# 8- and 16-bit gray PNGs as values (uncertainty maps, Middlebury's 8-bit ground truths)
+sedloss_fuzz_target(fuzz_read_png_scalar sedloss::io::read_png_scalar ".png" 0)
 sedloss_fuzz_target(fuzz_accumulator sedloss::io::read_pfm ".bin" 1)
 
 # The trainer's checkpoint reader: zip archive + unpickler + state-dict records, no LibTorch.

@@ -84,9 +84,9 @@ std::string torch_save_checkpoint() {
 int main(int argc, char** argv) {
   if (argc != 2) return 2;
   const fs::path out = argv[1];
-  for (const char* t :
-       {"fuzz_read_pfm", "fuzz_read_npy", "fuzz_read_png8", "fuzz_read_kitti_disparity",
-        "fuzz_read_vkitti2_disparity", "fuzz_accumulator", "fuzz_read_checkpoint"})
+  for (const char* t : {"fuzz_read_pfm", "fuzz_read_npy", "fuzz_read_png8",
+                        "fuzz_read_kitti_disparity", "fuzz_read_vkitti2_disparity",
+                        "fuzz_read_png_scalar", "fuzz_accumulator", "fuzz_read_checkpoint"})
     fs::create_directories(out / t);
   io::image<float> small{3, 2, 1, {0, 1.5f, 2, 3, 64, 200}};
   io::image<float> rgb{2, 2, 3, {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12}};
@@ -109,6 +109,23 @@ int main(int argc, char** argv) {
   io::write_png8((out / "fuzz_read_png8/rgba.png").string(),
                  io::image<std::uint8_t>{1, 2, 4, {1, 2, 3, 4, 5, 6, 7, 8}});
   io::write_kitti_disparity((out / "fuzz_read_kitti_disparity/disp.png").string(), small);
+  io::write_png8((out / "fuzz_read_png_scalar/gray8.png").string(),
+                 io::image<std::uint8_t>{2, 2, 1, {0, 80, 160, 255}});
+  io::write_png16((out / "fuzz_read_png_scalar/gray16.png").string(),
+                  io::image<std::uint16_t>{2, 2, 1, {0, 256, 4096, 65535}});
+  {  // float16, little endian: 1, -2, 0.5, inf
+    const std::string dict =
+        "{'descr': '<f2', 'fortran_order': False, 'shape': (2, 2), }          \n";
+    std::vector<char> b = {'\x93', 'N', 'U', 'M', 'P', 'Y', 1, 0, static_cast<char>(dict.size()),
+                           0};
+    b.insert(b.end(), dict.begin(), dict.end());
+    for (std::uint16_t h : {0x3c00, 0xc000, 0x3800, 0x7c00}) {
+      b.push_back(static_cast<char>(h & 0xff));
+      b.push_back(static_cast<char>(h >> 8));
+    }
+    std::ofstream((out / "fuzz_read_npy/f2.npy").string(), std::ios::binary)
+        .write(b.data(), static_cast<std::streamsize>(b.size()));
+  }
   io::write_png16((out / "fuzz_read_vkitti2_disparity/depth.png").string(),
                   io::image<std::uint16_t>{2, 2, 1, {0, 100, 5000, 65535}});
   for (auto mode : {metrics::accumulator_mode::histogram, metrics::accumulator_mode::exact}) {

@@ -6,8 +6,8 @@ set -euo pipefail
 build=${1:?usage: run_fuzzers.sh BUILD_DIR [SECONDS]}
 seconds=${2:-20}
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
-targets=(fuzz_read_pfm fuzz_read_npy fuzz_read_png8 fuzz_read_kitti_disparity fuzz_read_vkitti2_disparity fuzz_accumulator
-         fuzz_read_checkpoint)
+targets=(fuzz_read_pfm fuzz_read_npy fuzz_read_png8 fuzz_read_kitti_disparity fuzz_read_vkitti2_disparity
+         fuzz_read_png_scalar fuzz_accumulator fuzz_read_checkpoint)
 cmake --build "$build" --target fuzz_seeds "${targets[@]}" -j2
 for t in "${targets[@]}"; do
   corpus="$build/fuzz/corpus/$t"

@@ -9,7 +9,7 @@ if(NOT TARGET sedloss::io OR NOT nlohmann_json_FOUND)
 endif()
 find_program(SEDLOSS_GNUPLOT gnuplot)
 
-add_library(sedloss_evaluation STATIC evaluation.cpp plots.cpp)
+add_library(sedloss_evaluation STATIC evaluation.cpp offline_report.cpp plots.cpp)
 add_library(sedloss::evaluation ALIAS sedloss_evaluation)
 target_include_directories(sedloss_evaluation PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(sedloss_evaluation PUBLIC sedloss::io sedloss::sedloss

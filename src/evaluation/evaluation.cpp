@@ -1,6 +1,8 @@
 #include "sedloss/evaluation/evaluation.hpp"
 
 #include <algorithm>
+#include <array>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -33,6 +35,27 @@ const char* kind_name(uncertainty_kind k) {
 }  // namespace
 
 // ------------------------------------------------------------------------------ crop
+
+std::vector<double> parse_thresholds(const std::string& text, const std::string& flag) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    double v = 0.0;
+    std::size_t used = 0;
+    try {
+      v = std::stod(item, &used);
+    } catch (...) {
+      used = 0;
+    }
+    SEDLOSS_CHECK(used == item.size() && !item.empty() && std::isfinite(v) && v > 0.0,
+                  flag << ": '" << item << "' (item " << out.size() + 1 << " of '" << text
+                       << "') is not a positive number of pixels");
+    out.push_back(v);
+  }
+  SEDLOSS_CHECK(!out.empty(), flag << ": no threshold in '" << text << "'");
+  return out;
+}
 
 crop_window parse_crop(const std::string& text) {
   std::vector<int> v;
@@ -97,10 +120,23 @@ io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop
 // ------------------------------------------------------------------------------ log histogram
 
 int log_histogram::bin_of(double v) {
+  // the bin whose [edge(i), edge(i + 1)) holds v, by a branch-free search of the 61 edges
+  // (a table instead of a log10 per value: two per valid pixel were a visible part of add())
+  static const std::array<double, bins + 1> edges = [] {
+    std::array<double, bins + 1> e{};
+    for (int i = 1; i <= bins + 1; ++i) e[static_cast<std::size_t>(i - 1)] = edge(i);
+    return e;
+  }();
   if (!(v >= lo)) return 0;
   if (v >= hi) return bins + 1;
-  const int b = 1 + static_cast<int>(std::floor(std::log10(v / lo) / std::log10(hi / lo) * bins));
-  return std::clamp(b, 1, bins);
+  std::size_t j = 0;  // the number of edges ≤ v, at least 1 here
+  for (std::size_t len = edges.size(); len > 1;) {
+    const std::size_t half = len / 2;
+    j = edges[j + half - 1] <= v ? j + half : j;
+    len -= half;
+  }
+  if (edges[j] <= v) ++j;
+  return std::clamp(static_cast<int>(j), 1, bins);
 }
 double log_histogram::edge(int i) {
   return lo * std::pow(hi / lo, static_cast<double>(i - 1) / bins);
@@ -115,7 +151,9 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
                                      io::image<float> ground_truth, io::image<float> uncertainty,
                                      const std::string& source_prediction,
                                      const std::string& source_ground_truth,
-                                     const std::string& source_uncertainty) {
+                                     const std::string& source_uncertainty,
+                                     const image_regions& regions_in) {
+  image_regions regions = regions_in;
   const uncertainty_kind kind = options_.accumulator.kind;
   const std::string pname = source_prediction.empty() ? name : source_prediction;
   const std::string gname = source_ground_truth.empty() ? name : source_ground_truth;
@@ -127,7 +165,20 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
       ground_truth = apply_crop(ground_truth, options_.crop, gname);
     if (uncertainty.width == w && uncertainty.height == h)
       uncertainty = apply_crop(uncertainty, options_.crop, uname);
+    for (io::image<float>* m : {&regions.mask, &regions.gt_noc, &regions.obj_map})
+      if (m->width == w && m->height == h) *m = apply_crop(*m, options_.crop, name);
   }
+  for (const auto& [map, what] :
+       {std::pair<const io::image<float>*, const char*>{&regions.mask, "mask"},
+        {&regions.gt_noc, "noc ground truth"},
+        {&regions.obj_map, "object map"}})
+    if (map->width > 0 &&
+        (map->width != disparity.width || map->height != disparity.height || map->channels != 1))
+      ::sedloss::detail::throw_io_error(
+          name + ": the " + what + " is " + std::to_string(map->width) + "x" +
+          std::to_string(map->height) + "x" + std::to_string(map->channels) +
+          " but the prediction " + pname + " is " + std::to_string(disparity.width) + "x" +
+          std::to_string(disparity.height) + "x1");
   if (disparity.channels != 1 || ground_truth.channels != 1 ||
       (uncertainty.width > 0 && uncertainty.channels != 1))
     ::sedloss::detail::throw_io_error(
@@ -156,9 +207,29 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
   result.ground_truth = source_ground_truth;
   result.uncertainty = source_uncertainty;
   try {
+    // a mask narrows the validity rule (0 < gt < max_disp) to the selected pixels
+    std::vector<std::uint8_t> mask;
+    if (regions.mask.width > 0) {
+      mask.resize(ground_truth.data.size());
+      for (std::size_t i = 0; i < mask.size(); ++i)
+        mask[i] = regions.mask.data[i] >= options_.mask_min &&
+                  metrics::is_valid_gt(ground_truth.data[i], options_.accumulator.metrics.max_disp);
+    }
+    const mask_view mv = mask.empty() ? mask_view() : mask_view(mask);
     metrics::sample_set s = metrics::gather<float>(disparity.data, ground_truth.data, u, kind,
-                                                   options_.accumulator.metrics);
-    pooled_.add<float>(disparity.data, ground_truth.data, u);
+                                                   options_.accumulator.metrics, mv);
+    if (options_.accumulator.mode == metrics::accumulator_mode::exact)
+      pooled_.add_samples(s);  // the samples gathered above: no second pass over the image
+    else
+      pooled_.add<float>(disparity.data, ground_truth.data, u, mv);
+    if (regions.gt_noc.width > 0 || regions.obj_map.width > 0) {
+      std::vector<std::uint8_t> selected;  // the mask alone: each region has its own gt rule
+      if (regions.mask.width > 0)
+        for (float v : regions.mask.data) selected.push_back(v >= options_.mask_min);
+      metrics::add_kitti_d1<float>(disparity.data, ground_truth.data, regions.gt_noc.data,
+                                   regions.obj_map.data, options_.accumulator.metrics.max_disp,
+                                   kitti_, selected.empty() ? mask_view() : mask_view(selected));
+    }
     for (std::size_t i = 0; i < s.size(); ++i) {
       distribution_.error[static_cast<std::size_t>(log_histogram::bin_of(s.error[i]))] += 1.0;
       if (s.has_sigma)
@@ -168,7 +239,8 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
   } catch (const sedloss::invalid_argument& e) {
     throw sedloss::invalid_argument(name + ": " + e.what());
   }
-  if (!options_.plots_dir.empty())
+  if (!options_.plots_dir.empty() &&
+      (options_.plot_images < 0 || images_.size() < static_cast<std::size_t>(options_.plot_images)))
     write_image_maps(options_.plots_dir, name, disparity, ground_truth, uncertainty, kind,
                      options_.accumulator.metrics.max_disp);
   images_.push_back(std::move(result));
@@ -181,15 +253,71 @@ const metrics_report& evaluator::add_files(const std::string& name, const std::s
                                            io::disparity_format gt_format) {
   // The ground truth first: a prediction of another size (without a crop) and an uncertainty
   // map of another size than the prediction are refused from their headers, before decoding.
-  io::image<float> g = io::read_disparity(ground_truth, gt_format);
+  io::image<float> g = io::read_disparity(ground_truth, gt_format, {}, options_.gt_png8_scale);
   io::expected_size like_gt;
   if (!options_.crop.enabled()) like_gt = {g.width, g.height, "the ground truth " + ground_truth};
   io::image<float> d = io::read_disparity(prediction, io::disparity_format::automatic, like_gt);
   io::image<float> u;
   if (!uncertainty.empty())
-    u = io::read_disparity(uncertainty, io::disparity_format::automatic,
-                           {d.width, d.height, "the prediction " + prediction});
+    u = read_uncertainty(uncertainty, {d.width, d.height, "the prediction " + prediction});
   return add(name, std::move(d), std::move(g), std::move(u), prediction, ground_truth, uncertainty);
+}
+
+const metrics_report& evaluator::add_files(const input_files& in, io::disparity_format gt_format) {
+  if (in.mask.empty() && in.gt_noc.empty() && in.obj_map.empty())
+    return add_files(in.name, in.prediction, in.ground_truth, in.uncertainty, gt_format);
+  io::image<float> g = io::read_disparity(in.ground_truth, gt_format, {}, options_.gt_png8_scale);
+  io::expected_size like_gt;
+  if (!options_.crop.enabled())
+    like_gt = {g.width, g.height, "the ground truth " + in.ground_truth};
+  io::image<float> d = io::read_disparity(in.prediction, io::disparity_format::automatic, like_gt);
+  const io::expected_size like_pred{d.width, d.height, "the prediction " + in.prediction};
+  io::image<float> u;
+  if (!in.uncertainty.empty()) u = read_uncertainty(in.uncertainty, like_pred);
+  // with a crop, a map may have the prediction's or the cropped size: add() checks after cropping
+  const io::expected_size like = options_.crop.enabled() ? io::expected_size{} : like_pred;
+  image_regions regions;
+  if (!in.mask.empty()) regions.mask = read_region_map(in.mask, like);
+  if (!in.gt_noc.empty())
+    regions.gt_noc = io::read_disparity(in.gt_noc, gt_format, like, options_.gt_png8_scale);
+  if (!in.obj_map.empty()) regions.obj_map = read_region_map(in.obj_map, like);
+  return add(in.name, std::move(d), std::move(g), std::move(u), in.prediction, in.ground_truth,
+             in.uncertainty, regions);
+}
+
+io::image<float> evaluator::read_uncertainty(const std::string& path,
+                                             const io::expected_size& expected) const {
+  std::string e = fs::path(path).extension().string();
+  for (char& c : e) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (e != ".png") return io::read_disparity(path, io::disparity_format::automatic, expected);
+  if (options_.accumulator.kind == uncertainty_kind::log_sigma)
+    ::sedloss::detail::throw_io_error(
+        path +
+        ": a log sigma map cannot be a PNG (PNG holds no negative values); give it as "
+        "PFM or NPY, or the sigma itself as --uncert");
+  return io::read_png_scalar(path, options_.uncertainty_png, expected);
+}
+
+io::image<float> read_region_map(const std::string& path, const io::expected_size& expected) {
+  const std::string ext = fs::path(path).extension().string();
+  io::image<float> out;
+  if (ext == ".png" || ext == ".PNG") {
+    const io::image<std::uint8_t> m = io::read_png8(path);
+    if (m.channels != 1)
+      ::sedloss::detail::throw_io_error(path +
+                                        ": a mask or object map must be a gray PNG, this "
+                                        "one has " +
+                                        std::to_string(m.channels) + " channels");
+    out = {m.width, m.height, 1, std::vector<float>(m.data.begin(), m.data.end())};
+  } else {
+    out = io::read_disparity(path, io::disparity_format::automatic, expected);
+  }
+  if (expected.width > 0 && (out.width != expected.width || out.height != expected.height))
+    ::sedloss::detail::throw_io_error(path + ": is " + std::to_string(out.width) + "x" +
+                                      std::to_string(out.height) + ", expected " +
+                                      std::to_string(expected.width) + "x" +
+                                      std::to_string(expected.height) + " of " + expected.source);
+  return out;
 }
 
 evaluation_report evaluator::report() const {
@@ -204,6 +332,13 @@ evaluation_report evaluator::report() const {
       metrics::average_over_images(reports, options_.accumulator.metrics.min_valid_fraction);
   r.images = images_;
   r.distribution = distribution_;
+  r.has_kitti = kitti_.has_noc || kitti_.has_objects;
+  r.kitti = kitti_;
+  if (options_.accumulator.mode == metrics::accumulator_mode::exact) {
+    r.offline = metrics::compute_offline_report(pooled_.samples(), r.pooled, options_.offline,
+                                                options_.accumulator.metrics.curve_points);
+    r.has_offline = true;
+  }
   return r;
 }
 
@@ -303,9 +438,70 @@ json metrics_json(const metrics_report& m) {
                           {"sigma", m.kl.hist_sigma},
                           {"inlier_mean", m.kl.mean},
                           {"inlier_std", m.kl.std}};
+  j["rms"] = m.rms;
+  {
+    json q;
+    for (std::size_t i = 0; i < m.quantile_levels.size() && i < m.quantiles.size(); ++i) {
+      std::ostringstream key;
+      key << "A" << 100 * m.quantile_levels[i];
+      q[key.str()] = m.quantiles[i];
+    }
+    j["quantiles"] = q;
+  }
+  j["signed_error_mean"] = m.signed_error_mean;
+  j["signed_error_std"] = m.signed_error_std;
+  if (m.has_sigma) {
+    const metrics::calibration_result& c = m.calibration;
+    j["calibration"] = {{"levels", c.levels},
+                        {"coverage", c.coverage},
+                        {"calibration_error", c.calibration_error},
+                        {"nll", c.nll},
+                        {"normalised_auc", c.normalised_auc},
+                        {"multiples", c.multiples},
+                        {"within_fraction", c.within_fraction},
+                        {"within_epe", c.within_epe}};
+  }
   j["auc_error_bounds"] = {{"auc_opt", m.auc_opt_error_bound},
                            {"auc_est", m.auc_est_error_bound},
                            {"auc_d1_est", m.auc_d1_est_error_bound}};
+  return j;
+}
+
+json mean_std_json(const metrics::mean_std& m) { return {{"mean", m.mean}, {"std", m.std}}; }
+
+/// The values of the reference's statistic.txt (format_offline_report prints them).
+json offline_json(const metrics::offline_report& o) {
+  json j;
+  j["inlier_rule"] = o.options.rule == metrics::inlier_rule::soft    ? "soft"
+                     : o.options.rule == metrics::inlier_rule::fixed ? "fixed"
+                                                                     : "none";
+  j["inlier_k"] = o.options.inlier_k;
+  j["inlier_fraction"] = o.inlier_fraction;
+  j["global"] = {{"signed_error", mean_std_json(o.signed_error)},
+                 {"error", mean_std_json(o.error)},
+                 {"uncertainty", mean_std_json(o.uncertainty)},
+                 {"ape", mean_std_json(o.ape)},
+                 {"d1", o.d1},
+                 {"ape_median", o.ape_median},
+                 {"error_inliers", mean_std_json(o.error_inliers)},
+                 {"d1_inliers", o.d1_inliers}};
+  j["auc"] = {
+      {"gt_error", {{"auc_epe", o.auc_opt}, {"auc_d1", o.auc_d1_opt}, {"coef", o.coef_opt}}},
+      {"uncertainty", {{"auc_epe", o.auc_est}, {"auc_d1", o.auc_d1_est}, {"coef", o.coef_est}}}};
+  j["keypoints"] = {{"percent", o.percent},
+                    {"error", o.key_error},
+                    {"uncertainty", o.key_uncertainty},
+                    {"error_inliers", o.key_error_inliers},
+                    {"uncertainty_inliers", o.key_uncertainty_inliers}};
+  j["s_vs_prediction"] = {
+      {"multiples", o.multiples}, {"fraction", o.within_fraction}, {"epe", o.within_epe}};
+  json precision = json::array();
+  for (const auto& p : o.precision)
+    precision.push_back({{"t", p.t},
+                         {"fraction", p.fraction},
+                         {"error", mean_std_json(p.error)},
+                         {"sigma", mean_std_json(p.sigma)}});
+  j["precision"] = precision;
   return j;
 }
 
@@ -326,8 +522,23 @@ std::string to_json(const evaluation_report& r, bool per_image) {
   meta["accumulator"] = r.mode == metrics::accumulator_mode::exact ? "exact" : "histogram";
   meta["max_disp"] = r.max_disp;
   meta["units"] =
-      "epe, ape in px; d1, thres* as fractions; auc_* x100 (density in [0,1], as the reference)";
+      "epe, ape, rms, quantiles in px; d1, thres*, coverage, kitti d1_* as fractions (tables "
+      "print them in %); auc_* x100 (density in [0,1], as the reference)";
   j["meta"] = meta;
+  if (r.has_offline) j["offline_report"] = offline_json(r.offline);
+  if (r.has_kitti) {
+    using K = metrics::kitti_d1_counts;
+    json k;
+    for (const auto& [region, rname] :
+         {std::pair<K::region, const char*>{K::noc, "noc"}, {K::all, "all"}}) {
+      if (region == K::noc && !r.kitti.has_noc) continue;
+      k[rname] = {
+          {"d1_bg", r.kitti.d1(region, K::bg)},    {"d1_fg", r.kitti.d1(region, K::fg)},
+          {"d1_all", r.kitti.d1(region, K::both)}, {"n_bg", r.kitti.valid[region][K::bg]},
+          {"n_fg", r.kitti.valid[region][K::fg]},  {"n_all", r.kitti.valid[region][K::both]}};
+    }
+    j["kitti"] = k;
+  }
   json avg = metrics_json(r.per_image_mean.mean);
   avg["n_images"] = r.per_image_mean.n_images;
   avg["n_skipped"] = r.per_image_mean.n_skipped;
@@ -355,9 +566,10 @@ void write_json(const std::string& path, const evaluation_report& r, bool per_im
 
 void write_csv(const std::string& path, const evaluation_report& r) {
   std::ostringstream f;
-  f << "name,n_pixels,epe,d1,thres1,thres2,thres3,ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,"
-       "auc_d1_est,"
-       "ause,aurg,pearson,kl\n";
+  f << "name,n_pixels,epe,d1";
+  for (double k : r.pooled.bad_thresholds) f << ",thres" << k;
+  f << ",ape_mean,ape_median,auc_opt,auc_est,auc_d1_opt,auc_d1_est,ause,aurg,pearson,kl,rms,nll,"
+       "calibration_error\n";
   const auto row = [&](const std::string& name, const metrics_report& m) {
     std::string quoted = utf8_escaped(name);
     if (quoted.find_first_of(",\"") != std::string::npos) {
@@ -366,9 +578,13 @@ void write_csv(const std::string& path, const evaluation_report& r) {
       quoted = q + "\"";
     }
     f << quoted << "," << m.n_pixels;
-    for (double v : {m.epe, m.d1, bad_at(m, 1), bad_at(m, 2), bad_at(m, 3), m.ape_mean,
-                     m.ape_median, m.auc_opt, m.auc_est, m.auc_d1_opt, m.auc_d1_est,
-                     m.sparsification_epe.ause, m.sparsification_epe.aurg, m.pearson, m.kl.value}) {
+    std::vector<double> values{m.epe, m.d1};
+    for (double k : r.pooled.bad_thresholds) values.push_back(bad_at(m, k));
+    for (double v : {m.ape_mean, m.ape_median, m.auc_opt, m.auc_est, m.auc_d1_opt, m.auc_d1_est,
+                     m.sparsification_epe.ause, m.sparsification_epe.aurg, m.pearson, m.kl.value,
+                     m.rms, m.calibration.nll, m.calibration.calibration_error})
+      values.push_back(v);
+    for (double v : values) {
       f << ",";
       if (!std::isnan(v)) f << fmt(v, 8);
     }
@@ -404,17 +620,32 @@ std::string format_table(const evaluation_report& r) {
   o << line << (averaged ? "     image mean" : "") << "\n";
   row("EPE", p.epe, a.epe, 4, " px");
   row("D1", 100 * p.d1, 100 * a.d1, 3, " %");
-  row(">1px", 100 * bad_at(p, 1), 100 * bad_at(a, 1), 3, " %");
-  row(">2px", 100 * bad_at(p, 2), 100 * bad_at(a, 2), 3, " %");
-  row(">3px", 100 * bad_at(p, 3), 100 * bad_at(a, 3), 3, " %");
+  for (std::size_t k = 0; k < p.bad_thresholds.size(); ++k) {
+    std::ostringstream name;
+    name << "bad-" << p.bad_thresholds[k] << " (>" << p.bad_thresholds[k] << " px)";
+    row(name.str().c_str(), 100 * p.bad[k], k < a.bad.size() ? 100 * a.bad[k] : std::nan(""), 3,
+        " %");
+  }
+  row("rms", p.rms, a.rms, 4, " px");
+  for (std::size_t k = 0; k < p.quantiles.size(); ++k) {
+    std::ostringstream name;
+    name << "A" << 100 * p.quantile_levels[k] << " (error quantile)";
+    row(name.str().c_str(), p.quantiles[k], k < a.quantiles.size() ? a.quantiles[k] : std::nan(""),
+        4, " px");
+  }
   if (p.has_sigma) {
     row("APE mean", p.ape_mean, a.ape_mean, 4, " px");
     row("APE median (95%)", p.ape_median, a.ape_median, 4, " px");
     row("Pearson(eps, sigma)", p.pearson, a.pearson, 4, "");
     row("KL(H_eps || H_sigma)", p.kl.value, a.kl.value, 4, "");
+    row("Laplace NLL", p.calibration.nll, a.calibration.nll, 4, "");
+    row("calibration error", p.calibration.calibration_error, a.calibration.calibration_error, 4,
+        "");
   }
   row("AUC EPE opt.", p.auc_opt, a.auc_opt, 4, "");
   if (p.has_uncertainty) row("AUC EPE est.", p.auc_est, a.auc_est, 4, "");
+  if (p.has_sigma)
+    row("AUC est. / EPE", p.calibration.normalised_auc, a.calibration.normalised_auc, 4, "");
   row("AUC D1 opt.", p.auc_d1_opt, a.auc_d1_opt, 4, "");
   if (p.has_uncertainty) {
     row("AUC D1 est.", p.auc_d1_est, a.auc_d1_est, 4, "");
@@ -426,6 +657,22 @@ std::string format_table(const evaluation_report& r) {
   if (r.mode == metrics::accumulator_mode::histogram)
     o << "  (histogram bounds: |AUC opt. err| <= " << fmt(p.auc_opt_error_bound, 5)
       << ", |AUC est. err| <= " << fmt(p.auc_est_error_bound, 5) << ")\n";
+  if (r.has_kitti) {
+    using K = metrics::kitti_d1_counts;
+    o << "  KITTI devkit D1 (% of pixels with error > 3 px and > 5 % of the ground truth):\n";
+    std::snprintf(line, sizeof line, "  %-22s %10s %10s %10s\n", "region", "D1-bg", "D1-fg",
+                  "D1-all");
+    o << line;
+    for (const auto& [region, rname] :
+         {std::pair<K::region, const char*>{K::noc, "noc (non-occluded)"}, {K::all, "all"}}) {
+      if (region == K::noc && !r.kitti.has_noc) continue;
+      std::snprintf(line, sizeof line, "  %-22s %10s %10s %10s\n", rname,
+                    (fmt(100 * r.kitti.d1(region, K::bg), 2) + " %").c_str(),
+                    (fmt(100 * r.kitti.d1(region, K::fg), 2) + " %").c_str(),
+                    (fmt(100 * r.kitti.d1(region, K::both), 2) + " %").c_str());
+      o << line;
+    }
+  }
   if (averaged && r.per_image_mean.n_skipped)
     o << "  (image mean skips " << r.per_image_mean.n_skipped
       << " image(s) with < 10 % valid pixels)\n";
@@ -478,7 +725,12 @@ std::vector<input_files> match_inputs(const std::string& prediction,
     if (fs::is_directory(ground_truth))
       ::sedloss::detail::throw_io_error(ground_truth +
                                         ": is a directory but the prediction is a file");
-    out.push_back({fs::path(prediction).stem().string(), prediction, ground_truth, uncertainty});
+    input_files in;
+    in.name = fs::path(prediction).stem().string();
+    in.prediction = prediction;
+    in.ground_truth = ground_truth;
+    in.uncertainty = uncertainty;
+    out.push_back(in);
     return out;
   }
   if (!fs::is_directory(ground_truth))
@@ -497,6 +749,19 @@ std::vector<input_files> match_inputs(const std::string& prediction,
   }
   if (out.empty()) ::sedloss::detail::throw_io_error(prediction + ": the directory holds no files");
   return out;
+}
+
+void attach_companion(std::vector<input_files>& inputs, const std::string& path,
+                      std::string input_files::*field, const std::string& flag) {
+  if (path.empty()) return;
+  if (!fs::exists(path))
+    ::sedloss::detail::throw_io_error(flag + " " + path + ": no such file or directory");
+  if (!fs::is_directory(path)) {
+    for (auto& in : inputs) in.*field = path;
+    return;
+  }
+  const auto files = regular_files(path);
+  for (auto& in : inputs) in.*field = counterpart(path, files, fs::path(in.prediction)).string();
 }
 
 std::vector<input_files> read_list_file(const std::string& path, const std::string& root) {

@@ -4,6 +4,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "sedloss/evaluation/evaluation.hpp"
 #include "sedloss/io/colormap.hpp"
@@ -63,7 +65,8 @@ const char* style =
 
 }  // namespace
 
-bool write_plots(const std::string& dir, const evaluation_report& r) {
+bool write_plots(const std::string& dir, const evaluation_report& r,
+                 const std::function<void(int, int, const std::string&)>& progress) {
   fs::create_directories(dir);
   const fs::path d(dir);
   const metrics_report& m = r.pooled;
@@ -103,14 +106,14 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key left top\n"
       << "b = " << num(m.d1) << "\nset samples 1000\n"
       << "optimum(x) = x / 100.0 > 1 - b ? 100 * (1 - (1 - b) / (x / 100.0)) : 0\n"
-      << "plot optimum(x) w l ls 3 t sprintf('optimum (closed form)  AUC %.3f', "
-      << num(m.auc_d1_opt)
-      << "), 'density.dat' u 1:4 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
+      << "plot 'density.dat' u 1:4 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
       << num(m.auc_d1_opt_curve) << ")";
     if (est)
       h << ", '' u 1:5 w lp ls 2 t sprintf('" << est_label << "  AUC %.3f', " << num(m.auc_d1_est)
         << ")";
-    h << "\n";
+    // the closed form last, dashed black on top: the sampled Opt. curve lies almost on it
+    h << ", optimum(x) w l lc rgb '#000000' lw 2 dt 2 t sprintf('optimum (closed form)  AUC %.3f', "
+      << num(m.auc_d1_opt) << ")\n";
     f.save();
     g.save();
     h.save();
@@ -187,6 +190,9 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
         << num(m.sparsification_epe.curve[t]) << " " << num(m.sparsification_epe.oracle[t]) << " "
         << num(100 * m.sparsification_d1.curve[t]) << " "
         << num(100 * m.sparsification_d1.oracle[t]) << "\n";
+    // The last point (x = 1, "all removed") is the 0 the definition appends: it counts in AUSE
+    // and AURG (and stays in the .dat file) but is not drawn, so no curve drops to 0 at the end.
+    const std::string drawn = "every ::0::" + std::to_string(n >= 2 ? n - 2 : 0);
     text_file g(d / "sparsification.gp");
     g << "set terminal pngcairo size 1400,600 enhanced font 'Sans,13' linewidth 1.5\n"
       << style
@@ -199,21 +205,47 @@ bool write_plots(const std::string& dir, const evaluation_report& r) {
       << ", " << num(m.sparsification_epe.aurg)
       << ")\nset ylabel 'EPE of the remaining pixels [px]'\n"
       << "plot " << num(m.sparsification_epe.metric_all) << " w l ls 3 t 'random', "
-      << "'sparsification.dat' u 1:3 w l ls 1 t 'oracle (by error)', '' u 1:2 w l ls 2 t 'by "
-         "uncertainty'\n"
+      << "'sparsification.dat' " << drawn << " u 1:3 w l ls 1 t 'oracle (by error)', '' " << drawn
+      << " u 1:2 w l ls 2 t 'by uncertainty'\n"
       << "set title sprintf('D1   AUSE %.4f   AURG %.4f', " << num(m.sparsification_d1.ause) << ", "
       << num(m.sparsification_d1.aurg) << ")\nset ylabel 'D1 of the remaining pixels [%]'\n"
       << "plot " << num(100 * m.sparsification_d1.metric_all) << " w l ls 3 t 'random', "
-      << "'sparsification.dat' u 1:5 w l ls 1 t 'oracle (by error)', '' u 1:4 w l ls 2 t 'by "
-         "uncertainty'\n"
+      << "'sparsification.dat' " << drawn << " u 1:5 w l ls 1 t 'oracle (by error)', '' " << drawn
+      << " u 1:4 w l ls 2 t 'by uncertainty'\n"
       << "unset multiplot\n";
     f.save();
     g.save();
   }
+  const metrics::calibration_result& cal = m.calibration;
+  if (m.has_sigma && !cal.coverage.empty() && !std::isnan(cal.calibration_error)) {
+    // reliability diagram: coverage of the Laplace interval ε ≤ −ln(1 − p)·σ against p
+    text_file f(d / "calibration.dat");
+    f << "# level_percent coverage_percent\n0 0\n";
+    for (std::size_t j = 0; j < cal.levels.size(); ++j)
+      f << num(100 * cal.levels[j]) << " " << num(100 * cal.coverage[j]) << "\n";
+    f << "100 100\n";
+    text_file g(d / "calibration.gp");
+    g << "set terminal pngcairo size 750,700 enhanced font 'Sans,13' linewidth 1.5\n"
+      << style << "set output 'calibration.png'\n"
+      << "set title sprintf('Reliability of the Laplace {/Symbol s}: calibration error %.2f %%, "
+         "NLL %.3f', "
+      << num(100 * cal.calibration_error) << ", " << num(cal.nll) << ")\n"
+      << "set xlabel 'interval probability p [%] (interval: {/Symbol e} <= -ln(1-p) {/Symbol s})'"
+         "\nset ylabel 'pixels inside the interval [%]'\n"
+      << "set xrange [0:100]\nset yrange [0:100]\nset xtics 10\nset ytics 10\nset size square\n"
+      << "set key right bottom\n"
+      << "plot 'calibration.dat' u 1:2 w lp ls 2 t 'measured', x w l ls 3 t 'calibrated'\n";
+    f.save();
+    g.save();
+  }
   bool ok = true;
-  for (const char* script :
-       {"density_epe.gp", "density_d1.gp", "distribution.gp", "sparsification.gp"}) {
-    if (fs::exists(d / script) && !render_gnuplot(dir, script)) ok = false;
+  std::vector<std::string> scripts;
+  for (const char* script : {"density_epe.gp", "density_d1.gp", "distribution.gp",
+                             "sparsification.gp", "calibration.gp"})
+    if (fs::exists(d / script)) scripts.emplace_back(script);
+  for (std::size_t k = 0; k < scripts.size(); ++k) {
+    if (progress) progress(static_cast<int>(k + 1), static_cast<int>(scripts.size()), scripts[k]);
+    if (!render_gnuplot(dir, scripts[k])) ok = false;
   }
   return ok;
 }

@@ -46,8 +46,9 @@ disparity_format parse_disparity_format(const std::string& name) {
   if (name == "pfm") return disparity_format::pfm;
   if (name == "vkitti2") return disparity_format::vkitti2;
   if (name == "npy") return disparity_format::npy;
-  SEDLOSS_CHECK(false,
-                "disparity format '" << name << "' is not one of auto, kitti, pfm, vkitti2, npy");
+  if (name == "png8") return disparity_format::png8;
+  SEDLOSS_CHECK(false, "disparity format '"
+                           << name << "' is not one of auto, kitti, pfm, vkitti2, npy, png8");
   return disparity_format::automatic;
 }
 
@@ -68,7 +69,7 @@ std::string base_name(const std::string& path) {
 }  // namespace
 
 image<float> read_disparity(const std::string& path, disparity_format format,
-                            const expected_size& expected) {
+                            const expected_size& expected, double png8_scale) {
   if (format == disparity_format::automatic) {
     const std::string e = lower_extension(path);
     if (e == "pfm")
@@ -96,6 +97,15 @@ image<float> read_disparity(const std::string& path, disparity_format format,
     case disparity_format::vkitti2:
       d = read_vkitti2_disparity(path, expected);
       break;
+    case disparity_format::png8: {
+      SEDLOSS_CHECK(png8_scale > 0.0 && std::isfinite(png8_scale),
+                    path << ": the png8 disparity scale must be positive, got " << png8_scale);
+      png_scalar_scale s;
+      s.scale8 = png8_scale;
+      s.scale16 = png8_scale;
+      d = read_png_scalar(path, s, expected);
+      break;
+    }
     case disparity_format::automatic:
       break;
   }

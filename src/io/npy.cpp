@@ -1,6 +1,8 @@
 // NPY reader / writer (format versions 1.0-3.0): magic, header dict, raw little/big-endian data.
 #include <algorithm>
+#include <cmath>
 #include <cstring>
+#include <limits>
 #include <string>
 
 #include "file_bytes.hpp"
@@ -26,14 +28,18 @@ dtype_info parse_descr(const std::string& path, const std::string& d, bool& big_
     npy_dtype type;
     std::size_t size;
   } table[] = {
-      {"f4", npy_dtype::float32, 4}, {"f8", npy_dtype::float64, 8}, {"u1", npy_dtype::uint8, 1},
-      {"i1", npy_dtype::int8, 1},    {"u2", npy_dtype::uint16, 2},  {"i2", npy_dtype::int16, 2},
-      {"u4", npy_dtype::uint32, 4},  {"i4", npy_dtype::int32, 4},   {"u8", npy_dtype::uint64, 8},
-      {"i8", npy_dtype::int64, 8},   {"b1", npy_dtype::boolean, 1}};
+      {"f2", npy_dtype::float16, 2}, {"f4", npy_dtype::float32, 4}, {"f8", npy_dtype::float64, 8},
+      {"u1", npy_dtype::uint8, 1},   {"i1", npy_dtype::int8, 1},    {"u2", npy_dtype::uint16, 2},
+      {"i2", npy_dtype::int16, 2},   {"u4", npy_dtype::uint32, 4},  {"i4", npy_dtype::int32, 4},
+      {"u8", npy_dtype::uint64, 8},  {"i8", npy_dtype::int64, 8},   {"b1", npy_dtype::boolean, 1}};
   for (const auto& e : table)
     if (t == e.name) return {e.type, e.size};
-  detail::fail(path,
-               "NPY header: unsupported dtype '" + d + "' (need a float, integer or bool type)");
+  const char* why = t.rfind('c', 0) == 0   ? "complex numbers are not a disparity"
+                    : t.rfind('f', 0) == 0 ? "floats must be f2, f4 or f8"
+                    : t.rfind('U', 0) == 0 || t.rfind('S', 0) == 0 || t.rfind('O', 0) == 0
+                        ? "strings and Python objects are not numbers"
+                        : "need f2, f4, f8, i1..i8, u1..u8 or b1";
+  detail::fail(path, "NPY header: unsupported dtype '" + d + "' (" + why + ")");
 }
 
 /// Value of `key` in the header dict text, up to the next top-level ',' or '}'.
@@ -96,8 +102,24 @@ T load(const std::uint8_t* p, bool swap) {
   return v;
 }
 
+/// IEEE 754 binary16 → double (subnormals, infinities and NaN included).
+double half_to_double(std::uint16_t h) {
+  const int sign = h >> 15, exponent = (h >> 10) & 0x1f, mantissa = h & 0x3ff;
+  double v;
+  if (exponent == 0)
+    v = std::ldexp(static_cast<double>(mantissa), -24);  // subnormal: m · 2^-24
+  else if (exponent == 31)
+    v = mantissa ? std::numeric_limits<double>::quiet_NaN()
+                 : std::numeric_limits<double>::infinity();
+  else
+    v = std::ldexp(static_cast<double>(mantissa + 1024), exponent - 25);  // (1 + m/1024) 2^(e−15)
+  return sign ? -v : v;
+}
+
 double element(const std::uint8_t* p, npy_dtype t, bool swap) {
   switch (t) {
+    case npy_dtype::float16:
+      return half_to_double(load<std::uint16_t>(p, swap));
     case npy_dtype::float32:
       return static_cast<double>(load<float>(p, swap));
     case npy_dtype::float64:

@@ -4,6 +4,7 @@
 // destroyed, so no C++ exception ever crosses C frames.
 #include <png.h>
 
+#include <cmath>
 #include <csetjmp>
 #include <cstdio>
 #include <cstring>
@@ -75,7 +76,7 @@ struct png_structs {
 };
 
 /// What a reader wants libpng to deliver.
-enum class png_target { gray16, any8 };
+enum class png_target { gray16, any8, gray_any };
 
 /// Reads into `bytes` (row-major, top row first); returns channels and bit depth.
 struct png_result {
@@ -110,16 +111,27 @@ png_result read_png_file(const std::string& path, png_target target,
   detail::check_expected_size(path, width, height, expected);
   const int color = png_get_color_type(g.png, g.info);
   const int depth = png_get_bit_depth(g.png, g.info);
+  const std::string found = std::to_string(depth) + "-bit " +
+                            (color == PNG_COLOR_TYPE_GRAY      ? "gray"
+                             : color == PNG_COLOR_TYPE_RGB     ? "RGB"
+                             : color == PNG_COLOR_TYPE_PALETTE ? "palette"
+                                                               : "gray/RGB with alpha");
   if (target == png_target::gray16) {
     if (color != PNG_COLOR_TYPE_GRAY || depth != 16) {
-      problem = "expected a 16-bit grayscale PNG, found " + std::to_string(depth) + "-bit " +
-                (color == PNG_COLOR_TYPE_GRAY      ? "gray"
-                 : color == PNG_COLOR_TYPE_RGB     ? "RGB"
-                 : color == PNG_COLOR_TYPE_PALETTE ? "palette"
-                                                   : "gray/RGB with alpha");
+      problem = "expected a 16-bit grayscale PNG, found " + found;
+      if (color == PNG_COLOR_TYPE_GRAY && depth == 8)
+        problem +=
+            " (an 8-bit disparity PNG, e.g. Middlebury's, is the png8 format: value / scale)";
     } else if (detail::host_is_little_endian()) {
       png_set_swap(g.png);
     }
+  } else if (target == png_target::gray_any) {
+    if (color != PNG_COLOR_TYPE_GRAY)
+      problem = "expected a one-channel gray PNG (8 or 16 bits), found " + found;
+    else if (depth < 8)
+      png_set_expand_gray_1_2_4_to_8(g.png);
+    else if (depth == 16 && detail::host_is_little_endian())
+      png_set_swap(g.png);
   } else {
     if (color == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(g.png);
     if (color == PNG_COLOR_TYPE_GRAY && depth < 8) png_set_expand_gray_1_2_4_to_8(g.png);
@@ -196,6 +208,27 @@ void write_png16(const std::string& path, const image<std::uint16_t>& img) {
                            std::to_string(values));
   write_png_file(path, img.width, img.height, 1, 16,
                  reinterpret_cast<const std::uint8_t*>(img.data.data()));
+}
+
+image<float> read_png_scalar(const std::string& path, const png_scalar_scale& scale,
+                             const expected_size& expected) {
+  if (!(scale.scale16 > 0.0) || !(scale.scale8 > 0.0) || !std::isfinite(scale.scale16) ||
+      !std::isfinite(scale.scale8))
+    detail::fail(path, "PNG value scales must be positive and finite");
+  png_result r = read_png_file(path, png_target::gray_any, expected);
+  image<float> img{r.width, r.height, 1, {}};
+  img.data.resize(static_cast<std::size_t>(r.width) * static_cast<std::size_t>(r.height));
+  if (r.bit_depth == 16) {
+    for (std::size_t i = 0; i < img.data.size(); ++i) {
+      std::uint16_t v;
+      std::memcpy(&v, r.bytes.data() + 2 * i, 2);
+      img.data[i] = static_cast<float>(v / scale.scale16);
+    }
+  } else {
+    for (std::size_t i = 0; i < img.data.size(); ++i)
+      img.data[i] = static_cast<float>(r.bytes[i] / scale.scale8);
+  }
+  return img;
 }
 
 image<std::uint8_t> read_png8(const std::string& path) {

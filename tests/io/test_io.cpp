@@ -452,3 +452,84 @@ TEST_CASE("write_file_atomically: the whole new file or the old one, never a par
   CHECK(read_pfm(p).data == ramp(2, 2, 1).data);
   CHECK(temporaries() == 0);
 }
+
+TEST_CASE("NPY float16 ('<f2', '>f2'): normals, subnormals, infinities, NaN") {
+  const std::string p = temp("half.npy");
+  // binary16 patterns and their values by the IEEE 754 definition
+  const std::vector<std::uint16_t> bits{0x3c00, 0xc000, 0x3800, 0x0001, 0x03ff,
+                                        0x7bff, 0x7c00, 0xfc00, 0x0000, 0x7e00};
+  const std::vector<double> values{
+      1.0,       -2.0, 0.5, std::ldexp(1.0, -24), 1023 * std::ldexp(1.0, -24), 65504.0, INFINITY,
+      -INFINITY, 0.0,  NAN};
+  for (const bool big : {false, true}) {
+    const std::string dict = std::string("{'descr': '") + (big ? ">" : "<") +
+                             "f2', 'fortran_order': False, 'shape': (2, 5), }\n";
+    std::vector<std::uint8_t> b = {
+        0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, static_cast<std::uint8_t>(dict.size()), 0};
+    b.insert(b.end(), dict.begin(), dict.end());
+    for (std::uint16_t h : bits) {
+      const std::uint8_t lo = static_cast<std::uint8_t>(h & 0xff),
+                         hi = static_cast<std::uint8_t>(h >> 8);
+      b.push_back(big ? hi : lo);
+      b.push_back(big ? lo : hi);
+    }
+    write_bytes(p, b);
+    const npy_array a = read_npy(p);
+    CHECK(a.dtype == npy_dtype::float16);
+    for (std::size_t i = 0; i < values.size(); ++i) {
+      CAPTURE(i);
+      if (std::isnan(values[i]))
+        CHECK(std::isnan(a.data[i]));
+      else
+        CHECK(a.data[i] == values[i]);
+    }
+    CHECK(read_npy_image(p).width == 5);
+  }
+}
+
+TEST_CASE("NPY: an unsupported dtype is refused with a message that fits it") {
+  const std::string p = temp("dtype.npy");
+  const auto npy = [&](const std::string& descr) {
+    const std::string dict =
+        "{'descr': '" + descr + "', 'fortran_order': False, 'shape': (2,), }\n";
+    std::vector<std::uint8_t> b = {
+        0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, static_cast<std::uint8_t>(dict.size()), 0};
+    b.insert(b.end(), dict.begin(), dict.end());
+    b.resize(b.size() + 64, 0);
+    write_bytes(p, b);
+  };
+  npy("<c8");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "complex numbers are not a disparity");
+  npy("<f16");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "floats must be f2, f4 or f8");
+  npy("<U4");
+  expect_io_error(
+      p, [&] { read_npy(p); }, "strings");
+}
+
+TEST_CASE("read_png_scalar: 8-bit / 255 and 16-bit / 256 by default, scales, colour refused") {
+  const std::string p8 = temp("s8.png"), p16 = temp("s16.png"), rgb = temp("srgb.png");
+  write_png8(p8, image<std::uint8_t>{3, 1, 1, {0, 51, 255}});
+  write_png16(p16, image<std::uint16_t>{2, 1, 1, {0, 640}});
+  write_png8(rgb, image<std::uint8_t>{1, 1, 3, {1, 2, 3}});
+  CHECK(read_png_scalar(p8).data == std::vector<float>{0.0f, 0.2f, 1.0f});
+  CHECK(read_png_scalar(p16).data == std::vector<float>{0.0f, 2.5f});
+  CHECK(read_png_scalar(p8, {256, 3}).data == std::vector<float>{0.0f, 17.0f, 85.0f});
+  expect_io_error(
+      rgb, [&] { read_png_scalar(rgb); }, "one-channel gray PNG");
+  expect_io_error(
+      p8,
+      [&] {
+        read_png_scalar(p8, {}, {4, 1, "the prediction"});
+      },
+      "4 x 1");
+  // Middlebury-style 8-bit ground truth: disparity = value / scale
+  CHECK(read_disparity(p8, disparity_format::png8, {}, 3.0).data ==
+        std::vector<float>{0.0f, 17.0f, 85.0f});
+  CHECK(parse_disparity_format("png8") == disparity_format::png8);
+  // as KITTI (16-bit) an 8-bit PNG is refused, and the message names the png8 format
+  expect_io_error(
+      p8, [&] { read_disparity(p8); }, "png8");
+}

@@ -8,6 +8,8 @@ if(TARGET sedloss-eval AND TARGET nlohmann_json::nlohmann_json)
                    LIBS sedloss::io nlohmann_json::nlohmann_json LABELS tools)
   target_compile_definitions(sedloss_test_sedloss_eval PRIVATE
                              SEDLOSS_EVAL_EXE="$<TARGET_FILE:sedloss-eval>"
-                             SEDLOSS_REFERENCE_EVAL="${CMAKE_CURRENT_SOURCE_DIR}/reference_eval.py")
+                             SEDLOSS_REFERENCE_EVAL="${CMAKE_CURRENT_SOURCE_DIR}/reference_eval.py"
+                             SEDLOSS_REFERENCE_REPORT="${CMAKE_CURRENT_SOURCE_DIR}/reference_report.py"
+                             SEDLOSS_REFERENCE_QUANTILES="${CMAKE_CURRENT_SOURCE_DIR}/reference_quantiles.py")
   add_dependencies(sedloss_test_sedloss_eval sedloss-eval)
 endif()

@@ -265,11 +265,12 @@ TEST_CASE("sedloss-eval: directories, a list file, --per-image, CSV, --max-disp,
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 5);  // header, 3 images, ALL
   CHECK(csv.find("\nALL,") != std::string::npos);
   for (const char* f : {"img0_disp.png", "img0_error.png", "img0_uncert.png", "img2_overview.png",
-                        "density.dat", "density_epe.gp", "distribution.gp", "sparsification.gp"})
+                        "density.dat", "density_epe.gp", "distribution.gp", "sparsification.gp",
+                        "calibration.dat", "calibration.gp"})
     CHECK_MESSAGE(fs::exists(at(std::string("plots/") + f)), f);
   if (std::system("gnuplot --version > /dev/null 2>&1") == 0)
-    for (const char* f :
-         {"density_epe.png", "density_d1.png", "distribution.png", "sparsification.png"})
+    for (const char* f : {"density_epe.png", "density_d1.png", "distribution.png",
+                          "sparsification.png", "calibration.png"})
       CHECK_MESSAGE(fs::exists(at(std::string("plots/") + f)), f);
   // the list file (paths relative to --root) gives the same pooled numbers
   REQUIRE(run("--list " + at("list.txt") + " --root " + work_dir().string() + " --json " +
@@ -445,4 +446,266 @@ TEST_CASE(
   CHECK_MESSAGE(msg.find("differs from the expected 40 x 30 of the prediction " +
                          at("hdr_p.png")) != std::string::npos,
                 msg);
+}
+
+TEST_CASE("sedloss-eval --report agrees with a numpy re-statement of the reference's report") {
+  if (std::system("/usr/bin/python3 -c 'import numpy' > /dev/null 2>&1") != 0) {
+    MESSAGE("/usr/bin/python3 with numpy not available: skipped");
+    return;
+  }
+  const scene s = make_scene(160, 96, 21);
+  sedloss::io::write_npy(at("rp_pred.npy"), s.pred);
+  sedloss::io::write_npy(at("rp_gt.npy"), s.gt);
+  sedloss::io::write_npy(at("rp_sigma.npy"), s.sigma);
+  // σ on a 0.25 grid: large tie groups at every cut (the tie rule on both sides)
+  image<float> coarse = s.sigma, log_sigma = s.sigma, conf = s.sigma;
+  for (std::size_t i = 0; i < s.sigma.data.size(); ++i) {
+    coarse.data[i] = std::max(0.25f, std::round(s.sigma.data[i] * 4.0f) / 4.0f);
+    log_sigma.data[i] = std::log(s.sigma.data[i]);
+    conf.data[i] = 1.0f / (1.0f + s.sigma.data[i]);
+  }
+  sedloss::io::write_npy(at("rp_coarse.npy"), coarse);
+  sedloss::io::write_npy(at("rp_log.npy"), log_sigma);
+  sedloss::io::write_npy(at("rp_conf.npy"), conf);
+  struct variant {
+    const char *file, *flag, *kind, *rule, *k;
+  };
+  for (const variant& v : {variant{"rp_sigma.npy", "--uncert", "sigma", "soft", "3"},
+                           variant{"rp_coarse.npy", "--uncert", "sigma", "fixed", "5"},
+                           variant{"rp_log.npy", "--log-uncert", "log_sigma", "none", "3"},
+                           variant{"rp_conf.npy", "--conf", "confidence", "soft", "3"}}) {
+    CAPTURE(v.file);
+    REQUIRE(run("--disp " + at("rp_pred.npy") + " --gt " + at("rp_gt.npy") + " " + v.flag + " " +
+                at(v.file) + " --inlier-rule " + v.rule + " --inlier-k " + v.k + " --json " +
+                at("rp.json") + " --report " + at("rp.txt")) == 0);
+    const std::string cmd = std::string("/usr/bin/python3 ") + SEDLOSS_REFERENCE_REPORT + " " +
+                            at("rp_pred.npy") + " " + at("rp_gt.npy") + " " + at(v.file) + " " +
+                            v.kind + " " + at("rp.json") + " " + at("rp.txt") + " " + v.rule + " " +
+                            v.k + " 1e-6 > " + at("rp_py.log") + " 2>&1";
+    const int status = std::system(cmd.c_str());
+    CHECK_MESSAGE(exit_code(status) == 0, text_of(at("rp_py.log")));
+  }
+}
+
+TEST_CASE("sedloss-eval --report: hand-computed values of a four-pixel map") {
+  // gt 10 everywhere; errors 0.5, 1, 2, 8 (the last a D1 outlier); σ 1, 1, 1, 1
+  const image<float> gt{4, 1, 1, {10, 10, 10, 10}}, pred{4, 1, 1, {10.5f, 9, 12, 18}},
+      sigma{4, 1, 1, {1, 1, 1, 1}};
+  sedloss::io::write_npy(at("h4_pred.npy"), pred);
+  sedloss::io::write_npy(at("h4_gt.npy"), gt);
+  sedloss::io::write_npy(at("h4_sigma.npy"), sigma);
+  REQUIRE(run("--disp " + at("h4_pred.npy") + " --gt " + at("h4_gt.npy") + " --uncert " +
+              at("h4_sigma.npy") + " --inlier-rule fixed --inlier-k 5 --json " + at("h4.json") +
+              " --report " + at("h4.txt")) == 0);
+  const json o = json_of(at("h4.json")).at("offline_report");
+  // mean ε = 11.5 / 4; numpy's std: sqrt(mean(ε²) − mean²) = sqrt(69.25/4 − 2.875²)
+  CHECK(o.at("global").at("error").at("mean").get<double>() == doctest::Approx(2.875));
+  CHECK(o.at("global").at("error").at("std").get<double>() ==
+        doctest::Approx(std::sqrt(69.25 / 4 - 2.875 * 2.875)));
+  // signed d − d̂: −0.5, 1, −2, −8
+  CHECK(o.at("global").at("signed_error").at("mean").get<double>() == doctest::Approx(-9.5 / 4));
+  CHECK(o.at("global").at("d1").get<double>() == doctest::Approx(0.25));
+  CHECK(o.at("inlier_fraction").get<double>() == doctest::Approx(0.75));  // ε < 5
+  // keypoints: cuts ⌊4i/20⌋ = 0 for i < 5 (the largest, as the reference's index −1), then 1…
+  const auto& kp = o.at("keypoints").at("error");
+  CHECK(kp[0].get<double>() == 0.0);
+  CHECK(kp[1].get<double>() == 8.0);
+  CHECK(kp[5].get<double>() == 0.5);
+  CHECK(kp[10].get<double>() == 1.0);
+  CHECK(kp[20].get<double>() == 8.0);
+  CHECK(o.at("keypoints").at("error_inliers")[20].get<double>() == 2.0);
+  // ε ≤ kσ: k = 1 → 2 pixels, mean 0.75; k = 2 → 3 pixels; k = 8 → all
+  CHECK(o.at("s_vs_prediction").at("fraction")[0].get<double>() == doctest::Approx(0.5));
+  CHECK(o.at("s_vs_prediction").at("epe")[0].get<double>() == doctest::Approx(0.75));
+  CHECK(o.at("s_vs_prediction").at("fraction")[1].get<double>() == doctest::Approx(0.75));
+  CHECK(o.at("s_vs_prediction").at("fraction")[4].get<double>() == doctest::Approx(1.0));
+  const std::string txt = text_of(at("h4.txt"));
+  CHECK(txt.rfind("inliers def: epe< 5\ninliers pct: 0.7500\n", 0) == 0);
+  // PrettyTable's centring: an odd slack goes left of even-length text ("0.25" in a 5-wide
+  // column), right of odd-length text ("<= 1s" in a 6-wide one); the EPE column is 6 wide for
+  // "1.1667" (k = 2: the mean of 0.5, 1, 2)
+  CHECK_MESSAGE(txt.find("|      D1      |  0.25 |   -    |") != std::string::npos, txt);
+  CHECK_MESSAGE(txt.find("| <= 1s  |   50.0  |  0.75  |") != std::string::npos, txt);
+  CHECK_MESSAGE(txt.find("| <= 2s  |   75.0  | 1.1667 |") != std::string::npos, txt);
+  // the histogram accumulator does not store the pixels: --report is refused, naming both
+  CHECK(exit_code(run("--disp " + at("h4_pred.npy") + " --gt " + at("h4_gt.npy") + " --uncert " +
+                          at("h4_sigma.npy") + " --accumulator histogram --report " + at("h4h.txt"),
+                      "h4h.log")) == 1);
+  CHECK(text_of(at("h4h.log")).find("--report needs --accumulator exact") != std::string::npos);
+}
+
+TEST_CASE("sedloss-eval --gt-noc --obj-map: KITTI D1-bg / D1-fg / D1-all on a hand-made map") {
+  // 8 pixels, gt 20 except pixel 2 (100: ε = 4 is under 5 % of it) and pixel 7 (230: beyond
+  // --max-disp 192, but a valid KITTI pixel); pixels 6, 7 occluded (0 in disp_noc);
+  // foreground = pixels 3, 4, 5, 7. Errors 0, 4, 4, 10, 0.5, 5, 7, 1: outliers 1, 3, 5, 6.
+  const image<float> gt{8, 1, 1, {20, 20, 100, 20, 20, 20, 20, 230}},
+      pred{8, 1, 1, {20, 24, 104, 30, 20.5f, 25, 27, 231}},
+      noc{8, 1, 1, {20, 20, 100, 20, 20, 20, 0, 0}};
+  const sedloss::io::image<std::uint8_t> obj{8, 1, 1, {0, 0, 0, 1, 1, 1, 0, 1}};
+  sedloss::io::write_kitti_disparity(at("k_pred.png"), pred);
+  sedloss::io::write_kitti_disparity(at("k_gt.png"), gt);
+  sedloss::io::write_kitti_disparity(at("k_noc.png"), noc);
+  sedloss::io::write_png8(at("k_obj.png"), obj);
+  const std::string common = "--disp " + at("k_pred.png") + " --gt " + at("k_gt.png") +
+                             " --gt-noc " + at("k_noc.png") + " --obj-map " + at("k_obj.png");
+  REQUIRE(run(common + " --json " + at("k.json")) == 0);
+  json k = json_of(at("k.json")).at("kitti");
+  // noc: bg {0, 1, 2} → 1 of 3; fg {3, 4, 5} → 2 of 3; all 3 of 6
+  CHECK(k.at("noc").at("d1_bg").get<double>() == doctest::Approx(1.0 / 3));
+  CHECK(k.at("noc").at("d1_fg").get<double>() == doctest::Approx(2.0 / 3));
+  CHECK(k.at("noc").at("d1_all").get<double>() == doctest::Approx(0.5));
+  // all, gt < 192: bg {0, 1, 2, 6} → 2 of 4; fg {3, 4, 5} → 2 of 3; all 4 of 7
+  CHECK(k.at("all").at("d1_bg").get<double>() == doctest::Approx(0.5));
+  CHECK(k.at("all").at("d1_fg").get<double>() == doctest::Approx(2.0 / 3));
+  CHECK(k.at("all").at("d1_all").get<double>() == doctest::Approx(4.0 / 7));
+  CHECK(k.at("all").at("n_all").get<int>() == 7);
+  const std::string table = text_of(at("cli.log"));
+  CHECK_MESSAGE(table.find("D1-bg") != std::string::npos, table);
+  CHECK_MESSAGE(table.find("57.14 %") != std::string::npos, table);  // 4 / 7
+  // --protocol kitti: the devkit counts every gt > 0, so pixel 7 joins fg and all
+  REQUIRE(run(common + " --protocol kitti --json " + at("kp.json")) == 0);
+  const json jp = json_of(at("kp.json"));
+  k = jp.at("kitti");
+  CHECK(k.at("all").at("d1_fg").get<double>() == doctest::Approx(0.5));
+  CHECK(k.at("all").at("d1_all").get<double>() == doctest::Approx(0.5));
+  CHECK(jp.at("n_pixels").get<int>() == 8);
+  CHECK(jp.contains("thres5"));  // KITTI 2012's 2, 3, 4, 5 px
+  // a mask narrows both regions: pixels 0..3 only
+  const sedloss::io::image<std::uint8_t> half{8, 1, 1, {255, 255, 255, 255, 0, 0, 0, 0}};
+  sedloss::io::write_png8(at("k_mask.png"), half);
+  REQUIRE(run(common + " --mask " + at("k_mask.png") + " --json " + at("km.json")) == 0);
+  const json jm = json_of(at("km.json"));
+  CHECK(jm.at("n_pixels").get<int>() == 4);
+  CHECK(jm.at("epe").get<double>() == doctest::Approx((0 + 4 + 4 + 10) / 4.0));
+  CHECK(jm.at("kitti").at("noc").at("d1_fg").get<double>() == doctest::Approx(1.0));  // pixel 3
+  // an object map of another size is refused naming it
+  const sedloss::io::image<std::uint8_t> small{4, 1, 1, {0, 0, 0, 0}};
+  sedloss::io::write_png8(at("k_small.png"), small);
+  CHECK(exit_code(run(common + " --mask " + at("k_small.png"), "ks.log")) == 1);
+  CHECK_MESSAGE(text_of(at("ks.log")).find(at("k_small.png")) != std::string::npos,
+                text_of(at("ks.log")));
+}
+
+TEST_CASE("sedloss-eval --protocol middlebury: bad-0.5/1/2/4, rms and A50..A99 against numpy") {
+  const scene s = make_scene(160, 96, 31);
+  sedloss::io::write_npy(at("mb_pred.npy"), s.pred);
+  sedloss::io::write_npy(at("mb_gt.npy"), s.gt);
+  // mask0nocc-like: 255 non-occluded, 128 occluded, 0 invalid
+  image<float> m{160, 96, 1, {}};
+  for (int y = 0; y < 96; ++y)
+    for (int x = 0; x < 160; ++x) m.data.push_back(x < 20 ? 0.0f : (y < 30 ? 128.0f : 255.0f));
+  sedloss::io::write_npy(at("mb_mask.npy"), m);
+  for (const std::string hist : {"exact", "histogram"}) {
+    CAPTURE(hist);
+    REQUIRE(run("--disp " + at("mb_pred.npy") + " --gt " + at("mb_gt.npy") +
+                " --protocol middlebury --accumulator " + hist + " --json " + at("mb.json")) == 0);
+    if (std::system("/usr/bin/python3 -c 'import numpy' > /dev/null 2>&1") != 0) {
+      MESSAGE("/usr/bin/python3 with numpy not available: skipped");
+      return;
+    }
+    // the histogram accumulator locates a quantile inside one bucket (≤ 2^-7 relative)
+    const std::string cmd = std::string("/usr/bin/python3 ") + SEDLOSS_REFERENCE_QUANTILES + " " +
+                            at("mb_pred.npy") + " " + at("mb_gt.npy") + " " + at("mb.json") +
+                            " inf 0.5,1,2,4 " + (hist == "exact" ? "1e-9" : "8e-3") + " > " +
+                            at("mb_py.log") + " 2>&1";
+    CHECK_MESSAGE(exit_code(std::system(cmd.c_str())) == 0, text_of(at("mb_py.log")));
+  }
+  // --mask-min 255 keeps the non-occluded pixels only: the same numbers on the masked maps
+  REQUIRE(run("--disp " + at("mb_pred.npy") + " --gt " + at("mb_gt.npy") + " --mask " +
+              at("mb_mask.npy") + " --mask-min 255 --bad 0.5,3 --json " + at("mbm.json")) == 0);
+  image<float> gt_masked = s.gt;
+  for (std::size_t i = 0; i < m.data.size(); ++i)
+    if (m.data[i] < 255) gt_masked.data[i] = 0;
+  sedloss::io::write_npy(at("mb_gtm.npy"), gt_masked);
+  const std::string cmd = std::string("/usr/bin/python3 ") + SEDLOSS_REFERENCE_QUANTILES + " " +
+                          at("mb_pred.npy") + " " + at("mb_gtm.npy") + " " + at("mbm.json") +
+                          " 192 0.5,3 1e-9 > " + at("mb_py.log") + " 2>&1";
+  CHECK_MESSAGE(exit_code(std::system(cmd.c_str())) == 0, text_of(at("mb_py.log")));
+  // a threshold that is not a positive number is refused naming --bad and the item
+  CHECK(exit_code(run("--disp " + at("mb_pred.npy") + " --gt " + at("mb_gt.npy") + " --bad 1,x",
+                      "bad.log")) == 1);
+  CHECK(text_of(at("bad.log")).find("--bad: 'x' (item 2") != std::string::npos);
+}
+
+TEST_CASE("sedloss-eval: 8-bit ground truth (png8), a float16 NPY and PNG uncertainty maps") {
+  // ground truth on a 1/4 px grid, stored as value = 4·d in an 8-bit PNG (Middlebury style)
+  const int w = 40, h = 20;
+  image<float> gt{w, h, 1, {}}, pred{w, h, 1, {}}, conf{w, h, 1, {}};
+  sedloss::io::image<std::uint8_t> gt8{w, h, 1, {}}, conf8{w, h, 1, {}};
+  for (int i = 0; i < w * h; ++i) {
+    const int v = i % 7 == 0 ? 0 : 20 + (i * 37) % 200;  // 0 = no ground truth
+    gt8.data.push_back(static_cast<std::uint8_t>(v));
+    gt.data.push_back(static_cast<float>(v) / 4.0f);
+    pred.data.push_back(static_cast<float>(v) / 4.0f + 0.25f * static_cast<float>(i % 5));
+    conf8.data.push_back(static_cast<std::uint8_t>(255 - 50 * (i % 5)));
+    conf.data.push_back(static_cast<float>(255 - 50 * (i % 5)) / 255.0f);
+  }
+  sedloss::io::write_png8(at("m8_gt.png"), gt8);
+  sedloss::io::write_png8(at("m8_conf.png"), conf8);
+  sedloss::io::write_npy(at("m8_gt.npy"), gt);
+  sedloss::io::write_npy(at("m8_pred.npy"), pred);
+  sedloss::io::write_npy(at("m8_conf.npy"), conf);
+  REQUIRE(run("--disp " + at("m8_pred.npy") + " --gt " + at("m8_gt.png") +
+              " --gt-format png8 --gt-scale 4 --conf " + at("m8_conf.png") + " --json " +
+              at("m8a.json")) == 0);
+  REQUIRE(run("--disp " + at("m8_pred.npy") + " --gt " + at("m8_gt.npy") + " --conf " +
+              at("m8_conf.npy") + " --json " + at("m8b.json")) == 0);
+  const json a = json_of(at("m8a.json")), b = json_of(at("m8b.json"));
+  for (const char* key : {"n_pixels", "epe", "d1", "auc_est", "auc_opt"}) {
+    CAPTURE(key);
+    CHECK(a.at(key).get<double>() == doctest::Approx(b.at(key).get<double>()).epsilon(1e-12));
+  }
+  // without png8, an 8-bit PNG is refused naming the format to use
+  CHECK(exit_code(run("--disp " + at("m8_pred.npy") + " --gt " + at("m8_gt.png"), "m8.log")) == 1);
+  CHECK_MESSAGE(text_of(at("m8.log")).find("png8") != std::string::npos, text_of(at("m8.log")));
+  // a log σ cannot be stored in a PNG
+  CHECK(exit_code(run("--disp " + at("m8_pred.npy") + " --gt " + at("m8_gt.npy") +
+                          " --log-uncert " + at("m8_conf.png"),
+                      "m8l.log")) == 1);
+  CHECK_MESSAGE(text_of(at("m8l.log")).find("log sigma map cannot be a PNG") != std::string::npos,
+                text_of(at("m8l.log")));
+  // a float16 prediction (what a half-precision network writes): '<f2' values read exactly
+  {
+    std::vector<std::uint8_t> bytes{0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0};
+    const std::string dict = "{'descr': '<f2', 'fortran_order': False, 'shape': (20, 40), }\n";
+    bytes.push_back(static_cast<std::uint8_t>(dict.size()));
+    bytes.push_back(0);
+    bytes.insert(bytes.end(), dict.begin(), dict.end());
+    for (float v : pred.data) {  // every value k/4 with k < 2048: exact in binary16
+      const int k = static_cast<int>(v * 4.0f);
+      std::uint16_t half = 0;
+      if (k > 0) {
+        int e = 0;
+        while ((k >> e) >= 2) ++e;  // k = 1.m · 2^e, value = 1.m · 2^(e − 2)
+        half = static_cast<std::uint16_t>(((e - 2 + 15) << 10) | (((k << 10) >> e) & 0x3ff));
+      }
+      bytes.push_back(static_cast<std::uint8_t>(half & 0xff));
+      bytes.push_back(static_cast<std::uint8_t>(half >> 8));
+    }
+    std::ofstream(at("m8_pred16.npy"), std::ios::binary)
+        .write(reinterpret_cast<const char*>(bytes.data()),
+               static_cast<std::streamsize>(bytes.size()));
+  }
+  REQUIRE(run("--disp " + at("m8_pred16.npy") + " --gt " + at("m8_gt.npy") + " --json " +
+              at("m8c.json")) == 0);
+  CHECK(json_of(at("m8c.json")).at("epe").get<double>() ==
+        doctest::Approx(b.at("epe").get<double>()).epsilon(1e-12));
+}
+
+TEST_CASE("sedloss-eval --plot-images N: colour maps of the first N images only") {
+  fs::create_directories(at("pi_pred"));
+  fs::create_directories(at("pi_gt"));
+  for (int i = 0; i < 3; ++i) {
+    const scene s = make_scene(32, 24, 40 + static_cast<unsigned>(i));
+    sedloss::io::write_npy(at("pi_pred/im" + std::to_string(i) + ".npy"), s.pred);
+    sedloss::io::write_npy(at("pi_gt/im" + std::to_string(i) + ".npy"), s.gt);
+  }
+  REQUIRE(run("--disp " + at("pi_pred") + " --gt " + at("pi_gt") + " --plots " + at("pi_plots") +
+              " --plot-images 1") == 0);
+  CHECK(fs::exists(at("pi_plots/im0_overview.png")));
+  CHECK_FALSE(fs::exists(at("pi_plots/im1_overview.png")));
+  CHECK_FALSE(fs::exists(at("pi_plots/im2_overview.png")));
+  CHECK(fs::exists(at("pi_plots/density_epe.gp")));
+  if (std::system("gnuplot --version > /dev/null 2>&1") == 0)  // progress while rendering
+    CHECK(text_of(at("cli.log")).find("plotting 1/") != std::string::npos);
 }

@@ -1,9 +1,16 @@
 // sedloss-eval: offline evaluation of disparity + uncertainty maps (a thin CLI over the
 // evaluation library, sedloss/evaluation/evaluation.hpp).
 #include <CLI/CLI.hpp>
+#include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <limits>
 #include <string>
+#include <vector>
+
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "sedloss/cli/progress_bar.hpp"
 #include "sedloss/evaluation/evaluation.hpp"
@@ -11,16 +18,29 @@
 using namespace sedloss;
 
 int main(int argc, char** argv) {
+#if defined(__GLIBC__)
+  // Each image allocates a few MB of temporaries (its valid pixels, work copies); glibc serves
+  // such blocks by mmap and returns them to the kernel on free, so every image paid the page
+  // faults again (a third of the per-image time). Keep freed memory in the heap instead.
+  mallopt(M_MMAP_MAX, 0);
+  mallopt(M_TRIM_THRESHOLD, -1);
+#endif
   CLI::App app{
       "sedloss-eval: EPE, D1, APE, density-EPE AUC, sparsification and KL scores of disparity and "
       "uncertainty maps.\nInputs: --disp/--gt (and an uncertainty) as files, or as directories "
       "with "
       "matching file names, or --list FILE with 'prediction ground_truth [uncertainty]' lines.\n"
-      "Formats: .pfm, .npy, 16-bit KITTI .png (value/256); --gt-format vkitti2 for VKITTI2 depth."};
+      "Formats: .pfm, .npy (float16/32/64, integers), 16-bit KITTI .png (value/256); --gt-format "
+      "vkitti2 for VKITTI2 depth, png8 for 8-bit ground truths; an uncertainty .png is 16-bit/256 "
+      "or 8-bit/255."};
   std::string disp, gt, uncert, log_uncert, conf, list, root, uncert_kind = "sigma";
   std::string gt_format = "auto", crop, json_path, csv_path, plots_dir, accumulator = "exact";
-  double max_disp = 192.0;
+  std::string report_path, inlier_rule = "soft";
+  std::string mask, gt_noc, obj_map, bad, protocol;
+  double max_disp = 192.0, inlier_k = 3.0, mask_min = 1.0, gt_scale = 1.0;
+  std::vector<double> uncert_png_scale;
   bool per_image = false, quiet = false;
+  int plot_images = 8;
   app.add_option("--disp", disp, "predicted disparity: file or directory");
   app.add_option("--gt", gt, "ground-truth disparity: file or directory");
   auto* o_sigma = app.add_option("--uncert", uncert,
@@ -36,18 +56,56 @@ int main(int argc, char** argv) {
   app.add_option("--root", root, "directory that relative paths in --list are relative to");
   app.add_option("--uncert-kind", uncert_kind, "meaning of the third --list column")
       ->check(CLI::IsMember({"sigma", "log_sigma", "confidence"}));
-  app.add_option("--max-disp", max_disp, "valid pixels: 0 < gt < max-disp")->capture_default_str();
-  app.add_option("--gt-format", gt_format, "ground-truth format")
-      ->check(CLI::IsMember({"auto", "kitti", "pfm", "vkitti2", "npy"}))
+  auto* o_max_disp = app.add_option("--max-disp", max_disp, "valid pixels: 0 < gt < max-disp")
+                         ->capture_default_str();
+  app.add_option("--mask", mask,
+                 "evaluate only where this map (file for every image, or directory of matching "
+                 "names; gray PNG, NPY or PFM) is >= --mask-min");
+  app.add_option(
+         "--mask-min", mask_min,
+         "mask values selected: >= this (1: nonzero; 255: Middlebury mask0nocc non-occluded)")
       ->capture_default_str();
+  app.add_option(
+      "--gt-noc", gt_noc,
+      "KITTI disp_noc ground truth (file or directory): adds the noc row of D1-bg/fg/all");
+  app.add_option("--obj-map", obj_map,
+                 "KITTI obj_map (file or directory; nonzero = foreground): D1-bg / D1-fg / D1-all");
+  auto* o_bad =
+      app.add_option("--bad", bad, "bad-k thresholds in px, comma-separated (default 1,2,3)");
+  app.add_option("--protocol", protocol,
+                 "presets: kitti (devkit: every gt > 0, bad 2,3,4,5), middlebury (every gt > 0, "
+                 "bad 0.5,1,2,4), sceneflow (gt < 192, bad 1,2,3); explicit flags win")
+      ->check(CLI::IsMember({"kitti", "middlebury", "sceneflow"}));
+  app.add_option("--gt-format", gt_format, "ground-truth format")
+      ->check(CLI::IsMember({"auto", "kitti", "pfm", "vkitti2", "npy", "png8"}))
+      ->capture_default_str();
+  app.add_option(
+         "--gt-scale", gt_scale,
+         "--gt-format png8 (8-bit gray PNG, e.g. Middlebury 2001-2006): disparity = value / "
+         "this (value 0 = no ground truth)")
+      ->capture_default_str();
+  app.add_option("--uncert-png-scale", uncert_png_scale,
+                 "an uncertainty PNG reads as value / S16 (16-bit) or value / S8 (8-bit); two "
+                 "numbers S16 S8 (default 256 255)")
+      ->expected(2);
   app.add_option("--crop", crop,
                  "crop predictions (and same-size ground truth): X,Y,W,H, or W,H = the bottom-left "
                  "window (removes GwcNet-style top/right padding)");
   app.add_flag("--per-image", per_image, "also report every image (table, JSON, CSV)");
   app.add_option("--json", json_path, "write the metrics as JSON");
   app.add_option("--csv", csv_path, "write the metrics as CSV");
+  app.add_option("--report", report_path,
+                 "write the reference's statistic.txt tables (needs --accumulator exact)");
+  app.add_option("--inlier-rule", inlier_rule,
+                 "inliers of --report: soft = |eps - mean| < k std, fixed = eps < k, none")
+      ->check(CLI::IsMember({"soft", "fixed", "none"}))
+      ->capture_default_str();
+  app.add_option("--inlier-k", inlier_k, "k of --inlier-rule")->capture_default_str();
   app.add_option("--plots", plots_dir,
                  "write plots (PNG via gnuplot) and per-image colour maps here");
+  app.add_option("--plot-images", plot_images,
+                 "with --plots: colour maps of the first N images only (-1: every image)")
+      ->capture_default_str();
   app.add_option("--accumulator", accumulator,
                  "exact (stores the pixels) or histogram (bounded memory, reported error bounds)")
       ->check(CLI::IsMember({"exact", "histogram"}))
@@ -88,10 +146,40 @@ int main(int argc, char** argv) {
     options.accumulator.kind = kind;
     options.accumulator.mode = accumulator == "histogram" ? metrics::accumulator_mode::histogram
                                                           : metrics::accumulator_mode::exact;
+    std::vector<double> thresholds{1, 2, 3};
+    if (protocol == "kitti" || protocol == "middlebury") {
+      if (o_max_disp->count() == 0) max_disp = std::numeric_limits<double>::infinity();
+      thresholds =
+          protocol == "kitti" ? std::vector<double>{2, 3, 4, 5} : std::vector<double>{0.5, 1, 2, 4};
+    }
+    if (o_bad->count() > 0) thresholds = evaluation::parse_thresholds(bad, "--bad");
     SEDLOSS_CHECK(max_disp > 0.0, "--max-disp must be positive, got " << max_disp);
     options.accumulator.metrics.max_disp = max_disp;
+    options.accumulator.metrics.bad_thresholds = thresholds;
+    options.mask_min = mask_min;
+    SEDLOSS_CHECK(gt_scale > 0.0 && std::isfinite(gt_scale),
+                  "--gt-scale must be positive, got " << gt_scale);
+    options.gt_png8_scale = gt_scale;
+    if (uncert_png_scale.size() == 2) {
+      SEDLOSS_CHECK(uncert_png_scale[0] > 0.0 && uncert_png_scale[1] > 0.0,
+                    "--uncert-png-scale: both scales must be positive");
+      options.uncertainty_png.scale16 = uncert_png_scale[0];
+      options.uncertainty_png.scale8 = uncert_png_scale[1];
+    }
+    evaluation::attach_companion(inputs, mask, &evaluation::input_files::mask, "--mask");
+    evaluation::attach_companion(inputs, gt_noc, &evaluation::input_files::gt_noc, "--gt-noc");
+    evaluation::attach_companion(inputs, obj_map, &evaluation::input_files::obj_map, "--obj-map");
     options.per_image = per_image;
+    options.offline.rule = inlier_rule == "fixed"  ? metrics::inlier_rule::fixed
+                           : inlier_rule == "none" ? metrics::inlier_rule::none
+                                                   : metrics::inlier_rule::soft;
+    SEDLOSS_CHECK(options.offline.rule == metrics::inlier_rule::none || inlier_k > 0.0,
+                  "--inlier-k must be positive, got " << inlier_k);
+    options.offline.inlier_k = inlier_k;
+    SEDLOSS_CHECK(report_path.empty() || accumulator == "exact",
+                  "--report needs --accumulator exact (the report ranks the stored pixels)");
     options.plots_dir = plots_dir;
+    options.plot_images = plot_images;
     if (!crop.empty()) options.crop = evaluation::parse_crop(crop);
     const io::disparity_format format = io::parse_disparity_format(gt_format);
 
@@ -99,7 +187,7 @@ int main(int argc, char** argv) {
     cli::progress_bar bar(inputs.size(), "sedloss-eval", !quiet && inputs.size() > 1);
     for (std::size_t i = 0; i < inputs.size(); ++i) {
       const auto& in = inputs[i];
-      const auto& r = ev.add_files(in.name, in.prediction, in.ground_truth, in.uncertainty, format);
+      const auto& r = ev.add_files(in, format);
       char status[96];
       std::snprintf(status, sizeof status, "%s: EPE %.3f", in.name.c_str(), r.epe);
       bar.update(i + 1, status);
@@ -115,7 +203,12 @@ int main(int argc, char** argv) {
     }
     if (!json_path.empty()) evaluation::write_json(json_path, report, per_image);
     if (!csv_path.empty()) evaluation::write_csv(csv_path, report);
-    if (!plots_dir.empty() && !evaluation::write_plots(plots_dir, report))
+    if (!report_path.empty()) evaluation::write_offline_report(report_path, report);
+    const auto plotting = [&](int k, int total, const std::string& script) {
+      if (!quiet)
+        std::cerr << "sedloss-eval: plotting " << k << "/" << total << " (" << script << ")\n";
+    };
+    if (!plots_dir.empty() && !evaluation::write_plots(plots_dir, report, plotting))
       std::cerr << "sedloss-eval: gnuplot failed or is missing; the data and scripts are in "
                 << plots_dir << "\n";
   } catch (const sedloss::io_error& e) {

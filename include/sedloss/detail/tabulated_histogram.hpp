@@ -320,8 +320,7 @@ struct interpolate_kernel {
       }
       row c[stencil_points];  // c[d] = coefficient d of the 8 samples
       for (std::size_t d = 0; d < 4; ++d) c[d] = SEDLOSS_HALVES_LOW(u[d], u[d + 4]);
-      for (std::size_t d = 4; d < stencil_points; ++d)
-        c[d] = SEDLOSS_HALVES_HIGH(u[d - 4], u[d]);
+      for (std::size_t d = 4; d < stencil_points; ++d) c[d] = SEDLOSS_HALVES_HIGH(u[d - 4], u[d]);
       row s;
       load(s, ws.position + t);
       const row value = ((((c[5] * s + c[4]) * s + c[3]) * s + c[2]) * s + c[1]) * s + c[0];

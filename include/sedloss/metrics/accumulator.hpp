@@ -114,6 +114,19 @@ class accumulator {
     add_histogram(pred, gt, uncertainty, mask);
   }
 
+  /// Exact mode: adds samples already gathered with gather(…, options().kind,
+  /// options().metrics, …) — the same as add() of their image, without gathering twice.
+  /// \throws sedloss::invalid_argument in histogram mode or for samples of another kind.
+  void add_samples(const sample_set& s) {
+    SEDLOSS_CHECK(options_.mode == accumulator_mode::exact,
+                  "accumulator::add_samples: only the exact mode takes gathered samples");
+    SEDLOSS_CHECK(s.has_key == exact_.has_key && s.has_sigma == exact_.has_sigma,
+                  "accumulator::add_samples: the samples carry another kind of uncertainty");
+    add_exact_sums(s);
+    signed_.merge(s.signed_error);
+    exact_.append(s);
+  }
+
   /// Adds the pixels of another accumulator with equal options.
   void merge(const accumulator& other);
 

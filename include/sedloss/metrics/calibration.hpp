@@ -64,9 +64,16 @@ struct calibration_sums {
   std::uint64_t zero_sigma = 0;                     ///< pixels with σ = 0 (NLL +inf)
 
   void add(double error, double sigma) {
+    // cell = #{i : ε > q_i·σ}; with q ascending and σ ≥ 0 the condition holds for a prefix of
+    // the multipliers, so a branch-free binary search finds its end
     const auto& q = detail::calibration_multipliers();
     std::size_t cell = 0;
-    for (std::size_t i = 0; i < multipliers; ++i) cell += error > q[i] * sigma ? 1 : 0;
+    for (std::size_t len = multipliers; len > 1;) {
+      const std::size_t half = len / 2;
+      cell = error > q[cell + half - 1] * sigma ? cell + half : cell;
+      len -= half;
+    }
+    if (error > q[cell] * sigma) ++cell;
     count[cell] += 1;
     sum_error[cell] += error;
     if (sigma > 0.0)

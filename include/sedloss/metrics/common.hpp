@@ -146,28 +146,57 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
   sample_set s;
   s.has_key = has_key;
   s.has_sigma = has_sigma;
-  double shift = 0.0, sum = 0.0, sum_sq = 0.0;  // d − d̂, shifted by the first valid pixel's
+  const auto is_valid = [&](std::size_t i) {
+    return mask.empty() ? is_valid_gt(static_cast<double>(gt[i]), options.max_disp) : mask[i] != 0;
+  };
+  // Pass 1 (it vectorises): the valid count, so that the vectors are allocated once.
+  std::size_t count = 0;
+  for (std::size_t i = 0; i < n; ++i) count += is_valid(i) ? 1 : 0;
+  std::size_t first = 0;
+  while (count > 0 && !is_valid(first)) ++first;
+  // Pass 2 writes every pixel at the next free slot and advances the slot by its validity: no
+  // data-dependent branch; a NaN (or a negative σ) at a valid pixel only sets a flag here.
+  s.error.resize(count + 1);
+  s.gt.resize(count + 1);
+  if (has_sigma) s.sigma.resize(count + 1);
+  if (has_key) s.key.resize(count + 1);
+  const double shift = count ? static_cast<double>(gt[first] - pred[first]) : 0.0;  // d − d̂
+  double sum = 0.0, sum_sq = 0.0;
+  bool bad = false;
+  std::size_t m = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const double g = static_cast<double>(gt[i]);
-    if (g > 0.0) ++s.n_gt;
-    const bool valid = mask.empty() ? is_valid_gt(g, options.max_disp) : mask[i] != 0;
-    if (!valid) continue;
+    s.n_gt += g > 0.0 ? 1 : 0;
+    const bool valid = is_valid(i);
     const double p = static_cast<double>(pred[i]);
-    SEDLOSS_CHECK(!std::isnan(p) && !std::isnan(g),
-                  "metrics: prediction or ground truth at valid pixel " << i << " is NaN");
-    // ε in the input precision, as the reference computes it (float32 |d̂ − d|).
-    s.error.push_back(static_cast<double>(std::fabs(pred[i] - gt[i])));
-    const double signed_error = static_cast<double>(gt[i] - pred[i]);  // input precision
-    if (s.error.size() == 1) shift = signed_error;
-    sum += signed_error - shift;
-    sum_sq += (signed_error - shift) * (signed_error - shift);
-    s.gt.push_back(g);
+    bad |= valid & (std::isnan(p) | std::isnan(g));
+    // ε and d − d̂ in the input precision, as the reference computes them (float32)
+    s.error[m] = static_cast<double>(std::fabs(pred[i] - gt[i]));
+    s.gt[m] = g;
+    const double d = valid ? static_cast<double>(gt[i] - pred[i]) - shift : 0.0;
+    sum += d;
+    sum_sq += d * d;
     if (has_key) {
-      const double u = detail::checked_uncertainty(uncertainty[i], kind, i);
-      if (has_sigma) s.sigma.push_back(u);
-      s.key.push_back(kind == uncertainty_kind::confidence ? -u : u);
+      const Scalar u = uncertainty[i];
+      bad |= valid & (std::isnan(u) | (kind == uncertainty_kind::sigma && u < Scalar(0)));
+      double v = static_cast<double>(u);
+      if (kind == uncertainty_kind::log_sigma) v = valid ? static_cast<double>(std::exp(u)) : 0.0;
+      if (has_sigma) s.sigma[m] = v;
+      s.key[m] = kind == uncertainty_kind::confidence ? -v : v;
+    }
+    m += valid ? 1 : 0;
+  }
+  if (bad) {  // rare: the first offending pixel, named
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!is_valid(i)) continue;
+      SEDLOSS_CHECK(
+          !std::isnan(static_cast<double>(pred[i])) && !std::isnan(static_cast<double>(gt[i])),
+          "metrics: prediction or ground truth at valid pixel " << i << " is NaN");
+      if (has_key) (void)detail::checked_uncertainty(uncertainty[i], kind, i);
     }
   }
+  for (auto* v : {&s.error, &s.gt, &s.sigma, &s.key})
+    if (!v->empty()) v->resize(count);
   s.signed_error.add_shifted(static_cast<double>(s.size()), shift, sum, sum_sq);
   return s;
 }

@@ -134,8 +134,8 @@ void add_kitti_d1(span<const Scalar> pred, span<const Scalar> gt_all, span<const
   counts.has_objects = counts.has_objects || !obj_map.empty();
   for (std::size_t i = 0; i < n; ++i) {
     if (!mask.empty() && mask[i] == 0) continue;
-    const int c = !obj_map.empty() && obj_map[i] != Scalar(0) ? kitti_d1_counts::fg
-                                                               : kitti_d1_counts::bg;
+    const int c =
+        !obj_map.empty() && obj_map[i] != Scalar(0) ? kitti_d1_counts::fg : kitti_d1_counts::bg;
     const auto count = [&](int region, Scalar g) {
       if (!is_valid_gt(static_cast<double>(g), max_disp)) return;
       const double e = static_cast<double>(std::fabs(pred[i] - g));

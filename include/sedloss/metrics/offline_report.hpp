@@ -87,16 +87,28 @@ struct offline_report {
 };
 
 namespace detail {
-inline mean_std mean_std_of(span<const double> v) {
+/// Mean and biased std of f(i) over the i < n with keep(i), in two passes (no copy).
+template <class Keep, class F>
+mean_std mean_std_where(std::size_t n, Keep keep, F f) {
   mean_std r;
-  if (v.empty()) return r;
-  double s = 0.0;
-  for (double x : v) s += x;
-  r.mean = s / static_cast<double>(v.size());
+  double sum = 0.0;
+  std::size_t count = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (keep(i)) {
+      sum += f(i);
+      ++count;
+    }
+  if (count == 0) return r;
+  r.mean = sum / static_cast<double>(count);
   double ss = 0.0;
-  for (double x : v) ss += (x - r.mean) * (x - r.mean);
-  r.std = std::sqrt(ss / static_cast<double>(v.size()));
+  for (std::size_t i = 0; i < n; ++i)
+    if (keep(i)) ss += (f(i) - r.mean) * (f(i) - r.mean);
+  r.std = std::sqrt(ss / static_cast<double>(count));
   return r;
+}
+inline mean_std mean_std_of(span<const double> v) {
+  return mean_std_where(
+      v.size(), [](std::size_t) { return true; }, [&](std::size_t i) { return v[i]; });
 }
 /// The reference's keypoints: 0, then the value at position ⌊i·n/20⌋ − 1 of the ascending order
 /// (the largest when that count is 0).
@@ -154,7 +166,10 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
       inlier[i] = std::fabs(s.error[i] - o.error.mean) < options.inlier_k * o.error.std;
   }
   std::vector<double> error_in, key_in;
-  std::size_t outliers_in = 0;
+  std::size_t in_count = 0, outliers_in = 0;
+  for (char v : inlier) in_count += v ? 1 : 0;
+  error_in.reserve(in_count);
+  if (s.has_key) key_in.reserve(in_count);
   for (std::size_t i = 0; i < n; ++i)
     if (inlier[i]) {
       error_in.push_back(s.error[i]);
@@ -186,15 +201,14 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   }
   if (!s.has_key) return o;
   if (!s.has_sigma) {  // a confidence: the key is −confidence
-    std::vector<double> confidence(s.key.size());
-    for (std::size_t i = 0; i < n; ++i) confidence[i] = -s.key[i];
-    o.uncertainty = detail::mean_std_of(confidence);
+    o.uncertainty = detail::mean_std_where(
+        n, [](std::size_t) { return true; }, [&](std::size_t i) { return -s.key[i]; });
     return o;
   }
   o.uncertainty = detail::mean_std_of(s.sigma);
-  std::vector<double> ape(n);
-  for (std::size_t i = 0; i < n; ++i) ape[i] = std::fabs(s.error[i] - s.sigma[i]);
-  o.ape = detail::mean_std_of(ape);
+  o.ape = detail::mean_std_where(
+      n, [](std::size_t) { return true; },
+      [&](std::size_t i) { return std::fabs(s.error[i] - s.sigma[i]); });
 
   o.multiples = r.calibration.multiples;
   o.within_fraction = r.calibration.within_fraction;
@@ -203,15 +217,13 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   for (double t : options.precision_thresholds) {
     offline_report::precision_row row;
     row.t = t;
-    std::vector<double> e, sg;
-    for (std::size_t i = 0; i < n; ++i)
-      if (std::fabs(s.error[i] - o.error.mean) < t * o.error.std) {
-        e.push_back(s.error[i]);
-        sg.push_back(s.sigma[i]);
-      }
-    row.fraction = n ? static_cast<double>(e.size()) / static_cast<double>(n) : nan;
-    row.error = detail::mean_std_of(e);
-    row.sigma = detail::mean_std_of(sg);
+    const double bound = t * o.error.std, mu = o.error.mean;
+    const auto inside = [&](std::size_t i) { return std::fabs(s.error[i] - mu) < bound; };
+    std::size_t count = 0;
+    for (std::size_t i = 0; i < n; ++i) count += inside(i) ? 1 : 0;
+    row.fraction = n ? static_cast<double>(count) / static_cast<double>(n) : nan;
+    row.error = detail::mean_std_where(n, inside, [&](std::size_t i) { return s.error[i]; });
+    row.sigma = detail::mean_std_where(n, inside, [&](std::size_t i) { return s.sigma[i]; });
     o.precision.push_back(row);
   }
   return o;

@@ -51,26 +51,109 @@ struct threshold_sums {
   }
 };
 
+namespace detail {
+/// Order-preserving map of a double to uint64 (−0 folded onto +0, so equal keys ⇔ equal bits).
+inline std::uint64_t ordered_bits64(double x) noexcept {
+  if (x == 0.0) x = 0.0;
+  std::uint64_t b;
+  std::memcpy(&b, &x, sizeof b);
+  return (b >> 63) ? ~b : (b | (std::uint64_t{1} << 63));
+}
+}  // namespace detail
+
+namespace detail {
+/// Places the order statistics of the absolute positions [pos_begin, pos_end) (ascending,
+/// unique, inside [base, base + (last − first))) at their places: nth_element at the middle
+/// position, then each side on its own part. O(n log P) for P positions.
+inline void select_positions(double* first, double* last, std::size_t base,
+                             const std::size_t* pos_begin, const std::size_t* pos_end) {
+  while (pos_begin != pos_end) {
+    const std::size_t* mid = pos_begin + (pos_end - pos_begin) / 2;
+    double* nth = first + (*mid - base);
+    std::nth_element(first, nth, last);
+    select_positions(first, nth, base, pos_begin, mid);
+    first = nth + 1;  // the right side, iteratively
+    base = *mid + 1;
+    pos_begin = mid + 1;
+  }
+}
+}  // namespace detail
+
 /// The keys at the given ascending 0-based positions of the ascending order of `key`
-/// (order statistics), by repeated nth_element on one copy. positions must be < key.size().
+/// (order statistics), by nth_element on one copy, splitting at the middle position each time
+/// (O(n log P) for P positions). positions must be ascending and < key.size().
 inline std::vector<double> order_statistics(span<const double> key,
                                             const std::vector<std::size_t>& positions) {
-  std::vector<double> work(key.begin(), key.end());
+  for (std::size_t k = 0; k < positions.size(); ++k) {
+    SEDLOSS_CHECK(positions[k] < key.size(),
+                  "order_statistics: position " << positions[k] << " >= size " << key.size());
+    SEDLOSS_CHECK(k == 0 || positions[k - 1] <= positions[k],
+                  "order_statistics: positions must be ascending (position " << k << ")");
+  }
+  std::vector<std::size_t> unique_positions(positions);
+  unique_positions.erase(std::unique(unique_positions.begin(), unique_positions.end()),
+                         unique_positions.end());
+  const std::size_t n = key.size();
   std::vector<double> out;
   out.reserve(positions.size());
-  std::size_t lo = 0;  // everything before lo is ≤ every element from lo on
-  for (std::size_t p : positions) {
-    SEDLOSS_CHECK(p < work.size(),
-                  "order_statistics: position " << p << " >= size " << work.size());
-    SEDLOSS_ASSERT(p >= lo || p + 1 == lo);
-    if (p + 1 == lo) {  // repeated position
-      out.push_back(work[p]);
-      continue;
+  if (n < 16384 || unique_positions.size() * 256 > n) {  // small: select on a copy
+    std::vector<double> work(key.begin(), key.end());
+    detail::select_positions(work.data(), work.data() + work.size(), 0, unique_positions.data(),
+                             unique_positions.data() + unique_positions.size());
+    for (std::size_t p : positions) out.push_back(work[p]);
+    return out;
+  }
+  // Large: a histogram of the order-preserving bit patterns (2^16 buckets over their range) puts
+  // each position in one bucket; only those buckets' keys are gathered and selected. Three
+  // streaming passes instead of log P partitions of the whole copy.
+  std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
+  for (double k : key) {
+    const std::uint64_t b = detail::ordered_bits64(k);
+    lo = std::min(lo, b);
+    hi = std::max(hi, b);
+  }
+  constexpr std::size_t buckets = std::size_t{1} << 16;
+  int shift = 0;
+  while (((hi - lo) >> shift) >= buckets) ++shift;
+  std::vector<std::uint32_t> count(buckets, 0);
+  for (double k : key) ++count[static_cast<std::size_t>((detail::ordered_bits64(k) - lo) >> shift)];
+  std::vector<std::size_t> slot(buckets, buckets), slot_bucket, slot_first_rank;
+  std::vector<std::size_t> bucket_of(unique_positions.size());
+  std::size_t below = 0, b = 0;
+  for (std::size_t q = 0; q < unique_positions.size(); ++q) {
+    while (below + count[b] <= unique_positions[q]) below += count[b++];
+    bucket_of[q] = b;
+    if (slot[b] == buckets) {
+      slot[b] = slot_bucket.size();
+      slot_bucket.push_back(b);
+      slot_first_rank.push_back(below);  // absolute rank of the bucket's first key
     }
-    std::nth_element(work.begin() + static_cast<std::ptrdiff_t>(lo),
-                     work.begin() + static_cast<std::ptrdiff_t>(p), work.end());
-    out.push_back(work[p]);
-    lo = p + 1;
+  }
+  std::vector<std::size_t> begin(slot_bucket.size() + 1, 0);
+  for (std::size_t k = 0; k < slot_bucket.size(); ++k)
+    begin[k + 1] = begin[k] + count[slot_bucket[k]];
+  std::vector<double> local(begin.back());
+  std::vector<std::size_t> fill(begin.begin(), begin.end() - 1);
+  for (double k : key) {
+    const std::size_t sl =
+        slot[static_cast<std::size_t>((detail::ordered_bits64(k) - lo) >> shift)];
+    if (sl != buckets) local[fill[sl]++] = k;
+  }
+  for (std::size_t first = 0; first < unique_positions.size();) {  // each bucket's positions
+    std::size_t last = first;
+    while (last < unique_positions.size() && bucket_of[last] == bucket_of[first]) ++last;
+    const std::size_t sl = slot[bucket_of[first]];
+    detail::select_positions(local.data() + begin[sl], local.data() + begin[sl + 1],
+                             slot_first_rank[sl], unique_positions.data() + first,
+                             unique_positions.data() + last);
+    first = last;
+  }
+  for (std::size_t p : positions) {
+    const std::size_t q = static_cast<std::size_t>(
+        std::lower_bound(unique_positions.begin(), unique_positions.end(), p) -
+        unique_positions.begin());
+    const std::size_t sl = slot[bucket_of[q]];
+    out.push_back(local[begin[sl] + (p - slot_first_rank[sl])]);
   }
   return out;
 }
@@ -86,9 +169,16 @@ inline threshold_sums sums_at_thresholds(span<const double> key, span<const doub
   // between[j]: keys in (t_{j-1}, t_j); between[m]: keys above every threshold.
   std::vector<double> between_sum(m + 1, 0.0), equal_sum(m, 0.0);
   std::vector<std::size_t> between_count(m + 1, 0), equal_count(m, 0);
+  const double* const t = thresholds.data();
   for (std::size_t i = 0; i < key.size(); ++i) {
-    const auto j = static_cast<std::size_t>(
-        std::lower_bound(thresholds.begin(), thresholds.end(), key[i]) - thresholds.begin());
+    // lower_bound without a data-dependent branch (the comparisons become conditional moves)
+    std::size_t j = 0;
+    for (std::size_t len = m; len > 1;) {
+      const std::size_t half = len / 2;
+      j = t[j + half - 1] < key[i] ? j + half : j;
+      len -= half;
+    }
+    if (m > 0 && t[j] < key[i]) ++j;
     if (j < m && thresholds[j] == key[i]) {
       equal_sum[j] += value[i];
       ++equal_count[j];
@@ -115,16 +205,6 @@ inline threshold_sums sums_at_thresholds(span<const double> key, span<const doub
   r.thresholds = std::move(thresholds);
   return r;
 }
-
-namespace detail {
-/// Order-preserving map of a double to uint64 (−0 folded onto +0, so equal keys ⇔ equal bits).
-inline std::uint64_t ordered_bits64(double x) noexcept {
-  if (x == 0.0) x = 0.0;
-  std::uint64_t b;
-  std::memcpy(&b, &x, sizeof b);
-  return (b >> 63) ? ~b : (b | (std::uint64_t{1} << 63));
-}
-}  // namespace detail
 
 /// Tie-rule sums S(c) (file comment) of `value` over the c smallest-`key` pixels, for each c of
 /// `counts` (ascending, each ≤ n; S(0) = 0).

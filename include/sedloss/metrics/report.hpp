@@ -257,11 +257,11 @@ inline image_average average_over_images(span<const metrics_report> reports,
   const double f = a.n_images > 0 ? 1.0 / static_cast<double>(a.n_images)
                                   : std::numeric_limits<double>::quiet_NaN();
   for (double* p : scalars_sum) *p *= f;
-  for (auto* v : {&m.bad, &m.curve_opt, &m.curve_est, &m.curve_d1_opt, &m.curve_d1_est,
-                  &m.sparsification_epe.curve, &m.sparsification_epe.oracle,
-                  &m.sparsification_d1.curve, &m.sparsification_d1.oracle, &m.quantiles,
-                  &m.calibration.coverage,
-                  &m.calibration.within_fraction, &m.calibration.within_epe})
+  for (auto* v :
+       {&m.bad, &m.curve_opt, &m.curve_est, &m.curve_d1_opt, &m.curve_d1_est,
+        &m.sparsification_epe.curve, &m.sparsification_epe.oracle, &m.sparsification_d1.curve,
+        &m.sparsification_d1.oracle, &m.quantiles, &m.calibration.coverage,
+        &m.calibration.within_fraction, &m.calibration.within_epe})
     detail::scale_vector(*v, f);
   return a;
 }

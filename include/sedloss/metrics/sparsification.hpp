@@ -82,13 +82,44 @@ struct sparsification_result {
   double aurg = 0.0;           ///< metric_all − trapz(curve)
 };
 
+namespace detail {
+inline bool is_indicator(span<const double> v) {
+  bool binary = true;
+  for (double x : v) binary &= (x == 0.0) | (x == 1.0);
+  return binary;
+}
+/// sparsification_curve(v, v) of a 0/1 vector from its count of ones alone (the same value):
+/// the percentile threshold of u = −v either keeps every pixel (mean = ones / n) or only the
+/// zeros (mean 0).
+inline std::vector<double> indicator_oracle(span<const double> v, int intervals) {
+  SEDLOSS_CHECK(intervals >= 1, "sparsification_curve: intervals = " << intervals << ", need >= 1");
+  const std::size_t n = v.size(), m = static_cast<std::size_t>(intervals);
+  std::vector<double> curve(m + 1, std::numeric_limits<double>::quiet_NaN());
+  if (n == 0) return curve;
+  std::size_t ones = 0;
+  for (double x : v) ones += x == 1.0 ? 1 : 0;
+  curve[m] = 0.0;
+  for (std::size_t t = 0; t < m; ++t) {
+    // u ascending: `ones` values −1, then zeros; thr = lerp(u_(f), u_(f+1)) as numpy
+    const std::size_t f = (n - 1) * t / m;
+    const double frac = static_cast<double>((n - 1) * t % m) / static_cast<double>(m);
+    const double a = f < ones ? -1.0 : 0.0;
+    const double b = f + 1 < n ? (f + 1 < ones ? -1.0 : 0.0) : a;
+    const double thr = frac >= 0.5 ? b - (b - a) * (1.0 - frac) : a + (b - a) * frac;
+    curve[t] = thr <= -1.0 ? static_cast<double>(ones) / static_cast<double>(n) : 0.0;
+  }
+  return curve;
+}
+}  // namespace detail
+
 /// \param key     uncertainty, ascending = most certain (σ, or −confidence)
 /// \param value   per-pixel metric (ε, or the D1 indicator), also the oracle's ranking
 inline sparsification_result sparsification(span<const double> key, span<const double> value,
                                             int intervals = 50) {
   sparsification_result r;
   r.curve = sparsification_curve(key, value, intervals);
-  r.oracle = sparsification_curve(value, value, intervals);
+  r.oracle = detail::is_indicator(value) ? detail::indicator_oracle(value, intervals)
+                                         : sparsification_curve(value, value, intervals);
   if (value.empty()) {
     r.metric_all = r.ause = r.aurg = std::numeric_limits<double>::quiet_NaN();
     return r;

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <utility>
 #include <vector>
@@ -30,6 +31,39 @@ inline double ape_mean(span<const double> error, span<const double> sigma) {
 /// the result is (Q((c−1)/2) + Q(c/2)) / 2 with Q the value covering a position and c = W.
 /// With unit weights this is the ordinary median (mean of the two middle values for even c).
 inline double weighted_median(std::vector<std::pair<double, double>> value_weight, double c) {
+  if (value_weight.size() >= 16384) {
+    // Large: weights summed per bucket of the values' order-preserving bit pattern (2^16
+    // buckets over their range); only the bucket holding a position is sorted.
+    std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
+    for (const auto& vw : value_weight) {
+      const std::uint64_t b = detail::ordered_bits64(vw.first);
+      lo = std::min(lo, b);
+      hi = std::max(hi, b);
+    }
+    constexpr std::size_t buckets = std::size_t{1} << 16;
+    int shift = 0;
+    while (((hi - lo) >> shift) >= buckets) ++shift;
+    const auto bucket_of = [&](double v) {
+      return static_cast<std::size_t>((detail::ordered_bits64(v) - lo) >> shift);
+    };
+    std::vector<double> weight(buckets, 0.0);
+    for (const auto& vw : value_weight) weight[bucket_of(vw.first)] += vw.second;
+    const auto quantile = [&](double position) {
+      double covered = 0.0;
+      std::size_t b = 0;
+      while (b + 1 < buckets && !(position < covered + weight[b])) covered += weight[b++];
+      std::vector<std::pair<double, double>> inside;
+      for (const auto& vw : value_weight)
+        if (bucket_of(vw.first) == b) inside.push_back(vw);
+      std::sort(inside.begin(), inside.end());
+      for (const auto& [v, w] : inside) {
+        covered += w;
+        if (position < covered) return v;
+      }
+      return inside.empty() ? value_weight.back().first : inside.back().first;  // rounding
+    };
+    return 0.5 * (quantile(0.5 * (c - 1.0)) + quantile(0.5 * c));
+  }
   std::sort(value_weight.begin(), value_weight.end());
   const auto quantile = [&](double position) {
     double covered = 0.0;
@@ -57,6 +91,14 @@ inline double ape_median(span<const double> error, span<const double> sigma,
   for (double e : error) {
     less += e < t ? 1 : 0;
     equal += e == t ? 1 : 0;
+  }
+  if (c - less == equal) {  // the cut ends with its tie group: c unit weights, a plain median
+    std::vector<double> kept;
+    kept.reserve(c);
+    for (std::size_t i = 0; i < error.size(); ++i)
+      if (error[i] <= t) kept.push_back(std::fabs(error[i] - sigma[i]));
+    const std::vector<double> mid = order_statistics(kept, {(c - 1) / 2, c / 2});
+    return 0.5 * (mid[0] + mid[1]);
   }
   const double tie_weight = static_cast<double>(c - less) / static_cast<double>(equal);
   std::vector<std::pair<double, double>> kept;

@@ -8,11 +8,13 @@
 /// private).
 
 #include <cstddef>
+#include <functional>
 #include <string>
 #include <vector>
 
 #include "sedloss/io/formats.hpp"
 #include "sedloss/metrics/accumulator.hpp"
+#include "sedloss/metrics/offline_report.hpp"
 
 namespace sedloss::evaluation {
 
@@ -25,6 +27,9 @@ struct crop_window {
   bool bottom_left = false;
   bool enabled() const noexcept { return width > 0 && height > 0; }
 };
+/// "0.5,1,2,4": positive, finite thresholds in px (bad-k). \throws sedloss::invalid_argument
+/// naming `flag` and the offending item.
+std::vector<double> parse_thresholds(const std::string& text, const std::string& flag);
 /// "X,Y,W,H" or "W,H" (bottom-left window). \throws sedloss::invalid_argument.
 crop_window parse_crop(const std::string& text);
 /// The window as --crop takes it: "X,Y,W,H", or "W,H" for the bottom-left window.
@@ -49,7 +54,15 @@ struct evaluation_options {
   metrics::accumulator_options accumulator;  ///< mode (exact here by default), kind, metric options
   bool per_image = false;                    ///< include per-image entries in JSON / CSV
   std::string plots_dir;                     ///< non-empty: write per-image maps while adding
+  /// Per-image colour maps for the first this many images only (negative: every image).
+  int plot_images = 8;
   crop_window crop;
+  metrics::offline_report_options offline;  ///< inlier rule of the reference's report
+  /// A --mask value v selects the pixel when v >= mask_min (1: every nonzero integer value;
+  /// 255: only Middlebury's mask0nocc.png non-occluded pixels).
+  double mask_min = 1.0;
+  double gt_png8_scale = 1.0;  ///< ground truth in the png8 format: disparity = value / this
+  io::png_scalar_scale uncertainty_png;  ///< an uncertainty PNG reads as value / this
   evaluation_options() { accumulator.mode = metrics::accumulator_mode::exact; }
 };
 
@@ -67,6 +80,27 @@ struct evaluation_report {
   metrics::image_average per_image_mean;  ///< mean over images (10 % valid-fraction rule)
   std::vector<image_result> images;
   log_histogram distribution;
+  /// The reference's statistic.txt values over the pooled pixels; only the exact accumulator
+  /// (which stores the pixels) gives them.
+  bool has_offline = false;
+  metrics::offline_report offline;
+  /// D1-bg / D1-fg / D1-all over noc and all (KITTI devkit), when images came with a noc ground
+  /// truth or an object map.
+  bool has_kitti = false;
+  metrics::kitti_d1_counts kitti;
+};
+
+/// Optional per-image maps beside the prediction, of its size (width 0: not given).
+struct image_regions {
+  io::image<float> mask;     ///< evaluate where mask >= evaluation_options::mask_min
+  io::image<float> gt_noc;   ///< KITTI disp_noc: the non-occluded ground truth
+  io::image<float> obj_map;  ///< KITTI obj_map: nonzero = foreground object
+};
+
+// ------------------------------------------------------------------------------ inputs
+struct input_files {
+  std::string name, prediction, ground_truth, uncertainty;
+  std::string mask, gt_noc, obj_map;  ///< optional companions (empty: none)
 };
 
 /// Accumulates images; see the file comment.
@@ -83,7 +117,8 @@ class evaluator {
                                      io::image<float> uncertainty = {},
                                      const std::string& source_prediction = {},
                                      const std::string& source_ground_truth = {},
-                                     const std::string& source_uncertainty = {});
+                                     const std::string& source_uncertainty = {},
+                                     const image_regions& regions = {});
   /// Reads the files (ground truth in `gt_format`) and adds them; io_error names the file. The
   /// ground truth is read first: without a crop, a prediction of another size is refused from
   /// its header, as is an uncertainty map of another size than the prediction.
@@ -91,14 +126,24 @@ class evaluator {
       const std::string& name, const std::string& prediction, const std::string& ground_truth,
       const std::string& uncertainty,
       io::disparity_format gt_format = io::disparity_format::automatic);
+  /// The same for `in`, with its mask, noc ground truth and object map (each of the
+  /// prediction's size, else io_error naming the file).
+  const metrics::metrics_report& add_files(
+      const input_files& in, io::disparity_format gt_format = io::disparity_format::automatic);
   std::size_t image_count() const noexcept { return images_.size(); }
   evaluation_report report() const;
+  /// An uncertainty map for options().accumulator.kind: PFM or NPY values, or a one-channel PNG
+  /// as value / options().uncertainty_png (16-bit: / 256, 8-bit: / 255 by default); a log σ PNG
+  /// is refused (PNG holds no negative values). \throws sedloss::io_error naming the file.
+  io::image<float> read_uncertainty(const std::string& path,
+                                    const io::expected_size& expected = {}) const;
 
  private:
   evaluation_options options_;
   metrics::accumulator pooled_;
   std::vector<image_result> images_;
   log_histogram distribution_;
+  metrics::kitti_d1_counts kitti_;
 };
 
 // ------------------------------------------------------------------------------ outputs
@@ -109,12 +154,20 @@ class evaluator {
 std::string format_table(const evaluation_report& r);
 std::string to_json(const evaluation_report& r, bool per_image);
 void write_json(const std::string& path, const evaluation_report& r, bool per_image);
+/// The reference's statistic.txt (post_process/generate_statistic.py of SEDNet) from
+/// r.offline, in its layout (PrettyTable tables, numbers as Python prints them) so that the two
+/// files can be compared with diff; see tools/README.md for the differences that remain.
+/// \throws sedloss::invalid_argument when the report has no offline values (histogram mode).
+std::string format_offline_report(const evaluation_report& r);
+void write_offline_report(const std::string& path, const evaluation_report& r);
 /// One row per image (when there are per-image results) and a final "ALL" row (pooled).
 void write_csv(const std::string& path, const evaluation_report& r);
 /// Density–EPE and density–D1 curves (Opt. vs Est.), the error-vs-σ distributions (paper Fig. 5),
 /// sparsification curves; gnuplot (pngcairo) renders DIR/*.png from DIR/*.dat + DIR/*.gp.
 /// Returns false (after writing the data and scripts) when gnuplot could not be run.
-bool write_plots(const std::string& dir, const evaluation_report& r);
+/// `progress` (optional) is called with (k, total, script) before gnuplot renders each figure.
+bool write_plots(const std::string& dir, const evaluation_report& r,
+                 const std::function<void(int, int, const std::string&)>& progress = {});
 
 /// Runs gnuplot (the one found at configure time) on DIR/`script` inside DIR, its messages in
 /// DIR/`script`.log. Returns whether it succeeded.
@@ -126,16 +179,19 @@ void write_image_maps(const std::string& dir, const std::string& name,
                       const io::image<float>& uncertainty, metrics::uncertainty_kind kind,
                       double max_disp);
 
-// ------------------------------------------------------------------------------ inputs
-struct input_files {
-  std::string name, prediction, ground_truth, uncertainty;
-};
 /// Files or directories: a directory pairs each prediction with the ground truth (and
 /// uncertainty) of the same file name, or else of the same stem (name without extension).
 /// \throws sedloss::io_error naming the directory / missing counterpart.
 std::vector<input_files> match_inputs(const std::string& prediction,
                                       const std::string& ground_truth,
                                       const std::string& uncertainty);
+/// Sets `field` of every input from `path`: a directory pairs each prediction with its file of
+/// the same name (or stem), a file serves every image. `flag` names the option in messages.
+/// \throws sedloss::io_error naming the directory or the missing counterpart.
+void attach_companion(std::vector<input_files>& inputs, const std::string& path,
+                      std::string input_files::*field, const std::string& flag);
+/// A mask or object map: 8-bit PNG (gray; 16-bit scaled to 8 bits), or NPY / PFM values.
+io::image<float> read_region_map(const std::string& path, const io::expected_size& expected = {});
 /// A list file: one "prediction ground_truth [uncertainty]" per line; '#' starts a comment;
 /// relative paths are relative to `root` (if non-empty).
 std::vector<input_files> read_list_file(const std::string& path, const std::string& root = {});
