@@ -97,43 +97,46 @@ struct tile_statistics_kernel {
   SEDLOSS_ALWAYS_INLINE static void run(const pixel_tile& tile, std::size_t cnt,
                                         const double* __restrict value,
                                         const pixel_statistics_settings& settings, double* sums) {
-    double of_valid[tile_size], of_inliers[tile_size];
-    auto add = [&](pixel_sum inliers, pixel_sum valid) {
-      sums[inliers] += sum_by_lanes(of_inliers, cnt);
-      if (valid != pixel_sum_count) sums[valid] += sum_by_lanes(of_valid, cnt);
-    };
+    // No lambda here: a lambda's body would not inherit the dispatch target.
+    double of_valid[tile_size], of_inliers[tile_size], squares_valid[tile_size],
+        squares_inliers[tile_size];
     for (std::size_t t = 0; t < cnt; ++t) {
       const double v = value[t];
       of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
       of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
     }
-    add(nll_inliers, nll_valid);
+    sums[nll_inliers] += sum_by_lanes(of_inliers, cnt);
+    sums[nll_valid] += sum_by_lanes(of_valid, cnt);
     sums[inlier_count] += sum_by_lanes(tile.inlier, cnt);
     const double mean = settings.mean_error;
-    for (std::size_t t = 0; t < cnt; ++t)
-      of_inliers[t] = tile.inlier[t] != 0.0 ? tile.error[t] - mean : 0.0;
-    add(error_inliers, pixel_sum_count);
-    for (std::size_t t = 0; t < cnt; ++t) of_inliers[t] *= of_inliers[t];
-    add(error_squares_inliers, pixel_sum_count);
+    for (std::size_t t = 0; t < cnt; ++t) {
+      const double d = tile.inlier[t] != 0.0 ? tile.error[t] - mean : 0.0;
+      of_inliers[t] = d;
+      squares_inliers[t] = d * d;
+    }
+    sums[error_inliers] += sum_by_lanes(of_inliers, cnt);
+    sums[error_squares_inliers] += sum_by_lanes(squares_inliers, cnt);
     if (!settings.uses_sigma) return;
     for (std::size_t t = 0; t < cnt; ++t) {
       const double v = tile.log_sigma[t];
       of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
       of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
     }
-    add(log_sigma_inliers, log_sigma_valid);
+    sums[log_sigma_inliers] += sum_by_lanes(of_inliers, cnt);
+    sums[log_sigma_valid] += sum_by_lanes(of_valid, cnt);
     const double reference = settings.sigma_reference;
     for (std::size_t t = 0; t < cnt; ++t) {
       const double v = tile.sigma[t] - reference;
-      of_valid[t] = tile.weight[t] != 0.0 ? v : 0.0;
-      of_inliers[t] = tile.inlier[t] != 0.0 ? v : 0.0;
+      const double dv = tile.weight[t] != 0.0 ? v : 0.0, di = tile.inlier[t] != 0.0 ? v : 0.0;
+      of_valid[t] = dv;
+      of_inliers[t] = di;
+      squares_valid[t] = dv * dv;
+      squares_inliers[t] = di * di;
     }
-    add(sigma_inliers, sigma_valid);
-    for (std::size_t t = 0; t < cnt; ++t) {
-      of_valid[t] *= of_valid[t];
-      of_inliers[t] *= of_inliers[t];
-    }
-    add(sigma_squares_inliers, sigma_squares_valid);
+    sums[sigma_inliers] += sum_by_lanes(of_inliers, cnt);
+    sums[sigma_valid] += sum_by_lanes(of_valid, cnt);
+    sums[sigma_squares_inliers] += sum_by_lanes(squares_inliers, cnt);
+    sums[sigma_squares_valid] += sum_by_lanes(squares_valid, cnt);
   }
 };
 
