@@ -49,15 +49,10 @@ ape_result ape_loss(span<const Scalar> pred, span<const Scalar> gt, span<const S
                     double grad_scale = 1.0) {
   constexpr const char* f = "ape_loss";
   const std::size_t size = pred.size();
-  detail::check_size(f, "gt", gt.size(), "pred", size);
-  detail::check_size(f, "log_sigma", log_sigma.size(), "pred", size);
-  detail::check_size(f, "grad_pred", grad_pred.size(), "pred", size, /*optional=*/true);
-  detail::check_size(f, "grad_log_sigma", grad_log_sigma.size(), "pred", size, /*optional=*/true);
-  detail::check_size(f, "mask", mask.size(), "pred", size, /*optional=*/true);
+  detail::check_pixel_arguments(f, pred, gt, log_sigma, grad_pred, grad_log_sigma, mask,
+                                /*log_sigma_optional=*/false, grad_scale);
   check_inlier_options(options.inliers);
   SEDLOSS_CHECK(!std::isnan(options.max_disp), "ape_loss: option 'max_disp' is NaN");
-  SEDLOSS_CHECK(std::isfinite(grad_scale),
-                "ape_loss: argument 'grad_scale' is " << grad_scale << ", need finite");
   const detail::pass_inputs<Scalar> in{
       detail::pixel_inputs<Scalar>(pred.data(), gt.data(), log_sigma.data(),
                                    mask.empty() ? nullptr : mask.data(), options.max_disp),

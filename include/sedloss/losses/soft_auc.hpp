@@ -349,14 +349,9 @@ soft_auc_result soft_auc(span<const Scalar> pred, span<const Scalar> gt,
                          mask_view mask = {}, double grad_scale = 1.0) {
   constexpr const char* f = "soft_auc";
   const std::size_t size = pred.size();
-  detail::check_size(f, "gt", gt.size(), "pred", size);
-  detail::check_size(f, "log_sigma", log_sigma.size(), "pred", size);
-  detail::check_size(f, "grad_pred", grad_pred.size(), "pred", size, /*optional=*/true);
-  detail::check_size(f, "grad_log_sigma", grad_log_sigma.size(), "pred", size, /*optional=*/true);
-  detail::check_size(f, "mask", mask.size(), "pred", size, /*optional=*/true);
+  detail::check_pixel_arguments(f, pred, gt, log_sigma, grad_pred, grad_log_sigma, mask,
+                                /*log_sigma_optional=*/false, grad_scale);
   detail::check_soft_auc_options(options, f);
-  SEDLOSS_CHECK(std::isfinite(grad_scale),
-                "soft_auc: argument 'grad_scale' is " << grad_scale << ", need finite");
   const detail::pass_inputs<Scalar> in{
       detail::pixel_inputs<Scalar>(pred.data(), gt.data(), log_sigma.data(),
                                    mask.empty() ? nullptr : mask.data(), options.max_disp),

@@ -13,6 +13,8 @@
 #include "sedloss/detail/dispatch.hpp"
 #include "sedloss/detail/fused_kernels.hpp"
 #include "sedloss/detail/vector_math.hpp"
+#include "sedloss/error.hpp"
+#include "sedloss/view.hpp"
 
 namespace sedloss::detail {
 
@@ -36,6 +38,24 @@ struct pixel_inputs {
   const std::uint8_t* mask;  ///< null: validity from gt
   Scalar gt_bound = Scalar(0);
 };
+
+/// The argument checks every per-pixel function of pred, gt and log σ shares (sed_loss_scale,
+/// ape_loss, soft_auc): sizes (log_sigma may be empty where `log_sigma_optional`; gradients and
+/// mask may be empty) and a finite grad_scale; `function` starts the messages.
+template <class Scalar>
+void check_pixel_arguments(const char* function, span<const Scalar> pred, span<const Scalar> gt,
+                           span<const Scalar> log_sigma, span<Scalar> grad_pred,
+                           span<Scalar> grad_log_sigma, mask_view mask, bool log_sigma_optional,
+                           double grad_scale) {
+  const std::size_t size = pred.size();
+  check_size(function, "gt", gt.size(), "pred", size);
+  check_size(function, "log_sigma", log_sigma.size(), "pred", size, log_sigma_optional);
+  check_size(function, "grad_pred", grad_pred.size(), "pred", size, /*optional=*/true);
+  check_size(function, "grad_log_sigma", grad_log_sigma.size(), "pred", size, /*optional=*/true);
+  check_size(function, "mask", mask.size(), "pred", size, /*optional=*/true);
+  SEDLOSS_CHECK(std::isfinite(grad_scale),
+                function << ": argument 'grad_scale' is " << grad_scale << ", need finite");
+}
 
 /// valid[t] (1 or 0) and error[t] = |pred − gt| in double for the pixels start + t, t < len ≤ N.
 template <class Scalar>

@@ -51,21 +51,14 @@ void check_scale_arguments(span<const Scalar> pred, span<const Scalar> gt,
                            span<const Scalar> log_sigma, const sed_loss_options& options,
                            span<Scalar> grad_pred, span<Scalar> grad_log_sigma, mask_view mask,
                            double grad_scale) {
-  const std::size_t size = pred.size();
   const bool uses_sigma = options.type != loss_type::smooth_l1;
-  constexpr const char* f = "sed_loss_scale";
-  check_size(f, "gt", gt.size(), "pred", size);
-  check_size(f, "log_sigma", log_sigma.size(), "pred", size, /*optional=*/!uses_sigma);
-  check_size(f, "grad_pred", grad_pred.size(), "pred", size, /*optional=*/true);
-  check_size(f, "grad_log_sigma", grad_log_sigma.size(), "pred", size, /*optional=*/true);
-  check_size(f, "mask", mask.size(), "pred", size, /*optional=*/true);
+  check_pixel_arguments("sed_loss_scale", pred, gt, log_sigma, grad_pred, grad_log_sigma, mask,
+                        /*log_sigma_optional=*/!uses_sigma, grad_scale);
   check_bin_options(options.bins);
   check_soft_histogram_options(options.histogram);
   check_soft_histogram_range<Scalar>(options.histogram, "sed_loss_scale");
   check_inlier_options(options.inliers);
   SEDLOSS_CHECK(!std::isnan(options.max_disp), "sed_loss_scale: option 'max_disp' is NaN");
-  SEDLOSS_CHECK(std::isfinite(grad_scale),
-                "sed_loss_scale: argument 'grad_scale' is " << grad_scale << ", need finite");
 }
 
 /// The inputs of the passes: log σ only where the loss uses it, the mask's validity or gt's.
