@@ -11,6 +11,7 @@ option(SEDLOSS_BUILD_TESTS "Build the doctest suite" ${SEDLOSS_TOP_LEVEL})
 option(SEDLOSS_BUILD_BENCH "Build the Google Benchmark suite (if found)" ${SEDLOSS_TOP_LEVEL})
 option(SEDLOSS_BUILD_TOOLS "Build sedloss-eval (if its dependencies are found)" ${SEDLOSS_TOP_LEVEL})
 option(SEDLOSS_BUILD_EXAMPLES "Build the SEDNet trainer example (needs LibTorch)" ${SEDLOSS_TOP_LEVEL})
+option(SEDLOSS_BUILD_PYTHON "Build the Python package sedloss (if LibTorch, pybind11 and a Python with torch are found)" ${SEDLOSS_TOP_LEVEL})
 option(SEDLOSS_BUILD_FUZZERS "Build libFuzzer targets for the file readers (needs clang)" OFF)
 option(SEDLOSS_WITH_TORCH "Build the LibTorch adapter if LibTorch is found" ON)
 option(SEDLOSS_WITH_OPENMP "Let the fused kernels use OpenMP threads if found" ON)
@@ -102,6 +103,10 @@ endif()
 
 if(SEDLOSS_BUILD_EXAMPLES AND SEDLOSS_HAS_TORCH)
   add_subdirectory(examples/sednet)
+endif()
+
+if(SEDLOSS_BUILD_PYTHON AND SEDLOSS_HAS_TORCH)
+  add_subdirectory(python)
 endif()
 
 if(SEDLOSS_BUILD_TESTS)

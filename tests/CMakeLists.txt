@@ -27,3 +27,8 @@ set(SEDLOSS_TEST_PARTS "losses;detail;metrics;io;interop;package;torch;tools;sed
 foreach(part IN LISTS SEDLOSS_TEST_PARTS)
   add_subdirectory(${part})
 endforeach()
+
+# The Python package, when it is built (python/CMakeLists.txt, SEDLOSS_BUILD_PYTHON).
+if(TARGET sedloss_python)
+  add_subdirectory(python)
+endif()
