@@ -92,3 +92,28 @@ def laplace_nll(error, log_sigma, mask=None, *, force_aten=False):
     _checks.like("log_sigma", log_sigma, "error", error)
     mask = _checks.mask("mask", mask, "error", error)
     return _C.laplace_nll(error, log_sigma, mask, _checks.flag("force_aten", force_aten))
+
+
+def ape_loss(disp, log_sigma, gt, mask=None, *, max_disp=192.0, force_aten=False):
+    """The APE mean |ε − σ| over the valid pixels as a loss, ε = |disp − gt|, σ = e^log_sigma
+    (subgradient 0 at ε = σ). No valid pixel gives 0."""
+    disp_list, sigma_list, mask = check_scales(disp, log_sigma, gt, mask,
+                                               make_options(max_disp=max_disp), one_scale=True)
+    return _C.ape_loss(disp_list[0], sigma_list[0], gt, mask,
+                       _checks.real("max_disp", max_disp), _checks.flag("force_aten", force_aten))
+
+
+def soft_auc(disp, log_sigma, gt, mask=None, *, points=21, temperature=0.5, max_disp=192.0,
+             force_aten=False):
+    """The soft density–EPE AUC (×100, the AUC Est. metric made differentiable): at each of the
+    ``points`` densities the hard "keep the pixels of smallest σ" becomes a smooth weight of
+    log σ around the cut, ``temperature`` τ times the spread of log σ over one density step
+    wide; equal to the exact AUC once τ is below half the gap at every cut (the construction and
+    its error bound: include/sedloss/losses/soft_auc.hpp). Gradients w.r.t. disp and log_sigma,
+    the cuts detached. No valid pixel gives 0."""
+    disp_list, sigma_list, mask = check_scales(disp, log_sigma, gt, mask,
+                                               make_options(max_disp=max_disp), one_scale=True)
+    return _C.soft_auc(disp_list[0], sigma_list[0], gt, mask,
+                       _checks.integer("points", points, minimum=2),
+                       _checks.real("temperature", temperature),
+                       _checks.real("max_disp", max_disp), _checks.flag("force_aten", force_aten))

@@ -28,7 +28,7 @@ INLIER_RULES = ("none", "hard", "soft", "soft_one_sided")
 LIKELIHOODS = ("laplace", "gaussian")
 
 #: Per-scale statistics in the stats dict (``"<name>/<k>"``), detached 0-d float64 tensors.
-SCALE_STATS = ("loss", "nll", "kl", "inlier_fraction", "mean", "std")
+SCALE_STATS = ("loss", "nll", "kl", "inlier_fraction", "mean", "std", "soft_auc")
 #: Statistics of the valid pixels and of the inliers (``"valid/<name>/<k>"``,
 #: ``"inliers/<name>/<k>"``): the adapter's PixelSetStats (means 0 for an empty set, unbiased
 #: standard deviations, 0 below two pixels).
@@ -39,7 +39,8 @@ PIXEL_SET_STATS = ("count", "mean_nll", "mean_distance", "mean_log_sigma", "mean
 def make_options(max_disp=192.0, loss_type="UC", n_bins=11, bin_scale="log", inliers="soft",
                  k=3.0, lambda1=10.0, lambda2=5.0, weights=(0.5, 0.5, 0.7, 1.0), alpha_max=5.0,
                  likelihood="laplace", detach_centres=False, float32_centres=True,
-                 exact_histograms=False, force_aten=False, reducer=None):
+                 exact_histograms=False, force_aten=False, reducer=None, lambda_auc=0.0,
+                 auc_points=21, auc_temperature=0.5):
     """Checks the options and returns the dict the C++ module takes (names as SEDLossOptions)."""
     if weights is None or isinstance(weights, (str, bytes)) or not hasattr(weights, "__len__"):
         raise TypeError(f"weights must be a sequence of numbers, got {type(weights).__name__}")
@@ -62,6 +63,9 @@ def make_options(max_disp=192.0, loss_type="UC", n_bins=11, bin_scale="log", inl
         "exact_histograms": _checks.flag("exact_histograms", exact_histograms),
         "force_aten": _checks.flag("force_aten", force_aten),
         "reducer": reducer,
+        "lambda_auc": _checks.real("lambda_auc", lambda_auc),
+        "auc_points": _checks.integer("auc_points", auc_points, minimum=2),
+        "auc_temperature": _checks.real("auc_temperature", auc_temperature),
     }
 
 
@@ -135,6 +139,9 @@ class SEDLoss(torch.nn.Module):
         reducer: None, or a callable that sums a float64 CPU tensor in place over the
             processes of a data-parallel job (see :func:`sedloss.distributed_reducer`); then
             every process gets the loss of the whole batch and the gradient of its part.
+        lambda_auc: weight λ of an extra soft density–EPE AUC term λ·A per scale
+            (:func:`sedloss.functional.soft_auc`; 0, the default, is the published loss).
+        auc_points, auc_temperature: that term's densities P (21) and temperature τ (0.5).
 
     ``forward(disp_ests, log_sigma_ests, gt, mask=None)`` takes K disparity and K log σ maps
     (lists or tuples, each of gt's shape; log_sigma_ests may be None for smooth_l1) and an
@@ -147,14 +154,16 @@ class SEDLoss(torch.nn.Module):
     def __init__(self, max_disp=192, loss_type="UC", n_bins=11, bin_scale="log",
                  inliers="soft", k=3, lambda1=10, lambda2=5, weights=(0.5, 0.5, 0.7, 1.0),
                  alpha_max=5, likelihood="laplace", detach_centres=False, float32_centres=True,
-                 exact_histograms=False, force_aten=False, reducer=None):
+                 exact_histograms=False, force_aten=False, reducer=None, lambda_auc=0.0,
+                 auc_points=21, auc_temperature=0.5):
         super().__init__()
         self._options = make_options(
             max_disp=max_disp, loss_type=loss_type, n_bins=n_bins, bin_scale=bin_scale,
             inliers=inliers, k=k, lambda1=lambda1, lambda2=lambda2, weights=weights,
             alpha_max=alpha_max, likelihood=likelihood, detach_centres=detach_centres,
             float32_centres=float32_centres, exact_histograms=exact_histograms,
-            force_aten=force_aten, reducer=reducer)
+            force_aten=force_aten, reducer=reducer, lambda_auc=lambda_auc,
+            auc_points=auc_points, auc_temperature=auc_temperature)
         # The numeric ranges (n_bins, lambda1, lambda2, k, alpha_max) are the core's checks.
         try:
             _C.sed_loss([torch.zeros(1)], [torch.zeros(1)], torch.zeros(1), None,

@@ -89,6 +89,12 @@ sl::SEDLossOptions make_options(const py::dict& options) {
       o.force_aten(py::cast<bool>(value));
     else if (key == "exact_histograms")
       o.exact_histograms(py::cast<bool>(value));
+    else if (key == "lambda_auc")
+      o.lambda_auc(py::cast<double>(value));
+    else if (key == "auc_points")
+      o.auc_points(py::cast<std::int64_t>(value));
+    else if (key == "auc_temperature")
+      o.auc_temperature(py::cast<double>(value));
     else if (key == "reducer") {
       if (!value.is_none())
         o.reducer(std::make_shared<python_reducer>(py::reinterpret_borrow<py::object>(value)));
@@ -130,6 +136,7 @@ py::dict stats_dict(const sl::ScaleStats& s) {
   d["inlier_fraction"] = s.inlier_fraction;
   d["mean"] = s.mean;
   d["std"] = s.std;
+  d["soft_auc"] = s.soft_auc;
   d["valid"] = pixel_set_dict(s.valid);
   d["inliers"] = pixel_set_dict(s.inliers);
   return d;
@@ -209,6 +216,31 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
             [&] { return sl::laplace_nll(error, log_sigma, or_undefined(mask), force_aten); });
       },
       py::arg("error"), py::arg("log_sigma"), py::arg("mask"), py::arg("force_aten"));
+
+  m.def(
+      "ape_loss",
+      [](const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
+         const c10::optional<Tensor>& mask, double max_disp, bool force_aten) {
+        py::gil_scoped_release release;
+        return checked([&] {
+          return sl::ape_loss(pred, log_sigma, gt, or_undefined(mask), max_disp, force_aten);
+        });
+      },
+      py::arg("pred"), py::arg("log_sigma"), py::arg("gt"), py::arg("mask"), py::arg("max_disp"),
+      py::arg("force_aten"));
+  m.def(
+      "soft_auc",
+      [](const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
+         const c10::optional<Tensor>& mask, std::int64_t points, double temperature,
+         double max_disp, bool force_aten) {
+        py::gil_scoped_release release;
+        return checked([&] {
+          return sl::soft_auc(pred, log_sigma, gt, or_undefined(mask), points, temperature,
+                              max_disp, force_aten);
+        });
+      },
+      py::arg("pred"), py::arg("log_sigma"), py::arg("gt"), py::arg("mask"), py::arg("points"),
+      py::arg("temperature"), py::arg("max_disp"), py::arg("force_aten"));
 
   sedloss::python::bind_metrics(m);
 }

@@ -270,3 +270,53 @@ def test_version_is_the_projects():
     with open(os.path.join(here, "..", "..", "CMakeLists.txt")) as f:
         version = re.search(r"project\(sedloss VERSION ([0-9.]+)", f.read()).group(1)
     assert sedloss.__version__ == version
+
+
+def _plain_soft_auc(disp, log_sigma, gt, points=21, tau=0.5):
+    """The soft AUC by its definition in plain torch (autograd), the cuts from a sort."""
+    valid = (gt > 0) & (gt < 192)
+    e = (disp - gt)[valid].abs()
+    s = log_sigma[valid]
+    key = torch.sort(s.detach()).values
+    n = s.numel()
+    steps, a = points - 1, 100.0 / (points - 1)
+    h = max(1, n // (2 * steps))
+
+    def phi(x):
+        u = (0.5 * x + 0.5).clamp(0.0, 1.0)
+        return u ** 3 * (10.0 + u * (6.0 * u - 15.0))
+
+    auc = 0.5 * a * e.mean()
+    for i in range(1, steps):
+        c = i * n // steps
+        if c == 0:
+            continue
+        lo, hi = key[c - 1].item(), key[c].item()
+        assert lo < hi  # distinct keys in this test
+        t = lo + 0.5 * (hi - lo)
+        spread = key[min(c + h, n - 1)].item() - key[max(c - 1 - h, 0)].item()
+        g = phi((t - s) / (tau * spread))
+        auc = auc + a * (g * e).sum() / g.sum()
+    return auc
+
+
+def test_soft_auc_and_ape_against_plain_torch():
+    torch.manual_seed(4)
+    gt = torch.rand(2, 20, 24, dtype=torch.float64) * 60 + 1
+    disp = (gt + torch.randn_like(gt)).requires_grad_(True)
+    log_sigma = (torch.randn_like(gt) * 0.5).requires_grad_(True)
+    want = _plain_soft_auc(disp, log_sigma, gt)
+    want_grads = torch.autograd.grad(want, (disp, log_sigma))
+    got = sedloss.functional.soft_auc(disp, log_sigma, gt)
+    got_grads = torch.autograd.grad(got, (disp, log_sigma))
+    assert abs(got.item() - want.item()) <= 1e-12 * abs(want.item())
+    for g, w in zip(got_grads, want_grads):
+        assert (g - w).abs().max().item() <= 1e-9 * w.abs().max().item()
+    plain_ape = ((disp - gt).abs() - log_sigma.exp()).abs().mean()
+    ape = sedloss.functional.ape_loss(disp, log_sigma, gt)
+    assert abs(ape.item() - plain_ape.item()) <= 1e-13 * plain_ape.item()
+    # the module's optional term: λ·A per scale on top of the published loss
+    base, _ = sedloss.SEDLoss(weights=(1.0,))([disp], [log_sigma], gt)
+    total, stats = sedloss.SEDLoss(weights=(1.0,), lambda_auc=0.1)([disp], [log_sigma], gt)
+    assert abs(stats["soft_auc/0"].item() - got.item()) <= 1e-12 * got.item()
+    assert abs(total.item() - (base.item() + 0.1 * got.item())) <= 1e-12 * abs(total.item())
