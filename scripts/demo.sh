@@ -18,7 +18,7 @@ build=${SEDLOSS_BUILD_DIR:-$root/build}
 start=$(date +%s)
 
 echo "== 1/4 dependencies (Debian packages)"
-"$root/scripts/install-deps.sh"
+"$root/scripts/install-deps.sh" demo
 
 echo "== 2/4 building the sednet target in $build (Release)"
 launcher=()
@@ -40,7 +40,7 @@ echo "== 3/4 training for $steps steps on $threads thread(s)"
   --summary_freq 25 --sample_images 4 --threads "$threads" --logdir "$report/train"
 
 echo "== 4/4 evaluating the untrained and the trained network on the same 16 test pairs"
-"$sednet" eval "${net[@]}" "${data[@]}" --threads "$threads" --out "$report/untrained"
+"$sednet" eval "${net[@]}" "${data[@]}" --threads "$threads" --random_weights --out "$report/untrained"
 "$sednet" eval "${net[@]}" "${data[@]}" --threads "$threads" --loadckpt "$report/train/final.ckpt" \
   --out "$report/trained"
 

@@ -14,7 +14,7 @@ case "${1:-}" in
   *) echo "usage: $0 [--sanitize | --fuzz SECONDS]" >&2; exit 2 ;;
 esac
 
-"$root/scripts/install-deps.sh"
+"$root/scripts/install-deps.sh" test
 
 jobs=$(nproc 2>/dev/null || echo 2)
 launcher=()

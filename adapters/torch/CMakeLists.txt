@@ -10,7 +10,9 @@ add_library(sedloss::torch ALIAS sedloss_torch)
 target_include_directories(sedloss_torch PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(sedloss_torch PUBLIC sedloss::sedloss ${TORCH_LIBRARIES})
+# Torch's imported target, not ${TORCH_LIBRARIES}: that list holds absolute library paths
+# (libc10.so), which the exported target would carry into every consumer's build.
+target_link_libraries(sedloss_torch PUBLIC sedloss::sedloss torch)
 target_compile_features(sedloss_torch PUBLIC cxx_std_17)
 set_target_properties(sedloss_torch PROPERTIES POSITION_INDEPENDENT_CODE ON)
 sedloss_warnings(sedloss_torch)

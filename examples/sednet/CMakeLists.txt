@@ -31,7 +31,8 @@ set(SEDNET_SOURCES
   evaluate.cpp         # sednet eval
   infer.cpp            # sednet infer
   compare.cpp          # sednet compare
-  visualize.cpp        # colour-mapped outputs
+  visualize.cpp        # NPY / PFM / KITTI outputs, colour maps with colour bars
+  tensorboard.cpp      # TensorBoard event files of the scalar logs
 )
 list(TRANSFORM SEDNET_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/src/)
 add_library(sednet_lib STATIC ${SEDNET_SOURCES})
@@ -39,6 +40,17 @@ target_include_directories(sednet_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(sednet_lib PUBLIC sednet_archive sedloss::torch ${TORCH_LIBRARIES}
                                         sedloss::io sedloss::evaluation sedloss::cli)
 target_compile_features(sednet_lib PUBLIC cxx_std_17)
+
+# JPEG, PPM and BMP inputs (stb_image, Debian's libstb-dev); without it sednet reads PNG only.
+find_path(SEDNET_STB_INCLUDE_DIR stb_image.h PATH_SUFFIXES stb)
+find_library(SEDNET_STB_LIBRARY stb)
+if(SEDNET_STB_INCLUDE_DIR AND SEDNET_STB_LIBRARY)
+  target_include_directories(sednet_lib PRIVATE ${SEDNET_STB_INCLUDE_DIR})
+  target_link_libraries(sednet_lib PRIVATE ${SEDNET_STB_LIBRARY})
+  target_compile_definitions(sednet_lib PRIVATE SEDNET_WITH_STB)
+else()
+  message(STATUS "sednet: stb_image not found (libstb-dev); inputs are PNG only")
+endif()
 
 add_executable(sednet main.cpp)
 target_link_libraries(sednet PRIVATE sednet_lib)

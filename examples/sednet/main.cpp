@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cstdio>
 #include <exception>
 #include <iostream>
@@ -23,28 +24,49 @@
 
 namespace {
 
-void add_model_flags(CLI::App& app, sednet::model_options& net, bool with_lafnet = false) {
-  if (with_lafnet) {
-    app.add_option("--model", net.model,
-                   "network: gwcnet-g, gwcnet-gc, gwcnet-gcs (SEDNet) or lafnet (LAF-Net on a "
-                   "frozen --disp_model)")
-        ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs", "lafnet"}))
-        ->capture_default_str();
-  } else {
-    app.add_option("--model", net.model, "network: gwcnet-g, gwcnet-gc or gwcnet-gcs (SEDNet)")
-        ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}))
-        ->capture_default_str();
+/// The options add_model_flags made, to tell afterwards which ones the command line set.
+struct model_flags {
+  sednet::model_options* net = nullptr;
+  CLI::Option *model = nullptr, *maxdisp = nullptr, *width = nullptr, *reduced = nullptr;
+  void record() const {
+    net->given.model = model->count() > 0;
+    net->given.maxdisp = maxdisp->count() > 0;
+    net->given.width_divisor = width->count() > 0 || reduced->count() > 0;
   }
-  app.add_option("--maxdisp", net.maxdisp, "maximum disparity (before --zoom)")
-      ->capture_default_str();
-  app.add_option("--width_divisor", net.width_divisor,
-                 "divide every channel width by this (1 = published network, 4 = reduced)")
-      ->check(CLI::IsMember({1, 2, 4, 8}))
-      ->capture_default_str();
-  app.add_flag_callback(
+};
+
+model_flags add_model_flags(CLI::App& app, sednet::model_options& net, bool with_lafnet = false) {
+  model_flags flags;
+  flags.net = &net;
+  if (with_lafnet) {
+    flags.model =
+        app.add_option("--model", net.model,
+                       "network: gwcnet-g, gwcnet-gc, gwcnet-gcs (SEDNet) or lafnet (LAF-Net on a "
+                       "frozen --disp_model)")
+            ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs", "lafnet"}))
+            ->capture_default_str();
+  } else {
+    flags.model = app.add_option("--model", net.model,
+                                 "network: gwcnet-g, gwcnet-gc or gwcnet-gcs (SEDNet); a sednet "
+                                 "checkpoint says which it holds")
+                      ->check(CLI::IsMember({"gwcnet-g", "gwcnet-gc", "gwcnet-gcs"}))
+                      ->capture_default_str();
+  }
+  flags.maxdisp = app.add_option("--maxdisp", net.maxdisp, "maximum disparity (before --zoom)")
+                      ->capture_default_str();
+  flags.width =
+      app.add_option("--width_divisor", net.width_divisor,
+                     "divide every channel width by this (1 = published network, 4 = reduced)")
+          ->check(CLI::IsMember({1, 2, 4, 8}))
+          ->capture_default_str();
+  flags.reduced = app.add_flag_callback(
       "--reduced", [&net] { net.width_divisor = 4; },
       "the reduced-width CPU model (= --width_divisor 4)");
   app.add_option("--dropout", net.dropout, "uncertainty decoder dropout")->capture_default_str();
+  app.add_option("--device", net.device,
+                 "cpu, cuda or cuda:N (default: cuda when this LibTorch has CUDA and a device is "
+                 "present, else cpu)");
+  return flags;
 }
 
 /// argv without "--launch N" / "--launch=N" (what each launched process gets).
@@ -62,17 +84,81 @@ std::vector<std::string> arguments_without_launch(int argc, char** argv) {
   return out;
 }
 
+/// Levenshtein distance (typos in flag names).
+std::size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<std::size_t> row(b.size() + 1);
+  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    std::size_t diagonal = row[0];
+    row[0] = i;
+    for (std::size_t j = 1; j <= b.size(); ++j) {
+      const std::size_t above = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      diagonal = above;
+    }
+  }
+  return row[b.size()];
+}
+
+/// The closest of `candidates` to `word`, or "" when none is close enough to be a typo of it.
+std::string nearest(const std::string& word, const std::vector<std::string>& candidates) {
+  std::string best;
+  std::size_t best_distance = std::max<std::size_t>(2, word.size() / 3) + 1;
+  for (const std::string& c : candidates) {
+    const std::size_t d = edit_distance(word, c);
+    if (d < best_distance) {
+      best = c;
+      best_distance = d;
+    }
+  }
+  return best;
+}
+
+/// After a usage error: for every unknown subcommand or --flag of the command line, the valid
+/// one it is nearest to.
+void suggest_flags(CLI::App& app, int argc, char** argv) {
+  if (argc < 2) return;
+  std::vector<std::string> commands;
+  for (const CLI::App* sub : app.get_subcommands({})) commands.push_back(sub->get_name());
+  const std::string command = argv[1];
+  CLI::App* sub = nullptr;
+  for (CLI::App* s : app.get_subcommands({}))
+    if (s->get_name() == command) sub = s;
+  if (sub == nullptr) {
+    const std::string guess = nearest(command, commands);
+    if (!guess.empty())
+      std::cerr << "sednet: unknown command '" << command << "'; did you mean '" << guess << "'?"
+                << std::endl;
+    return;
+  }
+  std::vector<std::string> flags;
+  for (const CLI::Option* o : sub->get_options())
+    for (const std::string& name : o->get_lnames()) flags.push_back("--" + name);
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind("--", 0) != 0 || a == "--") continue;
+    const std::string flag = a.substr(0, a.find('='));
+    if (std::find(flags.begin(), flags.end(), flag) != flags.end()) continue;
+    const std::string guess = nearest(flag, flags);
+    std::cerr << "sednet " << command << ": unknown flag " << flag
+              << (guess.empty() ? std::string("; see --help") : "; did you mean " + guess + "?")
+              << std::endl;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"sednet: GwcNet / SEDNet stereo training with the sedloss uncertainty losses"};
   app.require_subcommand(1);
+  // Every option's default in --help, the subcommands included (they copy these defaults).
+  app.option_defaults()->always_capture_default();
 
   // ------------------------------------------------------------ train
   sednet::train_options t;
   int launch = 0;
   auto* train = app.add_subcommand("train", "train a network (reference main.py --training)");
-  add_model_flags(*train, t.net, /*with_lafnet=*/true);
+  const model_flags train_net = add_model_flags(*train, t.net, /*with_lafnet=*/true);
   train
       ->add_option("--disp_model", t.disp_model,
                    "lafnet: the frozen disparity network (maxdisp, width as given)")
@@ -95,6 +181,10 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"line", "log"}))
       ->capture_default_str();
   train->add_option("--n_bins", t.n_bins, "histogram bins")->capture_default_str();
+  train
+      ->add_option("--lambda_auc", t.lambda_auc,
+                   "weight of the soft density-EPE AUC term (0 = the published loss)")
+      ->capture_default_str();
   train->add_flag("--per_rank_statistics", t.per_rank_statistics,
                   "distributed: loss statistics per process instead of over the global batch");
   train->add_option("--dataset", t.dataset, "synthetic, sceneflow, kitti, vkitti2 or drivingstereo")
@@ -150,7 +240,9 @@ int main(int argc, char** argv) {
   train->add_flag("!--no_eval", t.evaluate_each_epoch, "skip the per-epoch evaluation");
   train->add_option("--world_size", t.world_size, "processes in the group")->capture_default_str();
   train->add_option("--rank", t.rank, "this process's rank")->capture_default_str();
-  train->add_option("--dist_url", t.dist_url, "rendezvous: file:///path or tcp://127.0.0.1:port");
+  train->add_option("--dist_url", t.dist_url,
+                    "rendezvous: file:///path, tcp://host:port, or env:// (MASTER_ADDR, "
+                    "MASTER_PORT, RANK, WORLD_SIZE, LOCAL_RANK from the environment)");
   train->add_option("--launch", launch,
                     "spawn this many local processes (sets world_size/rank/dist_url)");
   train->add_option("--dump_step", t.dump_step,
@@ -159,9 +251,11 @@ int main(int argc, char** argv) {
   // ------------------------------------------------------------ eval
   sednet::eval_options e;
   auto* eval = app.add_subcommand("eval", "evaluate a checkpoint on a test set");
-  add_model_flags(*eval, e.net);
+  const model_flags eval_net = add_model_flags(*eval, e.net);
   eval->add_option("--loadckpt", e.loadckpt,
-                   "checkpoint (omit: the untrained network, as a baseline)");
+                   "checkpoint; its network (model, width, maxdisp) comes from the file");
+  eval->add_flag("--random_weights", e.random_weights,
+                 "no checkpoint: evaluate the untrained network (a baseline)");
   eval->add_option("--laf_ckpt", e.laf_ckpt,
                    "LAF-Net weights: evaluate its confidence on the model's outputs");
   eval->add_option("--dataset", e.dataset, "dataset")->capture_default_str();
@@ -175,7 +269,12 @@ int main(int argc, char** argv) {
   eval->add_option("--seed", e.seed, "seed (synthetic: the test stream of train --seed)")
       ->capture_default_str();
   eval->add_option("--out", e.out, "output folder")->capture_default_str();
+  eval->add_option("--report", e.report,
+                   "also write the reference's statistic.txt tables (sedloss-eval --report)");
   eval->add_option("--sample_images", e.sample_images, "images to write")->capture_default_str();
+  eval->add_option("--save_test", e.save_test,
+                   "also write every prediction (disp/, gt/, log_sigma/ or confidence/, list.txt) "
+                   "here, for sedloss-eval");
   eval->add_option("--threads", e.threads, "intra-op threads (0 = all cores)");
   eval->add_flag("!--no_progress", e.progress, "no progress bar");
   eval->add_option("--max_memory_gb", e.max_memory_gb,
@@ -183,14 +282,29 @@ int main(int argc, char** argv) {
 
   // ------------------------------------------------------------ infer
   sednet::infer_options f;
-  auto* infer = app.add_subcommand("infer", "disparity and uncertainty of one stereo pair");
-  add_model_flags(*infer, f.net);
-  infer->add_option("--loadckpt", f.loadckpt, "checkpoint (omit: an untrained network)");
+  auto* infer = app.add_subcommand(
+      "infer", "disparity and uncertainty of stereo pairs (one pair, two folders or a split file)");
+  const model_flags infer_net = add_model_flags(*infer, f.net);
+  infer->add_option("--loadckpt", f.loadckpt,
+                    "checkpoint; its network (model, width, maxdisp) comes from the file");
+  infer->add_flag("--random_weights", f.random_weights,
+                  "no checkpoint: run an untrained network (smoke tests)");
   infer->add_option("--laf_ckpt", f.laf_ckpt,
                     "LAF-Net weights: also write the confidence (confidence.npy, .png)");
-  infer->add_option("--left", f.left, "left image (PNG)")->required();
-  infer->add_option("--right", f.right, "right image (PNG)")->required();
+  infer->add_option("--left", f.left,
+                    "left image (PNG, JPEG, PPM), or a folder of them (one output folder each)");
+  infer->add_option("--right", f.right, "right image, or the folder with the same file names");
+  infer->add_option("--list", f.list,
+                    "split file 'left right [disparity]' instead of --left/--right");
+  infer->add_option("--datapath", f.datapath, "root of the --list paths");
   infer->add_option("--out", f.out, "output folder")->capture_default_str();
+  infer
+      ->add_option("--formats", f.formats,
+                   "arrays to write, comma-separated: npy, pfm, kitti (16-bit PNG, d*256)")
+      ->capture_default_str();
+  infer->add_option("--kitti_submission", f.kitti_submission,
+                    "also write DIR/disp_0/<name>_10.png (KITTI benchmark layout, full size)");
+  infer->add_flag("!--no_colour", f.colour, "no colour-mapped PNGs");
   infer->add_option("--threads", f.threads, "intra-op threads (0 = all cores)");
   infer->add_option("--max_memory_gb", f.max_memory_gb,
                     "refuse pairs estimated to need more (0 = the memory available)");
@@ -216,8 +330,13 @@ int main(int argc, char** argv) {
   compare
       ->add_option("--ablation", c.ablations,
                    "extra SEDNet rows: bins (20, 50), scale (the other bin scale), inliers (none, "
-                   "fixed 3 px); repeatable")
-      ->check(CLI::IsMember({"bins", "scale", "inliers"}));
+                   "fixed 3 px), auc (+ the soft AUC term, --lambda_auc); repeatable")
+      ->check(CLI::IsMember({"bins", "scale", "inliers", "auc"}));
+  compare
+      ->add_option(
+          "--lambda_auc", c.lambda_auc,
+          "the soft-AUC row's weight (chosen on a validation split: examples/sednet/README.md)")
+      ->capture_default_str();
   compare->add_option("--maxdisp", c.train.net.maxdisp, "maximum disparity (before --zoom)")
       ->capture_default_str();
   compare
@@ -259,7 +378,16 @@ int main(int argc, char** argv) {
   compare->add_option("--workers", c.train.workers, "data loading threads")->capture_default_str();
   compare->add_flag("!--no_progress", c.train.progress, "no progress bars");
 
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help exits 0; every usage error exits 2, as the reference's argparse does.
+    const int rc = app.exit(e);
+    if (rc == 0) return 0;
+    suggest_flags(app, argc, argv);
+    return 2;
+  }
+  for (const model_flags* flags : {&train_net, &eval_net, &infer_net}) flags->record();
   try {
     if (*train) {
       if (launch > 0) {

@@ -522,8 +522,8 @@ std::string to_json(const evaluation_report& r, bool per_image) {
   meta["accumulator"] = r.mode == metrics::accumulator_mode::exact ? "exact" : "histogram";
   meta["max_disp"] = r.max_disp;
   meta["units"] =
-      "epe, ape, rms, quantiles in px; d1, thres*, coverage, kitti d1_* as fractions (tables "
-      "print them in %); auc_* x100 (density in [0,1], as the reference)";
+      "epe, ape, rms, quantiles in px; d1, thres*, coverage, kitti d1_* as fractions (the "
+      "table and the CSV too); auc_* x100 (density in [0,1], as the reference)";
   j["meta"] = meta;
   if (r.has_offline) j["offline_report"] = offline_json(r.offline);
   if (r.has_kitti) {
@@ -617,14 +617,14 @@ std::string format_table(const evaluation_report& r) {
     o << "\n";
   };
   std::snprintf(line, sizeof line, "  %-22s %12s", "metric", "pooled");
-  o << line << (averaged ? "     image mean" : "") << "\n";
+  o << line << (averaged ? "     image mean" : "")
+    << "   (D1, bad-t: fractions of the valid pixels)\n";
   row("EPE", p.epe, a.epe, 4, " px");
-  row("D1", 100 * p.d1, 100 * a.d1, 3, " %");
+  row("D1", p.d1, a.d1, 5, "");
   for (std::size_t k = 0; k < p.bad_thresholds.size(); ++k) {
     std::ostringstream name;
     name << "bad-" << p.bad_thresholds[k] << " (>" << p.bad_thresholds[k] << " px)";
-    row(name.str().c_str(), 100 * p.bad[k], k < a.bad.size() ? 100 * a.bad[k] : std::nan(""), 3,
-        " %");
+    row(name.str().c_str(), p.bad[k], k < a.bad.size() ? a.bad[k] : std::nan(""), 5, "");
   }
   row("rms", p.rms, a.rms, 4, " px");
   for (std::size_t k = 0; k < p.quantiles.size(); ++k) {
@@ -659,7 +659,8 @@ std::string format_table(const evaluation_report& r) {
       << ", |AUC est. err| <= " << fmt(p.auc_est_error_bound, 5) << ")\n";
   if (r.has_kitti) {
     using K = metrics::kitti_d1_counts;
-    o << "  KITTI devkit D1 (% of pixels with error > 3 px and > 5 % of the ground truth):\n";
+    o << "  KITTI devkit D1 (fraction of pixels with error > 3 px and > 5 % of the ground "
+         "truth):\n";
     std::snprintf(line, sizeof line, "  %-22s %10s %10s %10s\n", "region", "D1-bg", "D1-fg",
                   "D1-all");
     o << line;
@@ -667,9 +668,9 @@ std::string format_table(const evaluation_report& r) {
          {std::pair<K::region, const char*>{K::noc, "noc (non-occluded)"}, {K::all, "all"}}) {
       if (region == K::noc && !r.kitti.has_noc) continue;
       std::snprintf(line, sizeof line, "  %-22s %10s %10s %10s\n", rname,
-                    (fmt(100 * r.kitti.d1(region, K::bg), 2) + " %").c_str(),
-                    (fmt(100 * r.kitti.d1(region, K::fg), 2) + " %").c_str(),
-                    (fmt(100 * r.kitti.d1(region, K::both), 2) + " %").c_str());
+                    fmt(r.kitti.d1(region, K::bg), 4).c_str(),
+                    fmt(r.kitti.d1(region, K::fg), 4).c_str(),
+                    fmt(r.kitti.d1(region, K::both), 4).c_str());
       o << line;
     }
   }

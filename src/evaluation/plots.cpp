@@ -54,6 +54,8 @@ std::string shell_quote(const std::string& s) {
 
 const char* terminal =
     "set terminal pngcairo size 1100,650 enhanced font 'Sans,13' linewidth 1.5\n";
+/// Every key sits outside the plot area (below it), so that no legend covers a curve whatever
+/// the data.
 const char* style =
     "set grid back lc rgb '#dddddd' lw 1\n"
     "set border 3 lc rgb '#444444'\nset tics nomirror\n"
@@ -91,7 +93,8 @@ bool write_plots(const std::string& dir, const evaluation_report& r,
       << "set title \"Density-EPE curves (" << m.n_pixels << " px)\"\n"
       << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'EPE of the kept "
          "pixels [px]'\n"
-      << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key left top\n"
+      << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key outside below center "
+         "horizontal noopaque nobox\n"
       << "plot 'density.dat' u 1:2 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
       << num(m.auc_opt) << ")";
     if (est)
@@ -103,7 +106,8 @@ bool write_plots(const std::string& dir, const evaluation_report& r,
       << "set title \"Density-D1 curves (D1 = " << num(std::round(1e4 * m.d1) / 100) << " %)\"\n"
       << "set xlabel 'density: % of pixels kept, most certain first'\nset ylabel 'D1 of the kept "
          "pixels [%]'\n"
-      << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key left top\n"
+      << "set xrange [0:100]\nset xtics 10\nset yrange [0:*]\nset key outside below center "
+         "horizontal noopaque nobox\n"
       << "b = " << num(m.d1) << "\nset samples 1000\n"
       << "optimum(x) = x / 100.0 > 1 - b ? 100 * (1 - (1 - b) / (x / 100.0)) : 0\n"
       << "plot 'density.dat' u 1:4 w lp ls 1 t sprintf('Opt. (sorted by error)  AUC %.3f', "
@@ -150,7 +154,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r,
         << "set style fill transparent solid 0.45 noborder\nset boxwidth 0.4\n"
         << "set xlabel 'bin j (centre C_j = {/Symbol m} + {/Symbol a}_j b, px)'\nset ylabel "
            "'H(j)'\n"
-        << "set yrange [0:*]\nset key right top\n"
+        << "set yrange [0:*]\nset key outside below center horizontal noopaque nobox\n"
         << "set xtics (";
       for (std::size_t j = 0; j < m.kl.centres.size(); ++j)
         g << (j ? ", " : "") << "'" << num(std::round(m.kl.centres[j] * 100) / 100) << "' " << j;
@@ -167,7 +171,8 @@ bool write_plots(const std::string& dir, const evaluation_report& r,
     g << "set title 'Fraction of pixels per log-spaced bin'\nset logscale x\nset format x "
          "'10^{%T}'\n"
          "set xtics auto\nset xrange [1e-3:1e3]\nset yrange [0:*]\nset xlabel 'value [px]'\n"
-         "set ylabel 'fraction of pixels'\nset key right top\nset style fill transparent solid "
+         "set ylabel 'fraction of pixels'\nset key outside below center horizontal noopaque "
+         "nobox\nset style fill transparent solid "
          "0.35 noborder\n"
          "plot 'distribution_log.dat' u 3:4 w fillsteps lc rgb '#1f77b4' notitle, '' u 3:4 w steps "
          "ls 1 t "
@@ -233,7 +238,7 @@ bool write_plots(const std::string& dir, const evaluation_report& r,
       << "set xlabel 'interval probability p [%] (interval: {/Symbol e} <= -ln(1-p) {/Symbol s})'"
          "\nset ylabel 'pixels inside the interval [%]'\n"
       << "set xrange [0:100]\nset yrange [0:100]\nset xtics 10\nset ytics 10\nset size square\n"
-      << "set key right bottom\n"
+      << "set key outside below center horizontal noopaque nobox\n"
       << "plot 'calibration.dat' u 1:2 w lp ls 2 t 'measured', x w l ls 3 t 'calibrated'\n";
     f.save();
     g.save();

@@ -469,3 +469,48 @@ TEST_CASE("accumulator: float bounds of doubles beyond the float range") {
   CHECK(h.report().bad[0] == e.report().bad[0]);
   CHECK(h.report().bad[1] == e.report().bad[1]);
 }
+
+TEST_CASE("exact accumulator: the calibration from its running sums equals evaluate()'s") {
+  // report() takes the calibration sums added image by image when they are in sample order
+  // (adds, an empty side of a merge); after a merge of two non-empty accumulators or a
+  // deserialize it sums the samples again. Either way: evaluate() of the stored samples.
+  accumulator_options o;
+  o.mode = accumulator_mode::exact;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> d(1.0f, 60.0f), noise(-4.0f, 4.0f), s(0.05f, 3.0f);
+  const auto image = [&](std::vector<float>& pred, std::vector<float>& gt,
+                         std::vector<float>& sigma) {
+    pred.clear();
+    gt.clear();
+    sigma.clear();
+    for (int i = 0; i < 3000; ++i) {
+      gt.push_back(i % 5 == 0 ? 0.0f : d(rng));
+      pred.push_back(gt.back() + noise(rng));
+      sigma.push_back(s(rng));  // no σ = 0: the NLL stays finite, so that its last bits count
+    }
+  };
+  const auto same = [](const calibration_result& a, const calibration_result& b) {
+    CHECK(a.coverage == b.coverage);
+    CHECK(a.within_fraction == b.within_fraction);
+    CHECK(a.within_epe == b.within_epe);
+    CHECK(std::memcmp(&a.nll, &b.nll, sizeof a.nll) == 0);
+    CHECK(std::memcmp(&a.calibration_error, &b.calibration_error, sizeof(double)) == 0);
+  };
+  std::vector<float> p, g, u;
+  accumulator a(o), b(o), empty(o);
+  for (int k = 0; k < 3; ++k) {
+    image(p, g, u);
+    a.add<float>(p, g, u);
+    image(p, g, u);
+    b.add<float>(p, g, u);
+  }
+  same(a.report().calibration, evaluate(a.samples(), o.metrics).calibration);
+  accumulator e = empty;
+  e.merge(a);  // empty + a: a's order
+  same(e.report().calibration, evaluate(e.samples(), o.metrics).calibration);
+  accumulator m = a;
+  m.merge(b);  // two non-empty: summed again from the samples
+  same(m.report().calibration, evaluate(m.samples(), o.metrics).calibration);
+  const accumulator r = accumulator::deserialize(m.serialize());
+  same(r.report().calibration, evaluate(r.samples(), o.metrics).calibration);
+}

@@ -26,7 +26,7 @@ set(core_headers
     sedloss/detail/vector_math.hpp
     sedloss/detail/sed_loss/pixels.hpp sedloss/detail/sed_loss/tile_kernels.hpp
     sedloss/detail/sed_loss/moments_pass.hpp sedloss/detail/sed_loss/tiles.hpp
-    sedloss/detail/key_selection.hpp sedloss/detail/sed_loss/auc_term.hpp)
+    sedloss/detail/key_selection.hpp)
 set(header_sources)
 foreach(header IN LISTS core_headers)
   string(MAKE_C_IDENTIFIER ${header} stem)

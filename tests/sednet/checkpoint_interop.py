@@ -4,8 +4,12 @@
 usage:
   checkpoint_interop.py check OURS TSV EPOCH names|shapes
       torch.load our save_model_checkpoint file; it must be {'epoch': EPOCH, 'model': OrderedDict}
-      with exactly the names of TSV, in order (and its shapes, with "shapes"), float32 tensors and
-      int64 scalar num_batches_tracked.
+      (plus, at most, the architecture entries of ARCH_TYPES) with exactly the names of TSV, each
+      prefixed 'module.' as nn.DataParallel names them, in order (and its shapes, with "shapes"),
+      float32 tensors and int64 scalar num_batches_tracked.
+  arch OURS KEY=VALUE...
+      the top-level entries KEY of OURS as Python sees them: str(value) == VALUE, of the type
+      ARCH_TYPES gives (int for width_divisor, maxdisp, n_bins; float for dropout, inliers).
   reference OURS OUT
       write OUT as the reference trainer does: torch.save({'epoch': 7, 'model': OrderedDict,
       'optimizer': Adam.state_dict()}) (zip format), every other key prefixed 'module.', with the
@@ -19,17 +23,23 @@ import sys
 import torch
 
 
+ARCH_TYPES = {"arch": str, "width_divisor": int, "maxdisp": int, "dropout": float,
+              "loss_type": str, "n_bins": int, "bin_scale": str, "inliers": float, "mask": str}
+PREFIX = "module."
+
+
 def check(ours, tsv, epoch, what):
     data = torch.load(ours, map_location="cpu")
-    assert sorted(data.keys()) == ["epoch", "model"], data.keys()
+    assert {"epoch", "model"} <= set(data.keys()), data.keys()
+    assert set(data.keys()) - {"epoch", "model"} <= set(ARCH_TYPES), data.keys()
     assert isinstance(data["model"], collections.OrderedDict), type(data["model"])
     assert data["epoch"] == int(epoch), data["epoch"]
     with open(tsv) as f:
         rows = [line.rstrip("\n").split("\t") for line in f][1:]
-    names = [r[0] for r in rows if r and r[0]]
+    names = [PREFIX + r[0] for r in rows if r and r[0]]
     assert list(data["model"].keys()) == names, "names differ"
     for name, shape in rows:
-        t = data["model"][name]
+        t = data["model"][PREFIX + name]
         if name.endswith("num_batches_tracked"):
             assert t.dtype == torch.int64 and t.dim() == 0, name
         else:
@@ -38,11 +48,21 @@ def check(ours, tsv, epoch, what):
                 assert "x".join(str(s) for s in t.shape) == shape, (name, t.shape, shape)
 
 
+def arch(ours, *expected):
+    data = torch.load(ours, map_location="cpu")
+    for item in expected:
+        key, value = item.split("=", 1)
+        assert key in data, (key, data.keys())
+        assert type(data[key]) is ARCH_TYPES[key], (key, type(data[key]))
+        assert str(data[key]) == value, (key, data[key], value)
+
+
 def transformed(ours):
     model = torch.load(ours, map_location="cpu")["model"]
     out = collections.OrderedDict()
     for i, (k, v) in enumerate(model.items()):
-        key = ("module." if i % 2 == 0 else "") + k
+        k = k[len(PREFIX):] if k.startswith(PREFIX) else k
+        key = (PREFIX if i % 2 == 0 else "") + k
         out[key] = v * 2 + 1 if v.is_floating_point() else v + 5
     return out
 
@@ -63,4 +83,4 @@ def legacy(ours, out):
 
 if __name__ == "__main__":
     torch.set_num_threads(1)
-    {"check": check, "reference": reference, "legacy": legacy}[sys.argv[1]](*sys.argv[2:])
+    {"check": check, "arch": arch, "reference": reference, "legacy": legacy}[sys.argv[1]](*sys.argv[2:])

@@ -223,15 +223,90 @@ TEST_CASE("save_model_checkpoint / load_model_weights round trip is bitwise") {
   sednet::save_model_checkpoint(path, *a, 4);
   sednet::load_model_weights(*b, path);
   check_equal_states(*a, *b);
-  // the file keeps the PyTorch order and names
+  // the file keeps the PyTorch order, and names each key as nn.DataParallel does
   const auto stored = sednet::read_torch_save_state_dict(path);
   const auto expected = sednet::state_dict(*a);
   REQUIRE(stored.size() == expected.size());
-  for (std::size_t i = 0; i < stored.size(); ++i) CHECK(stored[i].first == expected[i].first);
+  for (std::size_t i = 0; i < stored.size(); ++i)
+    CHECK(stored[i].first == "module." + expected[i].first);
+  // ... or with the bare names, on request
+  sednet::save_model_checkpoint(path, *a, 4, {}, /*data_parallel_names=*/false);
+  const auto bare = sednet::read_torch_save_state_dict(path);
+  REQUIRE(bare.size() == expected.size());
+  for (std::size_t i = 0; i < bare.size(); ++i) CHECK(bare[i].first == expected[i].first);
+  sednet::load_model_weights(*b, path);
+  check_equal_states(*a, *b);
   CHECK(sednet::state_dict(*b).back().first == "uncertdec.fc3.bias");
   // overwriting is atomic: no temporary files are left behind
   sednet::save_model_checkpoint(path, *b, 5);
   CHECK(std::distance(fs::directory_iterator(tmp.dir), fs::directory_iterator()) == 1);
+}
+
+TEST_CASE("a checkpoint carries its architecture; the reference's files carry none") {
+  torch::set_num_threads(2);
+  scratch tmp("arch");
+  sednet::GwcNet net(sednet::reduced_config("gwcnet-gc", 48));
+  sednet::checkpoint_info info;
+  info.model = "gwcnet-gc";
+  info.width_divisor = 4;
+  info.maxdisp = 48;
+  info.dropout = 0.25;
+  info.loss_type = "smooth_l1";
+  info.n_bins = 20;
+  info.bin_scale = "line";
+  info.inliers = 2.5;
+  info.mask = "hard";
+  const std::string with = tmp.file("with.ckpt");
+  sednet::save_model_checkpoint(with, *net, 3, info);
+  const sednet::model_checkpoint read = sednet::read_model_checkpoint(with);
+  CHECK(read.info.model == "gwcnet-gc");
+  CHECK(read.info.width_divisor == 4);
+  CHECK(read.info.maxdisp == 48);
+  CHECK(read.info.dropout == 0.25);
+  CHECK(read.info.loss_type == "smooth_l1");
+  CHECK(read.info.n_bins == 20);
+  CHECK(read.info.bin_scale == "line");
+  CHECK(read.info.inliers == 2.5);
+  CHECK(read.info.mask == "hard");
+  CHECK(read.tensors.size() == sednet::state_dict(*net).size());
+
+  // no info: only 'epoch' and 'model', as the reference writes them
+  const std::string without = tmp.file("without.ckpt");
+  sednet::save_model_checkpoint(without, *net, 3);
+  CHECK_FALSE(sednet::read_model_checkpoint(without).info.known());
+
+  // an entry of the wrong type is refused, naming it
+  c10::Dict<std::string, at::Tensor> model;
+  for (const auto& [name, t] : sednet::state_dict(*net)) model.insert(name, t);
+  const std::string bad = tmp.file("bad.ckpt");
+  sednet::save_torch_dict(bad, {{"epoch", int64_t{0}},
+                                {"model", model},
+                                {"arch", std::string("gwcnet-gc")},
+                                {"maxdisp", std::string("48")}});
+  CHECK_THROWS_WITH_AS(sednet::read_model_checkpoint(bad),
+                       doctest::Contains("entry 'maxdisp' is a str, expected an int"),
+                       sedloss::io_error);
+}
+
+TEST_CASE("the resume state where a checkpoint belongs: the message names the file to use") {
+  torch::set_num_threads(2);
+  scratch tmp("state_as_ckpt");
+  sednet::GwcNet net(sednet::reduced_config("gwcnet-gcs", 16));
+  torch::optim::Adam adam(net->parameters());
+  const std::string state = tmp.file("state.pt");
+  sednet::save_training_state(state, *net, adam, sednet::TrainingState{});
+  CHECK(sednet::is_training_state_file(state));
+  CHECK_THROWS_WITH_AS(sednet::read_model_checkpoint(state),
+                       doctest::Contains("is the resume state of `sednet train`"),
+                       sedloss::io_error);
+  CHECK_THROWS_WITH_AS(sednet::load_model_weights(*net, state),
+                       doctest::Contains("checkpoint_XXXXXX.ckpt"), sedloss::io_error);
+  // with a final model beside it, that file is named
+  sednet::save_model_checkpoint(tmp.file("final.ckpt"), *net, 0);
+  CHECK_FALSE(sednet::is_training_state_file(tmp.file("final.ckpt")));
+  const std::string named = "give " + tmp.file("final.ckpt") + " instead";
+  CHECK_THROWS_WITH_AS(sednet::read_model_checkpoint(state), doctest::Contains(named.c_str()),
+                       sedloss::io_error);
 }
 
 TEST_CASE("loading is strict about names and shapes") {
@@ -379,10 +454,32 @@ TEST_CASE("Python interop: torch.load reads ours, we read the reference trainer'
   const std::string tsv = std::string(SEDNET_REFERENCE_DIR) + "/gwcnet_gcs_state_dict.tsv";
   REQUIRE(run_python("check " + ours_path + " " + tsv + " 11 names") == 0);
 
-  // the full-width SEDNet: names and shapes exactly those of the reference list
-  const std::string full_path = tmp.file("full.ckpt");
-  sednet::save_model_checkpoint(full_path, *sednet::GwcNet(sednet::ModelConfig{}), 0);
-  REQUIRE(run_python("check " + full_path + " " + tsv + " 0 shapes") == 0);
+  // the full-width networks: every name of the reference lists, 'module.'-prefixed, with the
+  // list's shapes, beside the architecture entries
+  for (const std::string name : {"gwcnet-gcs", "gwcnet-gc"}) {
+    INFO(name);
+    sednet::ModelConfig config;
+    config.name = name;
+    sednet::GwcNet net(config);
+    sednet::checkpoint_info info;
+    info.model = name;
+    info.width_divisor = 1;
+    info.maxdisp = 192;
+    info.dropout = 0.2;
+    info.loss_type = "UC";
+    info.n_bins = 11;
+    info.bin_scale = "log";
+    info.inliers = 3.0;
+    info.mask = "soft";
+    const std::string full_path = tmp.file(name + ".ckpt");
+    sednet::save_model_checkpoint(full_path, *net, 0, info);
+    const std::string list = std::string(SEDNET_REFERENCE_DIR) + "/" +
+                             (name == "gwcnet-gc" ? "gwcnet_gc" : "gwcnet_gcs") + "_state_dict.tsv";
+    REQUIRE(run_python("check " + full_path + " " + list + " 0 shapes") == 0);
+    REQUIRE(run_python("arch " + full_path + " arch=" + name +
+                       " width_divisor=1 maxdisp=192 dropout=0.2 loss_type=UC n_bins=11"
+                       " bin_scale=log inliers=3.0 mask=soft") == 0);
+  }
 
   const std::string reference_path = tmp.file("reference.ckpt");
   REQUIRE(run_python("reference " + ours_path + " " + reference_path) == 0);

@@ -74,6 +74,7 @@ TEST_CASE("a reduced SEDNet learns on synthetic stereo") {
   e.progress = false;
   e.sample_images = 1;
   e.out = dir / "before";
+  e.random_weights = true;
   REQUIRE(run_eval(e) == 0);  // untrained network (no checkpoint)
   const auto before = nlohmann::json::parse(read_text(dir / "before/metrics.json"));
 
@@ -85,6 +86,7 @@ TEST_CASE("a reduced SEDNet learns on synthetic stereo") {
   CHECK(csv.rfind("step,epoch,lr,loss,epe", 0) == 0);
   CHECK(csv.find("\n50,0,") != std::string::npos);
 
+  e.random_weights = false;
   e.loadckpt = dir / "run/final.ckpt";
   e.out = dir / "after";
   REQUIRE(run_eval(e) == 0);

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -272,6 +273,18 @@ TEST_CASE("sedloss-eval: directories, a list file, --per-image, CSV, --max-disp,
     for (const char* f : {"density_epe.png", "density_d1.png", "distribution.png",
                           "sparsification.png", "calibration.png"})
       CHECK_MESSAGE(fs::exists(at(std::string("plots/") + f)), f);
+  // no legend inside a plot area, where it could cover a curve: every key is placed outside
+  for (const char* f : {"density_epe.gp", "density_d1.gp", "distribution.gp", "sparsification.gp",
+                        "calibration.gp"}) {
+    std::istringstream script(text_of(at(std::string("plots/") + f)));
+    int placed = 0;
+    for (std::string line; std::getline(script, line);)
+      if (line.rfind("set key ", 0) == 0 && line.find(" box ") == std::string::npos) {
+        ++placed;
+        CHECK_MESSAGE(line.find("outside") != std::string::npos, f << ": " << line);
+      }
+    CHECK_MESSAGE(placed > 0, f);
+  }
   // the list file (paths relative to --root) gives the same pooled numbers
   REQUIRE(run("--list " + at("list.txt") + " --root " + work_dir().string() + " --json " +
               at("list.json")) == 0);
@@ -561,7 +574,11 @@ TEST_CASE("sedloss-eval --gt-noc --obj-map: KITTI D1-bg / D1-fg / D1-all on a ha
   CHECK(k.at("all").at("n_all").get<int>() == 7);
   const std::string table = text_of(at("cli.log"));
   CHECK_MESSAGE(table.find("D1-bg") != std::string::npos, table);
-  CHECK_MESSAGE(table.find("57.14 %") != std::string::npos, table);  // 4 / 7
+  // one unit with the JSON: fractions (4 / 7 = 0.571428…), in the KITTI rows and the D1 row
+  CHECK_MESSAGE(table.find(" 0.5714\n") != std::string::npos, table);  // all: D1-all
+  CHECK_MESSAGE(table.find(" 0.57143") != std::string::npos, table);   // pooled D1
+  CHECK_MESSAGE(table.find("57.14") == std::string::npos, table);      // no longer in %
+  CHECK_MESSAGE(table.find("fractions") != std::string::npos, table);
   // --protocol kitti: the devkit counts every gt > 0, so pixel 7 joins fg and all
   REQUIRE(run(common + " --protocol kitti --json " + at("kp.json")) == 0);
   const json jp = json_of(at("kp.json"));

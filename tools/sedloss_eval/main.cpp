@@ -196,10 +196,10 @@ int main(int argc, char** argv) {
     const evaluation::evaluation_report report = ev.report();
     std::cout << evaluation::format_table(report);
     if (per_image) {
-      std::printf("  %-28s %10s %9s %8s %10s\n", "image", "pixels", "EPE", "D1 %", "AUC est.");
+      std::printf("  %-28s %10s %9s %8s %10s\n", "image", "pixels", "EPE", "D1", "AUC est.");
       for (const auto& im : report.images)
-        std::printf("  %-28s %10zu %9.4f %8.3f %10.4f\n", im.name.c_str(), im.report.n_pixels,
-                    im.report.epe, 100 * im.report.d1, im.report.auc_est);
+        std::printf("  %-28s %10zu %9.4f %8.5f %10.4f\n", im.name.c_str(), im.report.n_pixels,
+                    im.report.epe, im.report.d1, im.report.auc_est);
     }
     if (!json_path.empty()) evaluation::write_json(json_path, report, per_image);
     if (!csv_path.empty()) evaluation::write_csv(csv_path, report);

@@ -25,6 +25,7 @@ namespace sednet {
 
 namespace {
 
+namespace fs = std::filesystem;
 using named_tensors = std::vector<std::pair<std::string, torch::Tensor>>;
 
 constexpr const char* training_state_format = "sednet-training-state-1";
@@ -222,11 +223,67 @@ class torch_save_pickler {
   std::vector<torch::Tensor> storages_;
 };
 
-c10::Dict<std::string, at::Tensor> tensors_to_dict(const torch::nn::Module& model) {
+c10::Dict<std::string, at::Tensor> tensors_to_dict(const torch::nn::Module& model,
+                                                   const std::string& prefix = "") {
   c10::Dict<std::string, at::Tensor> dict;
   for (const auto& [name, tensor] : state_dict(model))
-    dict.insert(name, tensor.detach().cpu().clone());
+    dict.insert(prefix + name, tensor.detach().cpu().clone());
   return dict;
+}
+
+// The architecture entries of a sednet checkpoint. Any of them may be absent (the reference's
+// files); one of the wrong type is an error, not a silent default.
+checkpoint_info info_from_scalars(const std::vector<std::pair<std::string, pickle::value>>& scalars,
+                                  const std::string& where) {
+  checkpoint_info info;
+  using kind = pickle::value::kind;
+  auto wrong = [&](const std::string& key, const char* expected, const pickle::value& v) {
+    throw sedloss::io_error(where + ": entry '" + key + "' is a " + v.type_name() + ", expected " +
+                            expected);
+  };
+  for (const auto& entry : scalars) {
+    const std::string& key = entry.first;
+    const pickle::value& v = entry.second;
+    auto text = [&](std::string& out) {
+      if (v.type != kind::string) wrong(key, "a string", v);
+      out = v.text;
+    };
+    auto integer = [&](int64_t& out) {
+      if (v.type != kind::integer) wrong(key, "an int", v);
+      out = v.integer;
+    };
+    auto real = [&](double& out) {
+      if (v.type == kind::integer)
+        out = static_cast<double>(v.integer);
+      else if (v.type == kind::floating)
+        out = v.floating;
+      else
+        wrong(key, "a number", v);
+    };
+    if (key == "arch") text(info.model);
+    if (key == "width_divisor") integer(info.width_divisor);
+    if (key == "maxdisp") integer(info.maxdisp);
+    if (key == "dropout") real(info.dropout);
+    if (key == "loss_type") text(info.loss_type);
+    if (key == "n_bins") integer(info.n_bins);
+    if (key == "bin_scale") text(info.bin_scale);
+    if (key == "inliers") real(info.inliers);
+    if (key == "mask") text(info.mask);
+  }
+  return info;
+}
+
+// The resume state is a LibTorch archive whose data.pkl holds our format tag as a string.
+bool holds_training_state_tag(const zip::archive& archive) {
+  const std::string tag = training_state_format;
+  for (const zip::entry& e : archive.entries()) {
+    const auto slash = e.name.find('/');
+    if (slash == std::string::npos || e.name.substr(slash + 1) != "data.pkl") continue;
+    const zip::record_bytes b = archive.read(e, std::uint64_t{1} << 20);
+    const std::string text(reinterpret_cast<const char*>(b.data), b.size);
+    if (text.find(tag) != std::string::npos) return true;
+  }
+  return false;
 }
 
 std::string shape_string(at::IntArrayRef sizes) {
@@ -303,8 +360,48 @@ void assign_state_dict(torch::nn::Module& module,
   for (const auto& [name, target] : expected) target.copy_(given.at(name));
 }
 
+bool is_training_state_file(const std::string& path) {
+  try {
+    const zip::archive archive(zip::read_file(path, path), path);
+    return holds_training_state_tag(archive);
+  } catch (const std::exception&) {
+    return false;  // not even a zip archive: certainly not our state
+  }
+}
+
+model_checkpoint read_model_checkpoint(const std::string& path) {
+  const std::string where = "read_model_checkpoint: " + quoted_file(path);
+  model_checkpoint out;
+  try {
+    const torch_save::state_dict_records records =
+        torch_save::read_state_dict_records(zip::read_file(path, where), "model", where);
+    out.info = info_from_scalars(records.scalars, where);
+    out.tensors.reserve(records.tensors.size());
+    for (const auto& r : records.tensors) out.tensors.emplace_back(r.name, materialise(r, where));
+  } catch (const sedloss::io_error&) {
+    if (is_training_state_file(path)) {
+      const fs::path dir = fs::path(path).parent_path();
+      std::string instead;
+      for (const char* name : {"final.ckpt", "final.pth"}) {
+        if (instead.empty() && fs::exists(dir / name)) instead = (dir / name).string();
+      }
+      if (instead.empty()) {
+        const std::string folder = dir.empty() ? std::string() : dir.string() + "/";
+        instead =
+            folder + "final.ckpt or " + folder + "checkpoint_XXXXXX.ckpt (LAF-Net runs: .pth)";
+      }
+      throw sedloss::io_error(where +
+                              " is the resume state of `sednet train` (weights, optimizer and "
+                              "step, for `train --resume`), not a model checkpoint; give " +
+                              instead + " instead");
+    }
+    throw;
+  }
+  return out;
+}
+
 void load_model_weights(torch::nn::Module& model, const std::string& path) {
-  assign_state_dict(model, read_torch_save_state_dict(path, "model"),
+  assign_state_dict(model, read_model_checkpoint(path).tensors,
                     "load_model_weights: " + quoted_file(path));
 }
 
@@ -334,9 +431,25 @@ void save_torch_dict(const std::string& path,
   sedloss::io::write_file_atomically(path, bytes);
 }
 
-void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch) {
-  save_torch_dict(path,
-                  {{"epoch", c10::IValue(epoch)}, {"model", c10::IValue(tensors_to_dict(model))}});
+void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch,
+                           const checkpoint_info& info, bool data_parallel_names) {
+  std::vector<std::pair<std::string, c10::IValue>> entries{
+      {"epoch", c10::IValue(epoch)},
+      {"model", c10::IValue(tensors_to_dict(model, data_parallel_names ? "module." : ""))}};
+  if (info.known()) {
+    entries.emplace_back("arch", info.model);
+    entries.emplace_back("width_divisor", info.width_divisor);
+    entries.emplace_back("maxdisp", info.maxdisp);
+    entries.emplace_back("dropout", info.dropout);
+    if (!info.loss_type.empty()) {
+      entries.emplace_back("loss_type", info.loss_type);
+      entries.emplace_back("n_bins", info.n_bins);
+      entries.emplace_back("bin_scale", info.bin_scale);
+      entries.emplace_back("inliers", info.inliers);
+      entries.emplace_back("mask", info.mask);
+    }
+  }
+  save_torch_dict(path, entries);
 }
 
 void save_state_dict_file(const std::string& path, torch::nn::Module& module) {
@@ -378,9 +491,13 @@ TrainingState load_training_state(const std::string& path, torch::nn::Module& mo
   verified.verify_all();
   TrainingState state;
   try {
+    // Onto the model's device: the optimizer state must live where its parameters do.
+    const auto parameters = model.parameters();
+    const c10::optional<torch::Device> device =
+        parameters.empty() ? c10::optional<torch::Device>() : parameters.front().device();
     torch::serialize::InputArchive archive;
     archive.load_from(reinterpret_cast<const char*>(verified.bytes().data()),
-                      verified.bytes().size());
+                      verified.bytes().size(), device);
     c10::IValue format, epoch, step, extra_json, weights;
     if (!archive.try_read("format", format) || !format.isString() ||
         format.toStringRef() != training_state_format) {
@@ -402,7 +519,7 @@ TrainingState load_training_state(const std::string& path, torch::nn::Module& mo
     archive.read("rng_cpu", rng, /*is_buffer=*/true);
     auto generator = at::detail::getDefaultCPUGenerator();
     std::lock_guard<std::mutex> lock(generator.mutex());
-    generator.set_state(rng);
+    generator.set_state(rng.cpu());  // the archive placed it on the model's device
   } catch (const sedloss::io_error&) {
     throw;
   } catch (const std::exception& e) {

@@ -49,9 +49,44 @@ void assign_state_dict(torch::nn::Module& module,
 /// file) into the model, strictly (see assign_state_dict).
 void load_model_weights(torch::nn::Module& model, const std::string& path);
 
-/// Writes `{'epoch': epoch, 'model': state_dict}` (reference names, CPU tensors) in the zip format
-/// that Python's `torch.load` reads (see save_torch_dict), atomically.
-void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch);
+/// The network a checkpoint holds. sednet writes it as top-level entries beside 'epoch' and
+/// 'model' ('arch', 'width_divisor', 'maxdisp', 'dropout', 'loss_type', 'n_bins', 'bin_scale',
+/// 'inliers', 'mask'); torch.load and the reference trainer ignore them, and the reference's
+/// own files have none.
+struct checkpoint_info {
+  std::string model;  ///< gwcnet-g | gwcnet-gc | gwcnet-gcs; empty: the file does not say
+  int64_t width_divisor = 1;
+  int64_t maxdisp = 0;  ///< disparities of the network's cost volume (after --zoom)
+  double dropout = 0.2;
+  // the loss it was trained with (a record for the user; nothing reads it back)
+  std::string loss_type, bin_scale, mask;
+  int64_t n_bins = 0;
+  double inliers = 0.0;
+  bool known() const { return !model.empty(); }
+};
+
+/// A model checkpoint as read: its architecture entries and the 'model' tensors (names as
+/// stored, 'module.' included).
+struct model_checkpoint {
+  checkpoint_info info;
+  std::vector<std::pair<std::string, torch::Tensor>> tensors;
+};
+
+/// Reads a checkpoint written by sednet or the reference (or a plain state-dict file). Throws
+/// sedloss::io_error naming the file; for the resume state of `sednet train` (state.pt) the
+/// message names the checkpoint files to give instead.
+model_checkpoint read_model_checkpoint(const std::string& path);
+
+/// Writes `{'epoch': epoch, 'model': state_dict}` plus the entries of `info` (when known) in the
+/// zip format that Python's `torch.load` reads (see save_torch_dict), atomically. The names carry
+/// the 'module.' prefix of nn.DataParallel, as the reference's checkpoints do (the reference loads
+/// into a DataParallel wrapper, which skips unprefixed keys); `data_parallel_names` false writes
+/// the bare names. Tensors are stored as CPU copies.
+void save_model_checkpoint(const std::string& path, torch::nn::Module& model, int64_t epoch,
+                           const checkpoint_info& info = {}, bool data_parallel_names = true);
+
+/// True when `path` is the resume state save_training_state writes (not a model checkpoint).
+bool is_training_state_file(const std::string& path);
 
 /// Writes the module's state dict alone, as `torch.save(model.state_dict())` does (the file the
 /// reference's LAF-Net code reads and writes; load_model_weights reads it back), atomically.

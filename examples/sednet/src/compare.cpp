@@ -76,8 +76,13 @@ std::vector<system_spec> systems_of(const compare_options& o) {
       system_spec* fixed = add("SEDNet, inliers ε < 3 px", "sednet_fixed_k", "gwcnet-gcs", "UC");
       fixed->train.inlier_rule = "hard";
       fixed->train.inlier_k = 3;
+    } else if (axis == "auc") {
+      std::ostringstream label;
+      label << "SEDNet + soft AUC (λ = " << o.lambda_auc << ")";
+      add(label.str(), "sednet_auc", "gwcnet-gcs", "UC")->train.lambda_auc = o.lambda_auc;
     } else {
-      SEDLOSS_CHECK(false, "compare: --ablation '" << axis << "' must be bins, scale or inliers");
+      SEDLOSS_CHECK(false,
+                    "compare: --ablation '" << axis << "' must be bins, scale, inliers or auc");
     }
   }
   return systems;
@@ -198,6 +203,7 @@ json results_json(const compare_options& o, const std::vector<system_spec>& syst
            {"bin_scale", t.bin_scale},
            {"inlier_rule", t.inlier_rule},
            {"inlier_k", t.inlier_k},
+           {"lambda_auc", t.lambda_auc},
            {"weights", t.logdir + (systems[k].laf ? "/final.pth" : "/final.ckpt")},
            {"pixels", r.n_pixels}};
     for (const column& c : columns) s[c.header] = number(c.value(r));

@@ -20,7 +20,8 @@ struct compare_options {
   train_options train;  ///< shared by every system (SEDNet's loss settings included)
   std::string out = "compare";
   std::int64_t steps = 600;            ///< training steps per system
-  std::vector<std::string> ablations;  ///< extra SEDNet rows: "bins", "scale", "inliers"
+  std::vector<std::string> ablations;  ///< extra SEDNet rows: "bins", "scale", "inliers", "auc"
+  double lambda_auc = 0.02;            ///< the "auc" row's soft-AUC weight
 };
 int run_compare(const compare_options& options);
 

@@ -31,10 +31,26 @@ namespace sednet {
 struct process_group::impl {
   c10::intrusive_ptr<c10d::Store> store;
   c10::intrusive_ptr<c10d::ProcessGroup> group;
+  /// Where the backend's messages live: the GPU for NCCL, the host for Gloo.
+  torch::Device message_device{torch::kCPU};
+
+  /// Runs `collective` on `message` (any device) in place, through a copy on message_device
+  /// when it lives elsewhere.
+  template <typename collective_fn>
+  void run(at::Tensor& message, collective_fn collective) const {
+    if (message.device() == message_device) {
+      std::vector<at::Tensor> t{message};
+      collective(t);
+      return;
+    }
+    std::vector<at::Tensor> t{message.to(message_device)};
+    collective(t);
+    message.copy_(t[0]);
+  }
 };
 
 process_group::process_group(int world_size, int rank, const std::string& url,
-                             double timeout_seconds)
+                             double timeout_seconds, int cuda_device)
     : world_size_(world_size), rank_(rank) {
   SEDLOSS_CHECK(world_size >= 1, "distributed: world_size = " << world_size << " must be >= 1");
   SEDLOSS_CHECK(
@@ -62,12 +78,15 @@ process_group::process_group(int world_size, int rank, const std::string& url,
   }
   impl_->store->setTimeout(timeout);
 #if defined(SEDNET_WITH_NCCL)
-  if (torch::cuda::is_available()) {
+  if (cuda_device >= 0) {
     auto options = c10d::ProcessGroupNCCL::Options::create();
     impl_->group =
         c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, rank, world_size, options);
+    impl_->message_device = torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(cuda_device));
     return;
   }
+#else
+  (void)cuda_device;  // Gloo: host messages
 #endif
   auto options = c10d::ProcessGroupGloo::Options::create();
   options->timeout = timeout;
@@ -80,21 +99,20 @@ process_group::~process_group() = default;
 
 void process_group::all_reduce_sum(double* data, std::size_t count) const {
   if (world_size_ == 1 || count == 0) return;
-  std::vector<at::Tensor> t{
-      torch::from_blob(data, {static_cast<std::int64_t>(count)}, torch::kFloat64)};
-  impl_->group->allreduce(t)->wait();
+  at::Tensor t = torch::from_blob(data, {static_cast<std::int64_t>(count)}, torch::kFloat64);
+  impl_->run(t, [this](std::vector<at::Tensor>& m) { impl_->group->allreduce(m)->wait(); });
 }
 
 void process_group::all_reduce_sum(std::vector<at::Tensor>& tensors) const {
   if (world_size_ == 1 || tensors.empty()) return;
   std::vector<at::Tensor> flat_parts;
   for (const auto& t : tensors) flat_parts.push_back(t.reshape({-1}));
-  std::vector<at::Tensor> message{torch::cat(flat_parts)};
-  impl_->group->allreduce(message)->wait();
+  at::Tensor message = torch::cat(flat_parts);
+  impl_->run(message, [this](std::vector<at::Tensor>& m) { impl_->group->allreduce(m)->wait(); });
   std::int64_t offset = 0;
   for (auto& t : tensors) {
     const auto n = t.numel();
-    t.copy_(message[0].narrow(0, offset, n).view_as(t));
+    t.copy_(message.narrow(0, offset, n).view_as(t));
     offset += n;
   }
 }
@@ -117,12 +135,12 @@ void process_group::broadcast_from_rank0(const std::vector<at::Tensor>& tensors)
   torch::NoGradGuard no_grad;
   std::vector<at::Tensor> flat_parts;
   for (const auto& t : tensors) flat_parts.push_back(t.detach().reshape({-1}).to(torch::kFloat64));
-  std::vector<at::Tensor> message{torch::cat(flat_parts)};
-  impl_->group->broadcast(message)->wait();
+  at::Tensor message = torch::cat(flat_parts);
+  impl_->run(message, [this](std::vector<at::Tensor>& m) { impl_->group->broadcast(m)->wait(); });
   std::int64_t offset = 0;
   for (const auto& t : tensors) {
     const auto n = t.numel();
-    t.detach().copy_(message[0].narrow(0, offset, n).view_as(t));
+    t.detach().copy_(message.narrow(0, offset, n).view_as(t));
     offset += n;
   }
 }

@@ -22,9 +22,12 @@ namespace sednet {
 /// A group of `world_size` processes; this one is `rank`. world_size 1 = no communication.
 class process_group {
  public:
+  /// `cuda_device` >= 0: this process trains on that GPU; with NCCL (SEDNET_WITH_NCCL) the
+  /// collectives then run on tensors of that device, with Gloo on host copies.
   /// \throws sedloss::invalid_argument for a bad rank / world size / URL;
   ///         c10::Error (from c10d) when the rendezvous fails or times out.
-  process_group(int world_size, int rank, const std::string& url, double timeout_seconds = 300.0);
+  process_group(int world_size, int rank, const std::string& url, double timeout_seconds = 300.0,
+                int cuda_device = -1);
   ~process_group();
   process_group(const process_group&) = delete;
   process_group& operator=(const process_group&) = delete;
@@ -34,7 +37,8 @@ class process_group {
 
   /// In place element-wise sum over the processes (blocking).
   void all_reduce_sum(double* data, std::size_t count) const;
-  /// In place sum of each tensor (all ranks pass the same shapes; flattened into one message).
+  /// In place sum of each tensor (all ranks pass the same shapes; flattened into one message,
+  /// on any device).
   void all_reduce_sum(std::vector<at::Tensor>& tensors) const;
   /// Sum of gradients of `parameters` (undefined gradients count as zeros), then ×scale.
   void all_reduce_gradients(const std::vector<at::Tensor>& parameters, double scale) const;

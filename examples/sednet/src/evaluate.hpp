@@ -14,7 +14,8 @@ namespace sednet {
 struct eval_options {
   model_options net;
   std::string loadckpt;
-  std::string laf_ckpt;  ///< LAF-Net weights: evaluate its confidence instead of log σ
+  bool random_weights = false;  ///< no checkpoint: an untrained network (a baseline)
+  std::string laf_ckpt;         ///< LAF-Net weights: evaluate its confidence instead of log σ
   std::string dataset = "synthetic";
   std::string datapath, testlist;
   double zoom = 0.0;
@@ -26,6 +27,10 @@ struct eval_options {
   int threads = 0;
   bool progress = true;
   double max_memory_gb = 0;  ///< refuse batches estimated above this (0 = the memory available)
+  /// Also write every prediction here, for sedloss-eval: disp/, gt/ and log_sigma/ (or
+  /// confidence/) hold <index>_<name>.npy; list.txt lists them.
+  std::string save_test;
+  std::string report;  ///< non-empty: write the reference's statistic.txt tables here
 };
 int run_eval(const eval_options& options);
 

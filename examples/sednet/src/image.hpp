@@ -24,8 +24,13 @@ struct float_image {
   }
 };
 
-/// Reads an 8-bit image file as RGB floats in [0, 1] (grey is replicated, alpha dropped).
+/// Reads an 8-bit image file as RGB floats in [0, 1] (grey is replicated, alpha dropped): PNG
+/// (libpng); JPEG, PPM/PGM and BMP through stb_image when the build found it (libstb-dev).
+/// Throws sedloss::io_error naming the file: missing, not a regular file, undecodable.
 float_image read_rgb(const std::string& path);
+
+/// True when read_rgb reads formats other than PNG (the build found stb_image).
+bool reads_jpeg_and_ppm();
 
 /// Turns an RGB [0,1] HWC image into ImageNet-normalised CHW floats.
 std::vector<float> normalise_imagenet(const float_image& rgb);

@@ -17,6 +17,7 @@
 
 #include "checkpoint.hpp"
 #include "sedloss/cli/progress_bar.hpp"
+#include "visualize.hpp"
 
 namespace sednet {
 
@@ -30,13 +31,90 @@ void configure_threads(int threads, int share) {
   torch::set_num_threads(threads);
 }
 
-GwcNet make_model(const model_options& net, double zoom) {
+ModelConfig model_config(const model_options& net, double zoom) {
   ModelConfig config;
   config.name = net.model;
   config.maxdisp = static_cast<int64_t>(std::floor(net.maxdisp * zoom));
   config.width_divisor = net.width_divisor;
   config.dropout = net.dropout;
-  return GwcNet(config);
+  return config;
+}
+
+GwcNet make_model(const model_options& net, double zoom) { return GwcNet(model_config(net, zoom)); }
+
+GwcNet load_network(const model_options& net, double zoom, const std::string& loadckpt,
+                    bool random_weights, const std::string& command) {
+  if (loadckpt.empty()) {
+    SEDLOSS_CHECK(random_weights,
+                  command << ": no --loadckpt given; pass the checkpoint to run (final.ckpt or "
+                             "checkpoint_XXXXXX.ckpt of a training run), or --random_weights "
+                             "for an untrained network");
+    torch::manual_seed(0);  // the same untrained network in every run
+    GwcNet model = make_model(net, zoom);
+    model->eval();
+    return model;
+  }
+  SEDLOSS_CHECK(!random_weights, command << ": --random_weights and --loadckpt '" << loadckpt
+                                         << "' exclude each other");
+  const model_checkpoint ckpt = read_model_checkpoint(loadckpt);
+  ModelConfig config = model_config(net, zoom);
+  const checkpoint_info& info = ckpt.info;
+  if (info.known()) {
+    const std::string file = "the checkpoint '" + loadckpt + "'";
+    SEDLOSS_CHECK(!net.given.model || net.model == info.model,
+                  command << ": --model " << net.model << " contradicts " << file
+                          << ", which holds a " << info.model
+                          << " (drop the flag: the file says which network it is)");
+    SEDLOSS_CHECK(!net.given.width_divisor || net.width_divisor == info.width_divisor,
+                  command << ": --width_divisor " << net.width_divisor
+                          << (net.width_divisor == 4 ? " (--reduced)" : "") << " contradicts "
+                          << file << ", which holds width_divisor " << info.width_divisor
+                          << " (drop the flag: the file says which network it is)");
+    SEDLOSS_CHECK(!net.given.maxdisp || config.maxdisp == info.maxdisp,
+                  command << ": --maxdisp " << net.maxdisp
+                          << (zoom != 1.0 ? " (" + std::to_string(config.maxdisp) +
+                                                " after the zoom of the data)"
+                                          : std::string())
+                          << " contradicts " << file << ", which holds maxdisp " << info.maxdisp
+                          << " (drop the flag: the file says which network it is)");
+    config.name = info.model;
+    config.width_divisor = info.width_divisor;
+    config.maxdisp = info.maxdisp;
+    config.dropout = info.dropout;
+  }
+  GwcNet model(config);
+  assign_state_dict(*model, ckpt.tensors, command + ": " + "file '" + loadckpt + "'");
+  model->eval();
+  return model;
+}
+
+std::string describe(const ModelConfig& config) {
+  return config.name + " (width_divisor " + std::to_string(config.width_divisor) + ", maxdisp " +
+         std::to_string(config.maxdisp) + ")";
+}
+
+torch::Device resolve_device(const std::string& requested) {
+  const bool has_cuda = torch::cuda::is_available();
+  if (requested.empty()) return has_cuda ? torch::Device(torch::kCUDA, 0) : torch::Device("cpu");
+  SEDLOSS_CHECK(requested == "cpu" || requested == "cuda" || requested.rfind("cuda:", 0) == 0,
+                "--device '" << requested << "' must be cpu, cuda or cuda:N");
+  if (requested == "cpu") return torch::Device(torch::kCPU);
+  SEDLOSS_CHECK(has_cuda, "--device " << requested
+                                      << ": this sednet's LibTorch has no CUDA, or no CUDA device "
+                                         "is present; use --device cpu");
+  int index = 0;
+  if (requested != "cuda") {
+    const std::string digits = requested.substr(5);
+    SEDLOSS_CHECK(!digits.empty() && digits.size() < 4 &&
+                      digits.find_first_not_of("0123456789") == std::string::npos,
+                  "--device '" << requested << "' must be cpu, cuda or cuda:N");
+    index = std::stoi(digits);
+  }
+  const auto count = static_cast<int>(torch::cuda::device_count());
+  SEDLOSS_CHECK(index < count,
+                "--device " << requested << ": only " << count
+                            << " CUDA device(s) present (cuda:0 to cuda:" << count - 1 << ")");
+  return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(index));
 }
 
 LafNet load_lafnet(const std::string& path) {
@@ -52,6 +130,13 @@ torch::Tensor as_tensor(std::vector<float>& data, std::int64_t b, std::int64_t c
                 "as_tensor: buffer has " << data.size() << " values, expected " << b << "x" << c
                                          << "x" << h << "x" << w);
   return torch::from_blob(data.data(), {b, c, h, w}, torch::kFloat32);
+}
+
+torch::Tensor to_device(const torch::Tensor& host, const torch::Device& device,
+                        torch::Dtype dtype) {
+  if (!device.is_cuda()) return host.to(dtype);
+  // A pinned staging copy lets the transfer run asynchronously; the loader's buffer is reused.
+  return host.pin_memory().to(device, dtype, /*non_blocking=*/true);
 }
 
 namespace {
@@ -123,14 +208,18 @@ sedloss::metrics::uncertainty_kind uncertainty_of(const GwcNet& model, bool with
 
 std::vector<prediction> predict(GwcNet& model, stereo_batch& batch, double max_memory_gib,
                                 LafNet* laf) {
-  check_memory(model, batch, max_memory_gib);
+  // Host memory matters on the CPU; on a GPU only an explicit limit is checked.
+  const torch::Tensor first = model->parameters().front();
+  if (first.is_cpu() || max_memory_gib > 0) check_memory(model, batch, max_memory_gib);
   torch::NoGradGuard no_grad;
   const bool was_training = model->is_training();
   model->eval();
-  // In the model's dtype (float64 after `train --float64`).
-  const auto dtype = model->parameters().front().scalar_type();
-  auto left = as_tensor(batch.left, batch.batch, 3, batch.height, batch.width).to(dtype);
-  auto right = as_tensor(batch.right, batch.batch, 3, batch.height, batch.width).to(dtype);
+  // On the model's device and in its dtype (float64 after `train --float64`).
+  const auto dtype = first.scalar_type();
+  auto left = to_device(as_tensor(batch.left, batch.batch, 3, batch.height, batch.width),
+                        first.device(), dtype);
+  auto right = to_device(as_tensor(batch.right, batch.batch, 3, batch.height, batch.width),
+                         first.device(), dtype);
   ModelOutput out = model->forward(left, right);
   if (was_training) model->train();
   torch::Tensor confidence;
@@ -141,14 +230,15 @@ std::vector<prediction> predict(GwcNet& model, stereo_batch& batch, double max_m
                      ->forward(make_laf_input(out.cost, out.disparities.back(), left,
                                               model->config().maxdisp))
                      .squeeze(1)
-                     .to(torch::kFloat32)
+                     .to(torch::kCPU, torch::kFloat32)
                      .contiguous();
     if (laf_was_training) (*laf)->train();
   }
   out.cost = torch::Tensor();  // the volume is the largest tensor: free it before the copies
-  const auto disp = out.disparities.back().to(torch::kFloat32).contiguous();
+  const auto disp = out.disparities.back().to(torch::kCPU, torch::kFloat32).contiguous();
   torch::Tensor log_sigma;
-  if (!out.log_sigmas.empty()) log_sigma = out.log_sigmas.back().to(torch::kFloat32).contiguous();
+  if (!out.log_sigmas.empty())
+    log_sigma = out.log_sigmas.back().to(torch::kCPU, torch::kFloat32).contiguous();
   const std::size_t n = static_cast<std::size_t>(batch.height) * batch.width;
   std::vector<prediction> result;
   for (int i = 0; i < batch.batch; ++i) {
@@ -256,7 +346,8 @@ void write_sample_images(const std::string& dir, const std::string& name, const 
 
 evaluation_summary evaluate_test_set(const eval_options& o, GwcNet& model, LafNet* laf) {
   const double zoom = default_zoom(o.dataset, o.zoom);
-  const double max_disp = std::floor(o.net.maxdisp * zoom);
+  // The network's own maxdisp: it may come from the checkpoint rather than the flags.
+  const double max_disp = static_cast<double>(model->config().maxdisp);
   dataset_options d;
   d.kind = parse_dataset_kind(o.dataset);
   d.datapath = o.datapath;
@@ -276,7 +367,20 @@ evaluation_summary evaluate_test_set(const eval_options& o, GwcNet& model, LafNe
   loader.start_epoch(0);
 
   fs::create_directories(o.out + "/images");
-  evaluation_accumulator acc(max_disp, uncertainty_of(model, laf != nullptr));
+  const auto kind = uncertainty_of(model, laf != nullptr);
+  evaluation_accumulator acc(max_disp, kind);
+  const std::string uncertainty_dir =
+      kind == sedloss::metrics::uncertainty_kind::confidence  ? "confidence"
+      : kind == sedloss::metrics::uncertainty_kind::log_sigma ? "log_sigma"
+                                                              : "";
+  std::ofstream save_list;
+  if (!o.save_test.empty()) {
+    for (const std::string sub : {std::string("disp"), std::string("gt"), uncertainty_dir})
+      if (!sub.empty()) fs::create_directories(o.save_test + "/" + sub);
+    save_list.open(o.save_test + "/list.txt");
+    SEDLOSS_CHECK(save_list.good(), "eval: cannot write '" << o.save_test << "/list.txt'");
+  }
+  int saved = 0;
   sedloss::cli::progress_bar bar(static_cast<std::size_t>(loader.steps()), "eval", o.progress);
   stereo_batch b;
   int written = 0;
@@ -285,6 +389,23 @@ evaluation_summary evaluate_test_set(const eval_options& o, GwcNet& model, LafNe
     for (std::size_t k = 0; k < predictions.size(); ++k) {
       const prediction& p = predictions[k];
       acc.add(b.samples[k].name, p);
+      if (save_list.is_open() && !p.gt.empty()) {
+        // <index>_<name>: unique, in test order, a file name whatever the sample's path
+        std::string name = fs::path(b.samples[k].name).replace_extension().string();
+        std::replace(name.begin(), name.end(), '/', '_');
+        std::ostringstream stem;
+        stem << std::setw(6) << std::setfill('0') << saved++ << (name.empty() ? "" : "_") << name;
+        const std::string file = stem.str() + ".npy";
+        write_npy_image(o.save_test + "/disp/" + file, p.disparity, p.width, p.height);
+        write_npy_image(o.save_test + "/gt/" + file, p.gt, p.width, p.height);
+        save_list << "disp/" << file << " gt/" << file;
+        if (!uncertainty_dir.empty()) {
+          write_npy_image(o.save_test + "/" + uncertainty_dir + "/" + file,
+                          uncertainty_map(p, kind), p.width, p.height);
+          save_list << " " << uncertainty_dir << "/" << file;
+        }
+        save_list << "\n";
+      }
       if (written < o.sample_images && !p.gt.empty()) {
         write_sample_images(o.out + "/images", std::to_string(written++), p, max_disp);
       }

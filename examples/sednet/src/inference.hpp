@@ -26,7 +26,23 @@ namespace sednet {
 void configure_threads(int threads, int share = 1);
 
 /// The network of `net` with the effective maxdisp int(maxdisp·zoom).
+ModelConfig model_config(const model_options& net, double zoom = 1.0);
 GwcNet make_model(const model_options& net, double zoom = 1.0);
+
+/// The network `sednet eval` / `infer` run, in eval mode. With a checkpoint: its architecture
+/// entries (checkpoint_info) where it has them, else the flags of `net`; a flag set on the
+/// command line that contradicts the file is an error naming both values. Without one: random
+/// weights (seed 0: the same in every run), only when `random_weights` says so. `command` ("eval",
+/// "infer") starts the errors.
+GwcNet load_network(const model_options& net, double zoom, const std::string& loadckpt,
+                    bool random_weights, const std::string& command);
+
+/// "gwcnet-gcs (width_divisor 4, maxdisp 32)": the network a command runs, for its first line.
+std::string describe(const ModelConfig& config);
+
+/// The device of `requested` (--device: cpu, cuda, cuda:N; empty = cuda when available, else
+/// cpu). Throws sedloss::invalid_argument naming --device when it cannot be used.
+torch::Device resolve_device(const std::string& requested);
 
 /// LAF-Net with the weights of `path` (a plain state-dict file), in eval mode.
 LafNet load_lafnet(const std::string& path);
@@ -34,6 +50,9 @@ LafNet load_lafnet(const std::string& path);
 /// [B,C,H,W] float tensor viewing (not copying) `data`.
 torch::Tensor as_tensor(std::vector<float>& data, std::int64_t b, std::int64_t c, std::int64_t h,
                         std::int64_t w);
+
+/// `host` (a CPU tensor) on `device` in `dtype`; through pinned memory when it is a GPU.
+torch::Tensor to_device(const torch::Tensor& host, const torch::Device& device, torch::Dtype dtype);
 
 /// Finest disparity and its uncertainty (SEDNet's log σ or LAF-Net's confidence) of one image,
 /// cropped back to the unpadded size.

@@ -14,6 +14,13 @@ struct model_options {
   int maxdisp = 192;      ///< before zoom (the effective value is int(maxdisp·zoom))
   int width_divisor = 1;  ///< 1 = published width; 4 = the reduced CPU model
   double dropout = 0.2;   ///< uncertainty decoder dropout
+  /// Which of the fields above the command line set. eval and infer take the others from the
+  /// checkpoint, and refuse a set one that contradicts it.
+  struct given_flags {
+    bool model = false, maxdisp = false, width_divisor = false;
+  } given;
+  /// cpu, cuda or cuda:N; empty: cuda when LibTorch has CUDA and a device is present, else cpu.
+  std::string device;
 };
 
 }  // namespace sednet

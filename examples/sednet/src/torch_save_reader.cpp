@@ -95,6 +95,11 @@ state_dict_records read_state_dict_records(std::vector<unsigned char> bytes, con
   }
   if (dict->type != value::kind::dict)
     fail(": '" + key + "' is a " + dict->type_name() + ", expected a dict of tensors");
+  for (const auto& [k, v] : root->entries) {
+    const bool scalar = v->type == value::kind::boolean || v->type == value::kind::integer ||
+                        v->type == value::kind::floating || v->type == value::kind::string;
+    if (k->type == value::kind::string && scalar) out.scalars.emplace_back(k->text, *v);
+  }
 
   // First every declaration is checked, then storages are read: nothing is inflated for a file
   // whose pickle asks for more than the file can hold.

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "unpickler.hpp"
@@ -42,6 +43,9 @@ struct tensor_record {
 class state_dict_records {
  public:
   std::vector<tensor_record> tensors;
+  /// The top-level entries that are a str, int, float or bool (what a sednet checkpoint says
+  /// about its network beside 'epoch' and 'model'), in the file's order.
+  std::vector<std::pair<std::string, pickle::value>> scalars;
 
  private:
   friend state_dict_records read_state_dict_records(std::vector<unsigned char> bytes,

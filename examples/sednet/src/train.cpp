@@ -6,6 +6,7 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -22,6 +23,7 @@
 #include "distributed.hpp"
 #include "inference.hpp"
 #include "sedloss/cli/progress_bar.hpp"
+#include "tensorboard.hpp"
 
 namespace sednet {
 namespace {
@@ -93,8 +95,8 @@ batch_metrics training_metrics(const torch::Tensor& pred, const torch::Tensor& g
                                double max_disp) {
   batch_metrics m;
   torch::NoGradGuard no_grad;
-  const auto p = pred.detach().to(torch::kFloat32).contiguous();
-  const auto g = gt.to(torch::kFloat32).contiguous();
+  const auto p = pred.detach().to(torch::kCPU, torch::kFloat32).contiguous();
+  const auto g = gt.to(torch::kCPU, torch::kFloat32).contiguous();
   const std::int64_t b = g.size(0), n = g.numel() / b;
   int images = 0;
   for (std::int64_t i = 0; i < b; ++i) {
@@ -144,6 +146,7 @@ class scalar_log {
     jsonl_.open(logdir + "/scalars.jsonl", std::ios::app);
     eval_.open(logdir + "/eval.jsonl", std::ios::app);
     SEDLOSS_CHECK(csv_ && jsonl_ && eval_, "train: cannot write the logs in '" << logdir << "'");
+    events_ = std::make_unique<tensorboard_writer>(logdir);
     csv_ << std::setprecision(9);
     if (fresh) csv_ << "step,epoch,lr,loss,epe,d1,thres1,thres2,thres3,inlier_fraction,step_time\n";
   }
@@ -157,16 +160,27 @@ class scalar_log {
     csv_.flush();
     jsonl_ << j.dump() << '\n';
     jsonl_.flush();
+    // The reference's TensorBoard tags: train/<scalar>.
+    std::vector<std::pair<std::string, double>> scalars;
+    for (const char* k : {"loss", "epe", "d1", "thres1", "thres2", "thres3", "lr"})
+      scalars.emplace_back(std::string("train/") + k, j[k].get<double>());
+    events_->add(j["step"].get<std::int64_t>(), scalars);
   }
   void evaluation(const json& j) {
     if (!enabled_) return;
     eval_ << j.dump() << '\n';
     eval_.flush();
+    std::vector<std::pair<std::string, double>> scalars;
+    for (const char* k : {"epe", "d1", "thres1", "thres2", "thres3", "auc_opt", "auc_est"})
+      if (j.contains(k) && j[k].is_number())
+        scalars.emplace_back(std::string("fulltest/") + k, j[k].get<double>());
+    events_->add(j["step"].get<std::int64_t>(), scalars);
   }
 
  private:
   bool enabled_;
   std::ofstream csv_, jsonl_, eval_;
+  std::unique_ptr<tensorboard_writer> events_;  ///< the same scalars for TensorBoard
 };
 
 json summary_json(const evaluation_summary& s) {
@@ -221,6 +235,18 @@ double lr_schedule::rate(double base, int epoch) const {
 // ---------------------------------------------------------------- training
 namespace {
 
+/// --device; with several processes, plain `cuda` means one GPU per process (rank modulo the
+/// devices present).
+torch::Device training_device(const train_options& o) {
+  const torch::Device device = resolve_device(o.net.device);
+  if (!device.is_cuda() || o.world_size == 1 || o.net.device.rfind("cuda:", 0) == 0) return device;
+  const auto count = static_cast<int>(torch::cuda::device_count());
+  const int index = o.local_rank >= 0 ? o.local_rank : o.rank % count;
+  SEDLOSS_CHECK(index < count, "train: LOCAL_RANK " << index << " but only " << count
+                                                    << " CUDA device(s) present");
+  return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(index));
+}
+
 void check_train_options(const train_options& o) {
   SEDLOSS_CHECK(o.batch_size > 0, "train: --batch_size " << o.batch_size << " must be > 0");
   SEDLOSS_CHECK(o.epochs > 0, "train: --epochs " << o.epochs << " must be > 0");
@@ -240,7 +266,9 @@ struct training_run {
         max_disp(std::floor(options.net.maxdisp * zoom)),
         main_rank(options.rank == 0),
         train_laf(options.net.model == "lafnet"),
-        group(options.world_size, options.rank, options.dist_url),
+        device(training_device(options)),
+        group(options.world_size, options.rank, options.dist_url, 300.0,
+              device.is_cuda() ? device.index() : -1),
         state_path(options.logdir + "/state.pt"),
         final_path(options.logdir + (train_laf ? "/final.pth" : "/final.ckpt")) {}
 
@@ -250,6 +278,7 @@ struct training_run {
   const bool main_rank;
   /// LAF-Net trains on the outputs of a frozen disparity network (paper §4, the "+LAF" rows).
   const bool train_laf;
+  const torch::Device device;  ///< model, batches and loss; the data loads on the CPU
   process_group group;
 
   GwcNet model{nullptr};  ///< the disparity network (frozen when train_laf)
@@ -309,8 +338,8 @@ void create_networks(training_run& run) {
   }
   if (!o.loadckpt.empty() && !o.resume) load_model_weights(*run.trained, o.loadckpt);
   run.dtype = o.float64 ? torch::kFloat64 : torch::kFloat32;
-  run.model->to(run.dtype);  // before the optimizer takes the parameters
-  if (run.train_laf) run.laf->to(run.dtype);
+  run.model->to(run.device, run.dtype);  // before the optimizer takes the parameters
+  if (run.train_laf) run.laf->to(run.device, run.dtype);
   run.optimizer = std::make_unique<torch::optim::Adam>(
       run.trained->parameters(), torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
 }
@@ -348,6 +377,7 @@ void create_loss(training_run& run) {
                                             .inliers(o.inlier_rule)
                                             .k(o.inlier_k)
                                             .max_disp(run.max_disp)
+                                            .lambda_auc(o.lambda_auc)
                                             .reducer(global_statistics ? reducer : nullptr));
   // Global statistics: each rank's backward yields its share of the gradient of the one global
   // loss, so the shares are summed. Per-rank losses: the gradients are averaged.
@@ -378,10 +408,23 @@ void create_data(training_run& run) {
 /// The trained weights: a sednet checkpoint, or for LAF-Net a plain state-dict file (as the
 /// reference's LAF code writes them).
 void save_weights(training_run& run, const std::string& path, std::int64_t epoch) {
-  if (run.train_laf)
+  if (run.train_laf) {
     save_state_dict_file(path, *run.laf);
-  else
-    save_model_checkpoint(path, *run.model, epoch);
+    return;
+  }
+  // The architecture travels with the weights: eval and infer read it back.
+  const ModelConfig& c = run.model->config();
+  checkpoint_info info;
+  info.model = c.name;
+  info.width_divisor = c.width_divisor;
+  info.maxdisp = c.maxdisp;
+  info.dropout = c.dropout;
+  info.loss_type = run.o.loss_type;
+  info.n_bins = run.o.n_bins;
+  info.bin_scale = run.o.bin_scale;
+  info.inliers = run.o.inlier_k;
+  info.mask = run.o.inlier_rule;
+  save_model_checkpoint(path, *run.model, epoch, info);
 }
 
 /// The resume state (rank 0): weights, optimizer, generator, step.
@@ -429,7 +472,8 @@ step_output forward_loss(training_run& run, const torch::Tensor& left, const tor
 void write_step_dump(const std::string& path, double loss,
                      const std::vector<torch::Tensor>& parameters) {
   std::vector<torch::Tensor> grads;
-  for (const auto& p : parameters) grads.push_back(p.grad().reshape({-1}).to(torch::kFloat64));
+  for (const auto& p : parameters)
+    grads.push_back(p.grad().reshape({-1}).to(torch::kCPU, torch::kFloat64));
   auto flat = torch::cat(grads).contiguous();
   std::ofstream dump(path, std::ios::binary);
   dump.write(reinterpret_cast<const char*>(&loss), sizeof loss);
@@ -477,9 +521,11 @@ void log_step(training_run& run, std::int64_t epoch, std::int64_t step_in_epoch,
         std::chrono::duration<double>(std::chrono::steady_clock::now() - run.start).count();
     const double eta =
         elapsed / run.steps_this_run * static_cast<double>(run.total_steps - run.global_step);
+    // The bar shows the rate and the epoch's ETA itself; the status adds what it cannot know:
+    // the time left for the whole run when that has more than this epoch.
     std::ostringstream text;
-    text << std::fixed << std::setprecision(3) << "loss " << loss_value << "  EPE " << m.epe << "  "
-         << std::setprecision(2) << step_time << " s/step  ETA " << format_duration(eta);
+    text << std::fixed << std::setprecision(3) << "loss " << loss_value << "  EPE " << m.epe;
+    if (run.total_steps > run.steps) text << "  run: " << format_duration(eta) << " left";
     bar.update(static_cast<std::size_t>(step_in_epoch + 1), text.str());
   }
 }
@@ -498,9 +544,11 @@ bool train_one_epoch(training_run& run, std::int64_t epoch, double lr) {
   stereo_batch b;
   for (std::int64_t i = first; i < run.steps && run.loader->next(b); ++i) {
     const auto t0 = std::chrono::steady_clock::now();
-    auto left = as_tensor(b.left, b.batch, 3, b.height, b.width).to(run.dtype);
-    auto right = as_tensor(b.right, b.batch, 3, b.height, b.width).to(run.dtype);
-    auto gt = as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1).to(run.dtype);
+    auto left = to_device(as_tensor(b.left, b.batch, 3, b.height, b.width), run.device, run.dtype);
+    auto right =
+        to_device(as_tensor(b.right, b.batch, 3, b.height, b.width), run.device, run.dtype);
+    auto gt = to_device(as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1),
+                        run.device, run.dtype);
 
     run.optimizer->zero_grad();
     const step_output out = forward_loss(run, left, right, gt);
@@ -597,6 +645,7 @@ json options_summary(const training_run& run) {
   j["maxdisp"] = o.net.maxdisp;
   j["width_divisor"] = o.net.width_divisor;
   j["loss_type"] = o.loss_type;
+  j["lambda_auc"] = o.lambda_auc;
   j["dataset"] = o.dataset;
   j["zoom"] = run.zoom;
   j["batch_size"] = o.batch_size;
@@ -612,13 +661,41 @@ void print_banner(const training_run& run) {
             << " parameters"
             << (run.train_laf ? ", BCE on a frozen " + o.disp_model : std::string()) << "), "
             << o.dataset << ", maxdisp " << run.max_disp << ", " << run.steps << " steps/epoch, "
-            << o.world_size << " process(es), " << torch::get_num_threads() << " thread(s) each"
-            << std::endl;
+            << o.world_size << " process(es), " << torch::get_num_threads()
+            << " thread(s) each, on " << run.device.str() << std::endl;
 }
 
 }  // namespace
 
-int run_train(const train_options& o) {
+train_options with_env_rendezvous(const train_options& options) {
+  if (options.dist_url != "env://") return options;
+  auto variable = [](const char* name, bool required) -> std::string {
+    const char* value = std::getenv(name);
+    SEDLOSS_CHECK(value != nullptr || !required,
+                  "train: --dist_url env:// needs the environment variable " << name);
+    return value == nullptr ? std::string() : std::string(value);
+  };
+  auto integer = [&](const char* name, bool required, int fallback) {
+    const std::string text = variable(name, required);
+    if (text.empty()) return fallback;
+    SEDLOSS_CHECK(
+        text.find_first_not_of("0123456789") == std::string::npos && text.size() < 10,
+        "train: --dist_url env://: " << name << "='" << text << "' is not a non-negative integer");
+    return std::stoi(text);
+  };
+  train_options o = options;
+  o.world_size = integer("WORLD_SIZE", true, 1);
+  o.rank = integer("RANK", true, 0);
+  o.local_rank = integer("LOCAL_RANK", false, -1);
+  const std::string port = variable("MASTER_PORT", true);
+  SEDLOSS_CHECK(!port.empty() && port.find_first_not_of("0123456789") == std::string::npos,
+                "train: --dist_url env://: MASTER_PORT='" << port << "' is not a port number");
+  o.dist_url = "tcp://" + variable("MASTER_ADDR", true) + ":" + port;
+  return o;
+}
+
+int run_train(const train_options& given) {
+  const train_options o = with_env_rendezvous(given);
   check_train_options(o);
   training_run run(o);
   configure_threads(o.threads, o.world_size);

@@ -22,6 +22,8 @@ struct train_options {
   std::string inlier_rule = "soft";
   std::string bin_scale = "log";  ///< line | log
   int n_bins = 11;
+  /// Weight λ of the soft density–EPE AUC term (sedloss/losses/soft_auc.hpp); 0 = the paper's
+  double lambda_auc = 0.0;
   bool per_rank_statistics = false;  ///< distributed: loss statistics per process (not global)
   // LAF-Net (model "lafnet"): the frozen disparity network it reads
   std::string disp_model = "gwcnet-gc";
@@ -62,10 +64,18 @@ struct train_options {
   bool progress = true;
   // distributed
   int world_size = 1, rank = 0;
-  std::string dist_url;   ///< file:///path or tcp://127.0.0.1:port
+  /// file:///path, tcp://host:port, or env:// (MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE and
+  /// LOCAL_RANK from the environment, as torchrun sets them)
+  std::string dist_url;
+  int local_rank = -1;    ///< GPU of this process among the node's (env://); -1: rank modulo GPUs
   std::string dump_step;  ///< testing: write loss and gradients of the first step (rank 0)
   bool evaluate_each_epoch = true;
 };
+
+/// `options` with an env:// rendezvous resolved: world size, rank, local rank and a tcp:// URL
+/// from the environment. Other URLs pass unchanged. \throws sedloss::invalid_argument naming a
+/// missing or malformed variable.
+train_options with_env_rendezvous(const train_options& options);
 
 /// Runs training. Returns 0, or 130 after SIGINT/SIGTERM (state saved).
 /// \throws sedloss::invalid_argument / sedloss::io_error for bad options or data.

@@ -195,6 +195,10 @@ class accumulator {
   co_moments moments_;
   running_moments signed_;        // of d − d̂
   calibration_sums calibration_;  // with a σ
+  // exact mode: calibration_ was added up in the order of exact_'s samples (no merge of two
+  // non-empty accumulators, no deserialize), so that report() takes it as evaluate() would
+  // sum it
+  bool calibration_in_sample_order_ = true;
   // exact mode
   sample_set exact_;
   // histogram mode
@@ -426,6 +430,9 @@ inline void accumulator::merge(const accumulator& other) {
   SEDLOSS_CHECK(detail::same_options(options_, other.options_),
                 "accumulator::merge: the two accumulators have different options (mode, kind, "
                 "key_bits or metric settings)");
+  // (an empty side adds 0 to each sum: the other side's order is kept)
+  calibration_in_sample_order_ = (count_ == 0 && other.calibration_in_sample_order_) ||
+                                 (other.count_ == 0 && calibration_in_sample_order_);
   count_ += other.count_;
   n_gt_ += other.n_gt_;
   outliers_ += other.outliers_;

@@ -42,33 +42,43 @@ struct distribution_match {
 
 namespace detail {
 
-/// Mean and unbiased std of weighted samples (weight = multiplicity); std = 0 for n < 2.
-inline std::pair<double, double> weighted_moments(span<const double> x, span<const double> w) {
+/// Mean and unbiased std of the samples x_i with keep(i), weighted by w_i (multiplicity; an
+/// empty `w` weighs each sample 1, without a vector of ones); std = 0 for n < 2.
+template <class Keep>
+std::pair<double, double> weighted_moments_where(span<const double> x, span<const double> w,
+                                                 Keep keep) {
+  const auto weight = [&](std::size_t i) { return w.empty() ? 1.0 : w[i]; };
   double n = 0.0, sum = 0.0;
-  for (std::size_t i = 0; i < x.size(); ++i) {
-    n += w[i];
-    sum += w[i] * x[i];
-  }
+  for (std::size_t i = 0; i < x.size(); ++i)
+    if (keep(i)) {
+      n += weight(i);
+      sum += weight(i) * x[i];
+    }
   const double mean = n > 0.0 ? sum / n : 0.0;
   double ss = 0.0;
-  for (std::size_t i = 0; i < x.size(); ++i) ss += w[i] * (x[i] - mean) * (x[i] - mean);
+  for (std::size_t i = 0; i < x.size(); ++i)
+    if (keep(i)) ss += weight(i) * (x[i] - mean) * (x[i] - mean);
   return {mean, n > 1.0 ? std::sqrt(ss / (n - 1.0)) : 0.0};
 }
 
-/// Centres from the inliers of weighted errors (see the file comment).
+/// Mean and unbiased std of weighted samples (weight = multiplicity); std = 0 for n < 2.
+inline std::pair<double, double> weighted_moments(span<const double> x, span<const double> w) {
+  return weighted_moments_where(x, w, [](std::size_t) { return true; });
+}
+
+/// Centres from the inliers of weighted errors (see the file comment; an empty `weight`: 1 each).
 inline std::pair<double, double> inlier_centre_moments(span<const double> error,
                                                        span<const double> weight, double k) {
-  const auto [mu, b] = weighted_moments(error, weight);
-  std::vector<double> in_x, in_w;
+  const auto all = [](std::size_t) { return true; };
+  const auto [mu, b] = weighted_moments_where(error, weight, all);
+  const auto inlier = [&, mu = mu, b = b](std::size_t i) {
+    return std::fabs(error[i] - mu) < k * b;
+  };
   double n_in = 0.0;
   for (std::size_t i = 0; i < error.size(); ++i)
-    if (std::fabs(error[i] - mu) < k * b) {
-      in_x.push_back(error[i]);
-      in_w.push_back(weight[i]);
-      n_in += weight[i];
-    }
+    if (inlier(i)) n_in += weight.empty() ? 1.0 : weight[i];
   if (n_in < 2.0) return {mu, b};
-  return weighted_moments(in_x, in_w);
+  return weighted_moments_where(error, weight, inlier);
 }
 
 /// H = Σ_i w_i p(x_i) / Σ_i w_i with the core's soft histogram of each distinct value.
@@ -131,8 +141,7 @@ inline distribution_match compute_distribution_match(
   sedloss::detail::check_size("compute_distribution_match", "sigma", sigma.size(), "error",
                               error.size());
   if (error.empty() || !detail::all_finite(error) || !detail::all_finite(sigma)) return {};
-  const std::vector<double> ones(error.size(), 1.0);
-  distribution_match r = detail::with_centres(error, ones, options);
+  distribution_match r = detail::with_centres(error, {}, options);  // unit weights
   r.hist_error.resize(r.centres.size());
   r.hist_sigma.resize(r.centres.size());
   soft_histogram(error, r.centres, options.histogram, span<double>(r.hist_error));

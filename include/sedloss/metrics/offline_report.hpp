@@ -214,17 +214,50 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   o.within_fraction = r.calibration.within_fraction;
   o.within_epe = r.calibration.within_epe;
 
-  for (double t : options.precision_thresholds) {
-    offline_report::precision_row row;
-    row.t = t;
-    const double bound = t * o.error.std, mu = o.error.mean;
-    const auto inside = [&](std::size_t i) { return std::fabs(s.error[i] - mu) < bound; };
-    std::size_t count = 0;
-    for (std::size_t i = 0; i < n; ++i) count += inside(i) ? 1 : 0;
-    row.fraction = n ? static_cast<double>(count) / static_cast<double>(n) : nan;
-    row.error = detail::mean_std_where(n, inside, [&](std::size_t i) { return s.error[i]; });
-    row.sigma = detail::mean_std_where(n, inside, [&](std::size_t i) { return s.sigma[i]; });
-    o.precision.push_back(row);
+  {  // the Precision rows: every t in the same two passes over the pixels (each sum added in
+     // pixel order, as mean_std_where adds it: the same values as one mean_std_where per row)
+    const std::vector<double>& ts = options.precision_thresholds;
+    const std::size_t rows = ts.size();
+    const double mu = o.error.mean;
+    std::vector<double> bound(rows), sum_e(rows, 0.0), sum_s(rows, 0.0), ss_e(rows, 0.0),
+        ss_s(rows, 0.0), mean_e(rows, nan), mean_s(rows, nan);
+    std::vector<std::size_t> count(rows, 0);
+    for (std::size_t k = 0; k < rows; ++k) bound[k] = ts[k] * o.error.std;
+    // Branch-free: an outside pixel adds +0.0, which leaves each sum as it is (the sums start at
+    // +0.0 and add values ≥ 0, so none is −0.0), where a branch per row and pixel mispredicts.
+    for (std::size_t i = 0; i < n; ++i) {
+      const double d = std::fabs(s.error[i] - mu), e = s.error[i], sg = s.sigma[i];
+      for (std::size_t k = 0; k < rows; ++k) {
+        const bool inside = d < bound[k];
+        count[k] += inside ? 1 : 0;
+        sum_e[k] += inside ? e : 0.0;
+        sum_s[k] += inside ? sg : 0.0;
+      }
+    }
+    for (std::size_t k = 0; k < rows; ++k)
+      if (count[k]) {
+        mean_e[k] = sum_e[k] / static_cast<double>(count[k]);
+        mean_s[k] = sum_s[k] / static_cast<double>(count[k]);
+      }
+    for (std::size_t i = 0; i < n; ++i) {
+      const double d = std::fabs(s.error[i] - mu), e = s.error[i], sg = s.sigma[i];
+      for (std::size_t k = 0; k < rows; ++k) {
+        const bool inside = d < bound[k];
+        ss_e[k] += inside ? (e - mean_e[k]) * (e - mean_e[k]) : 0.0;
+        ss_s[k] += inside ? (sg - mean_s[k]) * (sg - mean_s[k]) : 0.0;
+      }
+    }
+    for (std::size_t k = 0; k < rows; ++k) {
+      offline_report::precision_row row;
+      row.t = ts[k];
+      row.fraction = n ? static_cast<double>(count[k]) / static_cast<double>(n) : nan;
+      if (count[k]) {
+        const auto c = static_cast<double>(count[k]);
+        row.error = {mean_e[k], std::sqrt(ss_e[k] / c)};
+        row.sigma = {mean_s[k], std::sqrt(ss_s[k] / c)};
+      }
+      o.precision.push_back(row);
+    }
   }
   return o;
 }

@@ -15,6 +15,7 @@
 /// nth_element on shrinking ranges, O(n log P) expected, then one binary-search binning pass.
 
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
@@ -158,52 +159,127 @@ inline std::vector<double> order_statistics(span<const double> key,
   return out;
 }
 
+namespace detail {
+/// lower_bound(thresholds, key) by a table over the key's order-preserving bit pattern: the
+/// bit range of the keys cut into ≤ 2^16 buckets; a bucket that holds no threshold's pattern has
+/// one answer for all its keys (thresholds and keys compare as their patterns do), the others
+/// answer `unknown` (then the caller searches). Not used (everything unknown) for few keys or a
+/// NaN among the keys or thresholds.
+class bucket_lookup {
+ public:
+  static constexpr std::size_t unknown = std::numeric_limits<std::size_t>::max();
+
+  bucket_lookup(span<const double> key, const std::vector<double>& sorted_thresholds) {
+    if (key.size() < 4096 || sorted_thresholds.empty() || sorted_thresholds.size() >= marked)
+      return;
+    std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
+    bool nan = false;
+    for (double x : key) {
+      const std::uint64_t b = ordered_bits64(x);
+      lo = std::min(lo, b);
+      hi = std::max(hi, b);
+      nan |= x != x;
+    }
+    for (double x : sorted_thresholds) nan |= x != x;
+    if (nan) return;
+    shift_ = 0;
+    while (((hi - lo) >> shift_) >= (std::uint64_t{1} << 16)) ++shift_;
+    lo_ = lo;
+    const std::size_t buckets = static_cast<std::size_t>((hi - lo) >> shift_) + 1;
+    table_.assign(buckets, 0);
+    std::size_t below = 0;  // thresholds whose pattern is below the bucket's first pattern
+    const std::size_t m = sorted_thresholds.size();
+    while (below < m && ordered_bits64(sorted_thresholds[below]) < lo) ++below;
+    for (std::size_t k = 0; k < buckets; ++k) {
+      const std::uint64_t last =
+          lo + ((static_cast<std::uint64_t>(k) << shift_) | ((std::uint64_t{1} << shift_) - 1));
+      std::size_t inside = below;
+      while (inside < m && ordered_bits64(sorted_thresholds[inside]) <= last) ++inside;
+      table_[k] = inside == below ? static_cast<std::uint32_t>(below) : marked;
+      below = inside;
+    }
+  }
+
+  /// lower_bound's index for `x` (one of the keys), or `unknown`.
+  std::size_t known(double x) const noexcept {
+    if (table_.empty()) return unknown;
+    const std::uint32_t v = table_[static_cast<std::size_t>((ordered_bits64(x) - lo_) >> shift_)];
+    return v == marked ? unknown : v;
+  }
+
+ private:
+  static constexpr std::uint32_t marked = std::numeric_limits<std::uint32_t>::max();
+  std::vector<std::uint32_t> table_;
+  std::uint64_t lo_ = 0;
+  unsigned shift_ = 0;
+};
+
+/// sums_at_thresholds() of K value arrays ranked by one key, in one pass over the key: each
+/// array's sums are added in pixel order as K separate calls would add them (the same values).
+template <std::size_t K>
+std::array<threshold_sums, K> sums_at_thresholds_of(span<const double> key,
+                                                    const std::array<span<const double>, K>& values,
+                                                    std::vector<double> thresholds) {
+  for (const span<const double>& value : values)
+    sedloss::detail::check_size("sums_at_thresholds", "value", value.size(), "key", key.size());
+  std::sort(thresholds.begin(), thresholds.end());
+  thresholds.erase(std::unique(thresholds.begin(), thresholds.end()), thresholds.end());
+  const std::size_t m = thresholds.size();
+  // between[j]: keys in (t_{j-1}, t_j); between[m]: keys above every threshold. Row k of the
+  // sums belongs to values[k].
+  std::vector<double> between_sum(K * (m + 1), 0.0), equal_sum(K * m, 0.0);
+  std::vector<std::size_t> between_count(m + 1, 0), equal_count(m, 0);
+  const double* const t = thresholds.data();
+  const bucket_lookup lookup(key, thresholds);
+  for (std::size_t i = 0; i < key.size(); ++i) {
+    std::size_t j = lookup.known(key[i]);
+    if (j == bucket_lookup::unknown) {
+      // lower_bound without a data-dependent branch (the comparisons become conditional moves)
+      j = 0;
+      for (std::size_t len = m; len > 1;) {
+        const std::size_t half = len / 2;
+        j = t[j + half - 1] < key[i] ? j + half : j;
+        len -= half;
+      }
+      if (m > 0 && t[j] < key[i]) ++j;
+    }
+    if (j < m && thresholds[j] == key[i]) {
+      for (std::size_t k = 0; k < K; ++k) equal_sum[k * m + j] += values[k][i];
+      ++equal_count[j];
+    } else {
+      for (std::size_t k = 0; k < K; ++k) between_sum[k * (m + 1) + j] += values[k][i];
+      ++between_count[j];
+    }
+  }
+  std::array<threshold_sums, K> out;
+  for (std::size_t k = 0; k < K; ++k) {
+    threshold_sums& r = out[k];
+    r.count_less.resize(m);
+    r.sum_less.resize(m);
+    double running_sum = 0.0;
+    std::size_t running_count = 0;
+    for (std::size_t j = 0; j < m; ++j) {
+      running_sum += between_sum[k * (m + 1) + j];
+      running_count += between_count[j];
+      r.sum_less[j] = running_sum;
+      r.count_less[j] = running_count;
+      running_sum += equal_sum[k * m + j];
+      running_count += equal_count[j];
+    }
+    r.count_equal = equal_count;
+    r.sum_equal.assign(equal_sum.begin() + static_cast<std::ptrdiff_t>(k * m),
+                       equal_sum.begin() + static_cast<std::ptrdiff_t>((k + 1) * m));
+    r.thresholds = thresholds;
+  }
+  return out;
+}
+}  // namespace detail
+
 /// One pass over (key, value): sums below and at each threshold. `thresholds` is sorted and
 /// deduplicated here.
 inline threshold_sums sums_at_thresholds(span<const double> key, span<const double> value,
                                          std::vector<double> thresholds) {
-  sedloss::detail::check_size("sums_at_thresholds", "value", value.size(), "key", key.size());
-  std::sort(thresholds.begin(), thresholds.end());
-  thresholds.erase(std::unique(thresholds.begin(), thresholds.end()), thresholds.end());
-  const std::size_t m = thresholds.size();
-  // between[j]: keys in (t_{j-1}, t_j); between[m]: keys above every threshold.
-  std::vector<double> between_sum(m + 1, 0.0), equal_sum(m, 0.0);
-  std::vector<std::size_t> between_count(m + 1, 0), equal_count(m, 0);
-  const double* const t = thresholds.data();
-  for (std::size_t i = 0; i < key.size(); ++i) {
-    // lower_bound without a data-dependent branch (the comparisons become conditional moves)
-    std::size_t j = 0;
-    for (std::size_t len = m; len > 1;) {
-      const std::size_t half = len / 2;
-      j = t[j + half - 1] < key[i] ? j + half : j;
-      len -= half;
-    }
-    if (m > 0 && t[j] < key[i]) ++j;
-    if (j < m && thresholds[j] == key[i]) {
-      equal_sum[j] += value[i];
-      ++equal_count[j];
-    } else {
-      between_sum[j] += value[i];
-      ++between_count[j];
-    }
-  }
-  threshold_sums r;
-  r.count_less.resize(m);
-  r.sum_less.resize(m);
-  double running_sum = 0.0;
-  std::size_t running_count = 0;
-  for (std::size_t j = 0; j < m; ++j) {
-    running_sum += between_sum[j];
-    running_count += between_count[j];
-    r.sum_less[j] = running_sum;
-    r.count_less[j] = running_count;
-    running_sum += equal_sum[j];
-    running_count += equal_count[j];
-  }
-  r.count_equal = std::move(equal_count);
-  r.sum_equal = std::move(equal_sum);
-  r.thresholds = std::move(thresholds);
-  return r;
+  return detail::sums_at_thresholds_of<1>(key, {value}, std::move(thresholds))[0];
 }
 
 /// Tie-rule sums S(c) (file comment) of `value` over the c smallest-`key` pixels, for each c of

@@ -82,8 +82,21 @@ inline std::vector<double> error_quantiles(span<const double> error,
   return out;
 }
 
+namespace detail {
+/// evaluate(), with the calibration sums of the samples given when the caller already added
+/// them up in sample order (the exact accumulator does, image by image): the same values, one
+/// pass over the samples fewer. `calibration` = nullptr: summed here.
+inline metrics_report evaluate_samples(const sample_set& s, const metric_options& options,
+                                       const calibration_sums* calibration);
+}  // namespace detail
+
 /// Exact evaluation of gathered samples (one image, or many appended).
 inline metrics_report evaluate(const sample_set& s, const metric_options& options = {}) {
+  return detail::evaluate_samples(s, options, nullptr);
+}
+
+inline metrics_report detail::evaluate_samples(const sample_set& s, const metric_options& options,
+                                               const calibration_sums* calibration) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   metrics_report r;
   r.n_pixels = s.size();
@@ -121,8 +134,9 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
     r.curve_d1_est = density_curve(s.key, outlier, options.curve_points);
     r.auc_est = curve_auc(r.curve_est);
     r.auc_d1_est = curve_auc(r.curve_d1_est);
-    r.sparsification_epe = sparsification(s.key, s.error, options.sparsification_intervals);
-    r.sparsification_d1 = sparsification(s.key, outlier, options.sparsification_intervals);
+    auto sp = sparsification_pair(s.key, s.error, outlier, options.sparsification_intervals);
+    r.sparsification_epe = std::move(sp[0]);
+    r.sparsification_d1 = std::move(sp[1]);
   } else {
     r.sparsification_epe.ause = r.sparsification_epe.aurg = nan;
     r.sparsification_d1.ause = r.sparsification_d1.aurg = nan;
@@ -131,7 +145,10 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   r.signed_error_std = s.signed_error.std_biased();
   if (s.has_sigma) {
     calibration_sums sums;
-    for (std::size_t i = 0; i < s.size(); ++i) sums.add(s.error[i], s.sigma[i]);
+    if (calibration != nullptr)
+      sums = *calibration;
+    else
+      for (std::size_t i = 0; i < s.size(); ++i) sums.add(s.error[i], s.sigma[i]);
     r.calibration = finish_calibration(sums, r.auc_est, r.epe);
   }
   if (s.has_sigma) {

@@ -14,6 +14,7 @@
 /// end.
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -24,17 +25,20 @@
 
 namespace sedloss::metrics {
 
-/// The sparsification curve of `value` when the pixels with the largest `key` are removed first.
-/// \return I + 1 points (the last is 0); all NaN when there is no pixel.
-inline std::vector<double> sparsification_curve(span<const double> key, span<const double> value,
-                                                int intervals = 50) {
+namespace detail {
+/// sparsification_curve() of K value arrays ranked by one key: the key's percentile thresholds
+/// and its pass of sums_at_thresholds() once for all of them (the same curves).
+template <std::size_t K>
+std::array<std::vector<double>, K> sparsification_curves(
+    span<const double> key, const std::array<span<const double>, K>& values, int intervals) {
   SEDLOSS_CHECK(intervals >= 1, "sparsification_curve: intervals = " << intervals << ", need >= 1");
-  sedloss::detail::check_size("sparsification_curve", "value", value.size(), "key", key.size());
+  for (const span<const double>& value : values)
+    sedloss::detail::check_size("sparsification_curve", "value", value.size(), "key", key.size());
   const std::size_t n = key.size();
   const auto m = static_cast<std::size_t>(intervals);
-  std::vector<double> curve(m + 1, std::numeric_limits<double>::quiet_NaN());
-  if (n == 0) return curve;
-  curve[m] = 0.0;
+  std::array<std::vector<double>, K> curves;
+  for (auto& curve : curves) curve.assign(m + 1, std::numeric_limits<double>::quiet_NaN());
+  if (n == 0) return curves;
   // Percentile positions in the ascending order of u = −key: h = (n−1)·t/I = f + r/I (integers).
   // u_(f) = −key_(n−1−f): collect the needed order statistics of key, ascending.
   std::vector<std::size_t> lower(m), unique_positions;
@@ -62,12 +66,23 @@ inline std::vector<double> sparsification_curve(span<const double> key, span<con
     const double thr = frac >= 0.5 ? b - (b - a) * (1.0 - frac) : a + (b - a) * frac;
     keep_at_most[t] = -thr;
   }
-  const threshold_sums sums = sums_at_thresholds(key, value, keep_at_most);
-  for (std::size_t t = 0; t < m; ++t) {
-    const std::size_t j = sums.index_of(keep_at_most[t]);
-    curve[t] = sums.sum_at_most(j) / static_cast<double>(sums.count_at_most(j));
+  const std::array<threshold_sums, K> sums = sums_at_thresholds_of<K>(key, values, keep_at_most);
+  for (std::size_t k = 0; k < K; ++k) {
+    curves[k][m] = 0.0;
+    for (std::size_t t = 0; t < m; ++t) {
+      const std::size_t j = sums[k].index_of(keep_at_most[t]);
+      curves[k][t] = sums[k].sum_at_most(j) / static_cast<double>(sums[k].count_at_most(j));
+    }
   }
-  return curve;
+  return curves;
+}
+}  // namespace detail
+
+/// The sparsification curve of `value` when the pixels with the largest `key` are removed first.
+/// \return I + 1 points (the last is 0); all NaN when there is no pixel.
+inline std::vector<double> sparsification_curve(span<const double> key, span<const double> value,
+                                                int intervals = 50) {
+  return detail::sparsification_curves<1>(key, {value}, intervals)[0];
 }
 
 /// ∫_0^1 of a curve sampled at equal steps (trapezoid rule, not scaled).
@@ -112,12 +127,12 @@ inline std::vector<double> indicator_oracle(span<const double> v, int intervals)
 }
 }  // namespace detail
 
-/// \param key     uncertainty, ascending = most certain (σ, or −confidence)
-/// \param value   per-pixel metric (ε, or the D1 indicator), also the oracle's ranking
-inline sparsification_result sparsification(span<const double> key, span<const double> value,
-                                            int intervals = 50) {
+namespace detail {
+/// The oracle, the mean and AUSE / AURG of `value` around its sparsification `curve`.
+inline sparsification_result finish_sparsification(std::vector<double> curve,
+                                                   span<const double> value, int intervals) {
   sparsification_result r;
-  r.curve = sparsification_curve(key, value, intervals);
+  r.curve = std::move(curve);
   r.oracle = detail::is_indicator(value) ? detail::indicator_oracle(value, intervals)
                                          : sparsification_curve(value, value, intervals);
   if (value.empty()) {
@@ -130,6 +145,27 @@ inline sparsification_result sparsification(span<const double> key, span<const d
   r.ause = trapezoid_unit(r.curve) - trapezoid_unit(r.oracle);
   r.aurg = r.metric_all - trapezoid_unit(r.curve);
   return r;
+}
+}  // namespace detail
+
+/// \param key     uncertainty, ascending = most certain (σ, or −confidence)
+/// \param value   per-pixel metric (ε, or the D1 indicator), also the oracle's ranking
+inline sparsification_result sparsification(span<const double> key, span<const double> value,
+                                            int intervals = 50) {
+  return detail::finish_sparsification(sparsification_curve(key, value, intervals), value,
+                                       intervals);
+}
+
+/// sparsification(key, a) and sparsification(key, b) (the EPE and the D1 indicator) with the
+/// key's thresholds and sums found in one pass (the same results).
+inline std::array<sparsification_result, 2> sparsification_pair(span<const double> key,
+                                                                span<const double> a,
+                                                                span<const double> b,
+                                                                int intervals = 50) {
+  std::array<std::vector<double>, 2> curves =
+      detail::sparsification_curves<2>(key, {a, b}, intervals);
+  return {detail::finish_sparsification(std::move(curves[0]), a, intervals),
+          detail::finish_sparsification(std::move(curves[1]), b, intervals)};
 }
 
 }  // namespace sedloss::metrics

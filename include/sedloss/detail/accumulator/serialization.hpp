@@ -140,6 +140,7 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
       a.calibration_.zero_sigma > a.count_)
     fail("calibration counts do not add up");
   a.exact_.signed_error = a.signed_;
+  a.calibration_in_sample_order_ = false;  // the bytes may come from a merge: sum again
   for (auto b : a.bad_counts_)
     if (b > a.count_) fail("more bad pixels than pixels");
   if (o.mode == accumulator_mode::exact) {
