@@ -9,6 +9,12 @@ sedloss_add_test(sedloss_test_losses_parallel test_parallel.cpp LABELS core)
 find_package(Threads REQUIRED)
 target_link_libraries(sedloss_test_losses_parallel PRIVATE Threads::Threads)
 sedloss_add_test(sedloss_test_losses_float32_centres test_float32_centres.cpp LABELS core)
+if(TARGET sedloss::io)
+  sedloss_add_test(sedloss_test_losses_soft_auc_prediction test_soft_auc_prediction.cpp
+                   LIBS sedloss::io LABELS core)
+  target_compile_definitions(sedloss_test_losses_soft_auc_prediction PRIVATE
+                             SEDLOSS_PREDICTION_DIR="${PROJECT_SOURCE_DIR}/tests/data/prediction")
+endif()
 
 # The fused kernels on every instruction set (the CPU's widest is the default run above):
 # SEDLOSS_VECTOR_LEVEL caps the run-time dispatch (1 = AVX2 + FMA, 0 = the build's baseline).
