@@ -223,7 +223,7 @@ const char* const colours[] = {"#7f7f7f", "#9467bd", "#1f77b4", "#d62728",
 bool write_figures(const std::string& dir, const std::vector<system_spec>& systems,
                    const std::vector<evaluation_summary>& results) {
   const std::string terminal =
-      "set terminal pngcairo size 1100,650 enhanced font 'Sans,13' linewidth 1.5\n"
+      "set terminal pngcairo size 1100,760 enhanced font 'Sans,13' linewidth 1.5\n"
       "set grid back lc rgb '#dddddd'\nset border 3 lc rgb '#444444'\nset tics nomirror\n"
       "set key outside right top box lc rgb '#bbbbbb' samplen 2.5 spacing 1.2\n";
   std::ostringstream data, plot;
@@ -240,6 +240,7 @@ bool write_figures(const std::string& dir, const std::vector<system_spec>& syste
   }
   sedloss::io::write_file_atomically(dir + "/density_epe.dat", data.str());
   plot << terminal << "set output 'density_epe.png'\n"
+       << "set key outside below center horizontal maxrows 4 box lc rgb '#bbbbbb' height 1\n"
        << "set title 'Density-EPE curves: pixels kept most certain first (solid), optimum "
           "(dashed)'\n"
        << "set xlabel 'density [% of pixels kept]'\nset ylabel 'EPE of the kept pixels [px]'\n"

@@ -21,7 +21,7 @@ struct compare_options {
   std::string out = "compare";
   std::int64_t steps = 600;            ///< training steps per system
   std::vector<std::string> ablations;  ///< extra SEDNet rows: "bins", "scale", "inliers", "auc"
-  double lambda_auc = 0.02;            ///< the "auc" row's soft-AUC weight
+  double lambda_auc = 0.002;           ///< the "auc" row's soft-AUC weight (validation-chosen)
 };
 int run_compare(const compare_options& options);
 
