@@ -48,8 +48,8 @@ bool tabulates(const sedloss::scale_breakdown& b, const sedloss::sed_loss_option
   return grid.cells > 0 && b.n_valid >= sedloss::detail::tabulation_samples_per_node * grid.nodes();
 }
 
-/// Tolerances of float against double (the core issue's): values 1e-6 relative (KL: 1e-6 of
-/// the loss, as it may be small), histograms 1e-7 absolute (they sum to 1), gradients 1e-5 of
+/// Tolerances of float against double (the core's float32 contract): values 1e-6 relative (KL: 1e-6
+/// of the loss, as it may be small), histograms 1e-7 absolute (they sum to 1), gradients 1e-5 of
 /// the largest.
 void check_close(const run& f, const run& d) {
   CHECK(f.out.n_valid == d.out.n_valid);
