@@ -89,9 +89,8 @@ TEST_CASE("sednet infer: two folders, PNG and PPM, every output format, the KITT
   REQUIRE(pfm.height == 119);
   for (std::size_t i = 0; i < disp.size(); ++i) REQUIRE(pfm.data[i] == static_cast<float>(disp[i]));
   // KITTI 16-bit: round(d * 256), 0 where d <= 0; in the folder and in the submission layout
-  for (const auto& path :
+  for (const std::string& kitti :
        {dir / "out/000000_10/disp_kitti.png", dir / "sub/disp_0/000000_10.png"}) {
-    const std::string kitti = path.string();
     INFO(kitti);
     const auto png = sedloss::io::read_png16(kitti);
     REQUIRE(png.width == 250);
