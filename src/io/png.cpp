@@ -94,7 +94,10 @@ png_result read_png_file(const std::string& path, png_target target,
   png_structs<png_direction::read> g(path, state);
   png_result r;
   std::vector<png_bytep> rows;
+  // Objects with heap memory live above the setjmp: a longjmp from libpng skips the destructors
+  // of anything declared below it.
   std::string problem;  // a check of ours that failed (set before leaving normally)
+  std::string found;    // the file's pixel format, for the messages
   if (setjmp(png_jmpbuf(g.png))) {
     detail::fail(path, std::string("corrupt or truncated PNG: ") + state.message);
   }
@@ -111,11 +114,11 @@ png_result read_png_file(const std::string& path, png_target target,
   detail::check_expected_size(path, width, height, expected);
   const int color = png_get_color_type(g.png, g.info);
   const int depth = png_get_bit_depth(g.png, g.info);
-  const std::string found = std::to_string(depth) + "-bit " +
-                            (color == PNG_COLOR_TYPE_GRAY      ? "gray"
-                             : color == PNG_COLOR_TYPE_RGB     ? "RGB"
-                             : color == PNG_COLOR_TYPE_PALETTE ? "palette"
-                                                               : "gray/RGB with alpha");
+  found = std::to_string(depth) + "-bit " +
+          (color == PNG_COLOR_TYPE_GRAY      ? "gray"
+           : color == PNG_COLOR_TYPE_RGB     ? "RGB"
+           : color == PNG_COLOR_TYPE_PALETTE ? "palette"
+                                             : "gray/RGB with alpha");
   if (target == png_target::gray16) {
     if (color != PNG_COLOR_TYPE_GRAY || depth != 16) {
       problem = "expected a 16-bit grayscale PNG, found " + found;
