@@ -12,21 +12,10 @@ import torch.distributed as dist
 import sedloss
 import sedloss.metrics as M
 from distributed_data import accumulator_parts, loss_batch
+from nested_close import close
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 WORLD = 2
-
-
-def close(a, b, tol):
-    if a is None or b is None:
-        return a is None and b is None
-    if isinstance(a, dict):
-        return set(a) == set(b) and all(close(a[k], b[k], tol) for k in a)
-    if isinstance(a, list):
-        return len(a) == len(b) and all(close(x, y, tol) for x, y in zip(a, b))
-    if isinstance(a, str):
-        return a == b
-    return abs(a - b) <= tol * max(abs(a), abs(b), 1e-12)
 
 
 @pytest.fixture(scope="module")

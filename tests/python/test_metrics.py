@@ -14,6 +14,7 @@ import pytest
 import torch
 
 import sedloss.metrics as M
+from nested_close import close
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REFERENCE_EVAL = os.path.join(HERE, "..", "tools", "reference_eval.py")
@@ -27,18 +28,6 @@ def scene(h=60, w=90, seed=0):
     sigma = rng.uniform(0.2, 3.0, (h, w)).astype(np.float32)
     pred = (gt + rng.laplace(0.0, 1.0, (h, w)) * sigma).astype(np.float32)
     return pred, gt, np.log(sigma).astype(np.float32)
-
-
-def close(a, b, tol):
-    if a is None or b is None:
-        return a is None and b is None
-    if isinstance(a, dict):
-        return set(a) == set(b) and all(close(a[k], b[k], tol) for k in a)
-    if isinstance(a, list):
-        return len(a) == len(b) and all(close(x, y, tol) for x, y in zip(a, b))
-    if isinstance(a, str):
-        return a == b
-    return abs(a - b) <= tol * max(abs(a), abs(b), 1e-12)
 
 
 def test_evaluate_matches_reference_statement(tmp_path):

@@ -98,6 +98,14 @@ void check_finite(const Tensor& x, const char* name, const char* where = "sed_lo
   TORCH_CHECK(false, where, ": argument '", name, "' is not finite at index ", index);
 }
 
+/// check_finite of the three inputs of a per-pixel term.
+void check_finite_inputs(const Tensor& pred, const Tensor& gt, const Tensor& log_sigma,
+                         const char* where) {
+  check_finite(pred, "pred", where);
+  check_finite(gt, "gt", where);
+  check_finite(log_sigma, "log_sigma", where);
+}
+
 Tensor valid_mask(const Tensor& gt, const Tensor& mask, double max_disp) {
   if (mask.defined()) return mask.ne(0);
   return at::logical_and(gt.gt(0), gt.lt(max_disp));
@@ -347,9 +355,7 @@ aten_soft_auc_result aten_soft_auc(const Tensor& e, const Tensor& s,
 
 pixel_term aten_ape_loss(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
                          const Tensor& mask, double max_disp) {
-  check_finite(pred, "pred", "ape_loss");
-  check_finite(gt, "gt", "ape_loss");
-  check_finite(log_sigma, "log_sigma", "ape_loss");
+  check_finite_inputs(pred, gt, log_sigma, "ape_loss");
   const Tensor valid = valid_mask(gt, mask, max_disp).to(pred.scalar_type());
   const Tensor d = pred - gt, sigma = at::exp(log_sigma);
   const Tensor side = at::sign(d.abs() - sigma) * valid;
@@ -364,9 +370,7 @@ pixel_term aten_ape_loss(const Tensor& pred, const Tensor& log_sigma, const Tens
 
 pixel_term aten_soft_auc_term(const Tensor& pred, const Tensor& log_sigma, const Tensor& gt,
                               const Tensor& mask, const sedloss::soft_auc_options& options) {
-  check_finite(pred, "pred", "soft_auc");
-  check_finite(gt, "gt", "soft_auc");
-  check_finite(log_sigma, "log_sigma", "soft_auc");
+  check_finite_inputs(pred, gt, log_sigma, "soft_auc");
   const Tensor valid = valid_mask(gt, mask, options.max_disp);
   const Tensor d = pred.masked_select(valid) - gt.masked_select(valid);
   const aten_soft_auc_result r =
