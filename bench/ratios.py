@@ -58,7 +58,14 @@ def main():
     n20, n22 = 1 << 20, 1 << 22
     print("Targets")
     ratio("TorchAutograd / Fused, n = 2^20, 1 thread", "BM_SedLoss_TorchAutograd/%d/1" % n20,
-          "BM_SedLoss_Fused/%d/1" % n20, 25)
+          "BM_SedLoss_Fused/%d/1" % n20, 40)
+    ratio("TorchAutograd / Fused, n = 2^22, 2 threads", "BM_SedLoss_TorchAutograd/%d/2" % n22,
+          "BM_SedLoss_Fused/%d/2" % n22)
+    for n in (n20, n22):
+        ratio("Fused / StreamFloor, n = %d, 1 thread" % n, "BM_SedLoss_Fused/%d/1" % n,
+              "BM_StreamFloor/%d" % n, 6 if n == n22 else None, higher_is_better=False)
+    ratio("TorchAutograd / Aten (force_aten), n = 2^20, 1 thread",
+          "BM_SedLoss_TorchAutograd/%d/1" % n20, "BM_SedLoss_Aten/%d/1" % n20, 3)
     ratio("Fused / ExpFloor, n = 2^20, 1 thread", "BM_SedLoss_Fused/%d/1" % n20,
           "BM_ExpFloor/%d" % n20, 2, higher_is_better=False)
     ratio("SoftAUC_JAC / SedLoss_JAC, n = 2^20, 1 thread", "BM_SoftAUC_JAC/%d" % n20,
@@ -83,8 +90,28 @@ def main():
               "BM_SedLoss_Fused/%d/2" % n)
         ratio("Torch 1 thread / 2 threads (speed-up), n = %d" % n, "BM_SedLoss_TorchAutograd/%d/1" % n,
               "BM_SedLoss_TorchAutograd/%d/2" % n)
+        for threads in (1, 2):
+            ratio("TorchAutograd / Aten, n = %d, %d thread(s)" % (n, threads),
+                  "BM_SedLoss_TorchAutograd/%d/%d" % (n, threads), "BM_SedLoss_Aten/%d/%d" % (n, threads))
     for n in auc_sizes:
         ratio("Auc_Sort / Auc_Exact, n = %d" % n, "BM_Auc_Sort/%d" % n, "BM_Auc_Exact/%d" % n)
+    scaling = {}
+    for k in t:
+        if k.startswith("BM_SedLoss_Scaling/"):
+            _, n, m = k.split("/")
+            scaling[(int(n), int(m))] = t[k] / int(n) * 1e9
+    if scaling:
+        sizes = sorted({n for n, _ in scaling})
+        bin_counts = sorted({m for _, m in scaling})
+        print("\nScaling, 1 thread: ns per pixel (in brackets: / the same m at 2^20)")
+        print("%-10s" % "n" + "".join("%18s" % ("m = %d" % m) for m in bin_counts))
+        for n in sizes:
+            cells = []
+            for m in bin_counts:
+                v, ref = scaling.get((n, m)), scaling.get((n20, m))
+                cells.append("%18s" % ("-" if v is None else
+                                       "%.2f (%.2f)" % (v, v / ref) if ref else "%.2f" % v))
+            print("%-10s" % ("2^%d" % (n.bit_length() - 1)) + "".join(cells))
     print("\nEach operation: forward + gradients / forward")
     for op in ("Moments", "SoftHistogram", "NllMean", "SedLoss", "APELoss", "SoftAUC"):
         for n in (1 << 16, n20):

@@ -218,9 +218,10 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
     const mask_view mv = mask.empty() ? mask_view() : mask_view(mask);
     metrics::sample_set s = metrics::gather<float>(disparity.data, ground_truth.data, u, kind,
                                                    options_.accumulator.metrics, mv);
-    if (options_.accumulator.mode == metrics::accumulator_mode::exact)
+    if (options_.accumulator.mode == metrics::accumulator_mode::exact) {
+      if (images_.empty()) plan_pooled_storage(s.size());
       pooled_.add_samples(s);  // the samples gathered above: no second pass over the image
-    else
+    } else
       pooled_.add<float>(disparity.data, ground_truth.data, u, mv);
     if (regions.gt_noc.width > 0 || regions.obj_map.width > 0) {
       std::vector<std::uint8_t> selected;  // the mask alone: each region has its own gt rule
@@ -245,6 +246,27 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
                      options_.accumulator.metrics.max_disp);
   images_.push_back(std::move(result));
   return images_.back().report;
+}
+
+void evaluator::plan_pooled_storage(std::size_t first_image_pixels) {
+  if (options_.expected_images < 2) return;
+  // Images of one set have similar valid counts; 1/16 more leaves room for some spread.
+  const double pixels = static_cast<double>(first_image_pixels) *
+                        static_cast<double>(options_.expected_images) * (17.0 / 16.0);
+  const double bytes = pixels * static_cast<double>(pooled_.bytes_per_stored_pixel());
+  if (options_.memory_limit_bytes > 0 && bytes > static_cast<double>(options_.memory_limit_bytes)) {
+    char message[320];
+    std::snprintf(message, sizeof message,
+                  "the exact accumulator would store about %.1f GiB for %zu images (%zu valid "
+                  "pixels in the first, %zu bytes each), more than the %.1f GiB available; use "
+                  "the bounded-memory histogram accumulator (--accumulator histogram) or fewer "
+                  "images",
+                  bytes / 1073741824.0, options_.expected_images, first_image_pixels,
+                  pooled_.bytes_per_stored_pixel(),
+                  static_cast<double>(options_.memory_limit_bytes) / 1073741824.0);
+    throw sedloss::invalid_argument(message);
+  }
+  pooled_.reserve(static_cast<std::size_t>(pixels));
 }
 
 const metrics_report& evaluator::add_files(const std::string& name, const std::string& prediction,

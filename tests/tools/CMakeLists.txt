@@ -5,7 +5,7 @@ endif()
 find_package(nlohmann_json 3 CONFIG QUIET)
 if(TARGET sedloss-eval AND TARGET nlohmann_json::nlohmann_json)
   sedloss_add_test(sedloss_test_sedloss_eval test_sedloss_eval.cpp
-                   LIBS sedloss::io nlohmann_json::nlohmann_json LABELS tools)
+                   LIBS sedloss::evaluation sedloss::io nlohmann_json::nlohmann_json LABELS tools)
   target_compile_definitions(sedloss_test_sedloss_eval PRIVATE
                              SEDLOSS_EVAL_EXE="$<TARGET_FILE:sedloss-eval>"
                              SEDLOSS_REFERENCE_EVAL="${CMAKE_CURRENT_SOURCE_DIR}/reference_eval.py"

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "sedloss/evaluation/evaluation.hpp"
 #include "sedloss/io/formats.hpp"
 #include "support/png_header.hpp"
 #include "support/scratch_dir.hpp"
@@ -725,4 +726,36 @@ TEST_CASE("sedloss-eval --plot-images N: colour maps of the first N images only"
   CHECK(fs::exists(at("pi_plots/density_epe.gp")));
   if (std::system("gnuplot --version > /dev/null 2>&1") == 0)  // progress while rendering
     CHECK(text_of(at("cli.log")).find("plotting 1/") != std::string::npos);
+}
+
+TEST_CASE("evaluator: the exact pool planned from the first image, or refused above the limit") {
+  namespace ev = sedloss::evaluation;
+  std::vector<scene> scenes;
+  for (unsigned i = 0; i < 3; ++i) scenes.push_back(make_scene(40, 30, 60 + i));
+  const auto evaluate_all = [&](ev::evaluation_options options) {
+    options.accumulator.kind = sedloss::metrics::uncertainty_kind::sigma;
+    ev::evaluator e(options);
+    for (std::size_t i = 0; i < scenes.size(); ++i)
+      e.add("im" + std::to_string(i), scenes[i].pred, scenes[i].gt, scenes[i].sigma);
+    return ev::to_json(e.report(), /*per_image=*/true);
+  };
+  ev::evaluation_options unplanned, planned;
+  planned.expected_images = scenes.size();
+  planned.memory_limit_bytes = std::uint64_t{1} << 30;
+  CHECK(evaluate_all(planned) == evaluate_all(unplanned));  // a reservation changes no value
+
+  ev::evaluation_options tight = planned;
+  tight.memory_limit_bytes = 1000;  // 3 images of ~1100 valid pixels × 32 bytes need ~110 kB
+  std::string message;
+  try {
+    evaluate_all(tight);
+  } catch (const sedloss::invalid_argument& e) {
+    message = e.what();
+  }
+  CHECK(message.find("for 3 images") != std::string::npos);
+  CHECK(message.find("32 bytes each") != std::string::npos);
+  CHECK(message.find("--accumulator histogram") != std::string::npos);
+
+  tight.accumulator.mode = sedloss::metrics::accumulator_mode::histogram;  // stores no pixel
+  CHECK_NOTHROW(evaluate_all(tight));
 }

@@ -12,6 +12,7 @@
 #include <malloc.h>
 #endif
 
+#include "sedloss/cli/memory.hpp"
 #include "sedloss/cli/progress_bar.hpp"
 #include "sedloss/evaluation/evaluation.hpp"
 
@@ -183,6 +184,8 @@ int main(int argc, char** argv) {
     if (!crop.empty()) options.crop = evaluation::parse_crop(crop);
     const io::disparity_format format = io::parse_disparity_format(gt_format);
 
+    options.expected_images = inputs.size();
+    options.memory_limit_bytes = cli::available_memory_bytes();
     evaluation::evaluator ev(options);
     cli::progress_bar bar(inputs.size(), "sedloss-eval", !quiet && inputs.size() > 1);
     for (std::size_t i = 0; i < inputs.size(); ++i) {

@@ -127,6 +127,21 @@ class accumulator {
     exact_.append(s);
   }
 
+  /// Exact mode: room for `pixels` stored samples in all, allocated now (one allocation instead
+  /// of the growth copies of a pooled set built image by image); no effect in histogram mode.
+  void reserve(std::size_t pixels) {
+    if (options_.mode != accumulator_mode::exact) return;
+    exact_.error.reserve(pixels);
+    exact_.gt.reserve(pixels);
+    if (exact_.has_key) exact_.key.reserve(pixels);
+    if (exact_.has_sigma) exact_.sigma.reserve(pixels);
+  }
+  /// Bytes one stored sample takes in exact mode (0 in histogram mode, which stores none).
+  std::size_t bytes_per_stored_pixel() const noexcept {
+    if (options_.mode != accumulator_mode::exact) return 0;
+    return sizeof(double) * (2 + (exact_.has_key ? 1 : 0) + (exact_.has_sigma ? 1 : 0));
+  }
+
   /// Adds the pixels of another accumulator with equal options.
   void merge(const accumulator& other);
 

@@ -8,6 +8,7 @@
 /// private).
 
 #include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
@@ -63,6 +64,13 @@ struct evaluation_options {
   double mask_min = 1.0;
   double gt_png8_scale = 1.0;  ///< ground truth in the png8 format: disparity = value / this
   io::png_scalar_scale uncertainty_png;  ///< an uncertainty PNG reads as value / this
+  /// The number of images that will be added (0: unknown). In exact mode the first image then
+  /// sizes the pooled storage for all of them (one allocation), and a set whose stored pixels
+  /// would not fit in the memory available is refused at that first image, not hours later.
+  std::size_t expected_images = 0;
+  /// The most bytes the exact mode's pooled pixels may take (0: no limit), e.g. the memory
+  /// available (sedloss::cli::available_memory_bytes()). Checked with expected_images.
+  std::uint64_t memory_limit_bytes = 0;
   evaluation_options() { accumulator.mode = metrics::accumulator_mode::exact; }
 };
 
@@ -139,6 +147,10 @@ class evaluator {
                                     const io::expected_size& expected = {}) const;
 
  private:
+  /// Exact mode, at the first image: reserves the pooled storage for expected_images of its
+  /// size, or refuses a set above memory_limit_bytes.
+  void plan_pooled_storage(std::size_t first_image_pixels);
+
   evaluation_options options_;
   metrics::accumulator pooled_;
   std::vector<image_result> images_;
