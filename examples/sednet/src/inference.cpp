@@ -16,6 +16,7 @@
 #include <thread>
 
 #include "checkpoint.hpp"
+#include "sedloss/cli/memory.hpp"
 #include "sedloss/cli/progress_bar.hpp"
 #include "visualize.hpp"
 
@@ -162,24 +163,12 @@ std::uint64_t estimated_inference_bytes(std::int64_t maxdisp, std::int64_t batch
 
 namespace {
 
-/// MemAvailable of /proc/meminfo in bytes (0 when unknown).
-std::uint64_t available_memory_bytes() {
-  std::ifstream meminfo("/proc/meminfo");
-  std::string key;
-  std::uint64_t kib = 0;
-  std::string unit;
-  while (meminfo >> key >> kib >> unit) {
-    if (key == "MemAvailable:") return kib * 1024;
-  }
-  return 0;
-}
-
 void check_memory(const GwcNet& model, const stereo_batch& batch, double max_memory_gib) {
   const std::uint64_t needed =
       estimated_inference_bytes(model->config().maxdisp, batch.batch, batch.height, batch.width);
   const std::uint64_t limit = max_memory_gib > 0
                                   ? static_cast<std::uint64_t>(max_memory_gib * (1ull << 30))
-                                  : available_memory_bytes();
+                                  : sedloss::cli::available_memory_bytes();
   if (limit == 0 || needed <= limit) return;
   auto gib = [](std::uint64_t bytes) {
     std::ostringstream s;
