@@ -27,61 +27,108 @@ namespace {
 
 using at::Tensor;
 
-/// Soft assignment of n samples to m centres (paper eq. 4–5), kept for the backward.
-struct soft_assignment {
-  Tensor diff;  // C_j − x_i, [n, m]
-  Tensor w;     // λ1·exp(−(C_j − x_i)²/λ2)
-  Tensor p;     // softmax_j(w)
+/// Soft assignments (paper eq. 4–5) of chunks of samples to m centres, in the layout [m, chunk]:
+/// bins as rows and pixels contiguous, so that every op is one long contiguous pass. Four reused
+/// [m, chunk] buffers are the whole workspace: bounded whatever n (2^18 elements each, 1 MiB in
+/// float). No matrix products: on the CPU they would go to a BLAS whose threads the caller's
+/// thread setting does not reach.
+class chunked_assignment {
+ public:
+  /// At most this many (pixel, bin) pairs per buffer.
+  static constexpr int64_t max_elements = int64_t{1} << 18;
+
+  chunked_assignment(const Tensor& centres, double lambda1, double lambda2, int64_t n)
+      : m_(centres.numel()),
+        chunk_(std::min(n, std::max<int64_t>(1024, max_elements / m_))),
+        lambda1_(lambda1),
+        lambda2_(lambda2),
+        // w_ij ∈ [min(λ1, 0), max(λ1, 0)], so exp(w_ij − max(λ1, 0)) ∈ [e^{−|λ1|}, 1]: no
+        // overflow, and no underflow to 0 while |λ1| stays below the limit of the dtype.
+        constant_shift_(std::fabs(lambda1) <=
+                        (centres.scalar_type() == at::kDouble ? 600.0 : 40.0)),
+        centres_(centres.reshape({m_, 1})),
+        zero_(at::zeros({}, centres.options())),
+        minus_shift_(at::full({}, -std::max(lambda1, 0.0), centres.options())),
+        diff_buffer_(at::empty({m_ * chunk_}, centres.options())),
+        kernel_buffer_(at::empty_like(diff_buffer_)),
+        p_buffer_(at::empty_like(diff_buffer_)),
+        scratch_buffer_(at::empty_like(diff_buffer_)) {}
+
+  int64_t chunk() const { return chunk_; }
+
+  /// Fills diff, kernel and p ([m, x_part.numel()] views of the buffers) for x_part.
+  void assign(const Tensor& x_part) {
+    const int64_t c = x_part.numel();
+    diff = matrix(diff_buffer_, c);
+    kernel = matrix(kernel_buffer_, c);
+    p = matrix(p_buffer_, c);
+    at::sub_out(diff, centres_, x_part.reshape({1, c}));
+    at::addcmul_out(kernel, zero_, diff, diff, -1.0 / lambda2_);
+    kernel.exp_();
+    if (constant_shift_) {
+      at::add_out(p, minus_shift_, kernel, lambda1_);
+    } else {  // the softmax's own shift: the per-pixel maximum of w
+      at::mul_out(p, kernel, at::full({}, lambda1_, kernel.options()));
+      p.sub_(p.amax(0, /*keepdim=*/true));
+    }
+    p.exp_();
+    p.mul_(p.sum(0, /*keepdim=*/true).reciprocal_());
+  }
+
+  /// An [m, c] view of the fourth buffer, for the caller's intermediates.
+  Tensor scratch(int64_t c) const { return matrix(scratch_buffer_, c); }
+
+  Tensor diff;    // C_j − x_i
+  Tensor kernel;  // exp(−(C_j − x_i)²/λ2); w_ij = λ1·kernel
+  Tensor p;       // softmax_j(w_ij)
+
+ private:
+  Tensor matrix(const Tensor& buffer, int64_t c) const {
+    return buffer.narrow(0, 0, m_ * c).view({m_, c});
+  }
+
+  int64_t m_, chunk_;
+  double lambda1_, lambda2_;
+  bool constant_shift_;
+  Tensor centres_, zero_, minus_shift_;  // [m, 1] and 0-dim scalars on the device
+  Tensor diff_buffer_, kernel_buffer_, p_buffer_, scratch_buffer_;
 };
-
-soft_assignment soft_assign(const Tensor& x, const Tensor& centres, double lambda1,
-                            double lambda2) {
-  soft_assignment a;
-  a.diff = centres.unsqueeze(0) - x.unsqueeze(1);
-  a.w = at::exp(a.diff.square() * (-1.0 / lambda2)) * lambda1;
-  a.p = at::softmax(a.w, 1);
-  return a;
-}
-
-/// VJP of Σ_i p_ij given g_j = ∂L/∂(Σ_i p_ij): {∂L/∂x_i, ∂L/∂C_j}.
-/// softmax: ∂L/∂w_ij = p_ij (g_j − Σ_k p_ik g_k); ∂w_ij/∂x_i = −∂w_ij/∂C_j = w_ij·2(C_j − x_i)/λ2.
-std::pair<Tensor, Tensor> soft_assign_backward(const soft_assignment& a, const Tensor& g,
-                                               double lambda2) {
-  const Tensor grad_w = a.p * (g.unsqueeze(0) - at::mv(a.p, g).unsqueeze(1));
-  const Tensor t = grad_w * a.w * a.diff * (2.0 / lambda2);
-  return {t.sum(1), -t.sum(0)};
-}
-
-/// The soft assignments are made per chunk of pixels, at most this many (pixel, bin) pairs at
-/// a time: the n×m matrices never exist, and the workspace stays bounded whatever n (a few
-/// such matrices, 2 MiB each in double).
-constexpr int64_t chunk_elements = int64_t{1} << 18;
 
 /// Σ_i p_ij of the soft assignments of x, chunk by chunk.
 Tensor soft_assignment_sums(const Tensor& x, const Tensor& centres, double lambda1,
                             double lambda2) {
-  const int64_t m = centres.numel(), chunk = std::max<int64_t>(1024, chunk_elements / m);
   Tensor sums = at::zeros_like(centres);
-  for (int64_t a = 0; a < x.numel(); a += chunk) {
-    const Tensor part = x.slice(0, a, std::min(a + chunk, x.numel()));
-    sums += soft_assign(part, centres, lambda1, lambda2).p.sum(0);
+  if (x.numel() == 0) return sums;
+  chunked_assignment a(centres, lambda1, lambda2, x.numel());
+  for (int64_t start = 0; start < x.numel(); start += a.chunk()) {
+    a.assign(x.slice(0, start, std::min(start + a.chunk(), x.numel())));
+    sums += a.p.sum(1);
   }
   return sums;
 }
 
 /// The VJP of Σ_i p_ij for the upstream g ([m]): {∂/∂x (x's shape), ∂/∂centres ([m])},
-/// recomputing the assignments chunk by chunk.
+/// recomputing the assignments chunk by chunk. softmax: ∂L/∂w_ij = p_ij (g_j − ḡ_i) with
+/// ḡ_i = Σ_k p_ik g_k; then ∂w_ij/∂x_i = −∂w_ij/∂C_j = λ1·kernel_ij·2(C_j − x_i)/λ2.
 std::pair<Tensor, Tensor> soft_assignment_sums_backward(const Tensor& x, const Tensor& centres,
                                                         double lambda1, double lambda2,
                                                         const Tensor& g) {
-  const int64_t m = centres.numel(), chunk = std::max<int64_t>(1024, chunk_elements / m);
   Tensor grad_x = at::empty_like(x), grad_centres = at::zeros_like(centres);
-  for (int64_t a = 0; a < x.numel(); a += chunk) {
-    const int64_t b = std::min(a + chunk, x.numel());
-    auto [dx, dc] =
-        soft_assign_backward(soft_assign(x.slice(0, a, b), centres, lambda1, lambda2), g, lambda2);
-    grad_x.slice(0, a, b).copy_(dx);
-    grad_centres += dc;
+  if (x.numel() == 0) return {grad_x, grad_centres};
+  const Tensor g_column = g.reshape({-1, 1});
+  const double scale = 2.0 * lambda1 / lambda2;
+  chunked_assignment a(centres, lambda1, lambda2, x.numel());
+  for (int64_t start = 0; start < x.numel(); start += a.chunk()) {
+    const int64_t end = std::min(start + a.chunk(), x.numel());
+    a.assign(x.slice(0, start, end));
+    Tensor t = a.scratch(end - start);
+    at::mul_out(t, a.p, g_column);
+    t.addcmul_(a.p, t.sum(0, /*keepdim=*/true), -1.0);  // ∂L/∂w_ij
+    t.mul_(a.kernel).mul_(a.diff);
+    Tensor dx = grad_x.slice(0, start, end);
+    at::sum_out(dx, t, 0);
+    dx.mul_(scale);
+    grad_centres.sub_(t.sum(1), scale);
   }
   return {grad_x, grad_centres};
 }
