@@ -4,12 +4,20 @@
 #include <array>
 #include <cctype>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
+#include <thread>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 namespace sedloss::evaluation {
 
@@ -147,12 +155,12 @@ double log_histogram::edge(int i) {
 evaluator::evaluator(evaluation_options options)
     : options_(std::move(options)), pooled_(options_.accumulator) {}
 
-const metrics_report& evaluator::add(const std::string& name, io::image<float> disparity,
-                                     io::image<float> ground_truth, io::image<float> uncertainty,
-                                     const std::string& source_prediction,
-                                     const std::string& source_ground_truth,
-                                     const std::string& source_uncertainty,
-                                     const image_regions& regions_in) {
+prepared_image evaluator::prepare(const std::string& name, io::image<float> disparity,
+                                  io::image<float> ground_truth, io::image<float> uncertainty,
+                                  const std::string& source_prediction,
+                                  const std::string& source_ground_truth,
+                                  const std::string& source_uncertainty,
+                                  const image_regions& regions_in) const {
   image_regions regions = regions_in;
   const uncertainty_kind kind = options_.accumulator.kind;
   const std::string pname = source_prediction.empty() ? name : source_prediction;
@@ -201,51 +209,86 @@ const metrics_report& evaluator::add(const std::string& name, io::image<float> d
         std::to_string(disparity.width) + "x" + std::to_string(disparity.height));
   const span<const float> u =
       has_uncertainty ? span<const float>(uncertainty.data) : span<const float>();
-  image_result result;
-  result.name = name;
-  result.prediction = source_prediction;
-  result.ground_truth = source_ground_truth;
-  result.uncertainty = source_uncertainty;
+  prepared_image p;
+  p.result.name = name;
+  p.result.prediction = source_prediction;
+  p.result.ground_truth = source_ground_truth;
+  p.result.uncertainty = source_uncertainty;
   try {
     // a mask narrows the validity rule (0 < gt < max_disp) to the selected pixels
-    std::vector<std::uint8_t> mask;
     if (regions.mask.width > 0) {
-      mask.resize(ground_truth.data.size());
-      for (std::size_t i = 0; i < mask.size(); ++i)
-        mask[i] = regions.mask.data[i] >= options_.mask_min &&
-                  metrics::is_valid_gt(ground_truth.data[i], options_.accumulator.metrics.max_disp);
+      p.mask.resize(ground_truth.data.size());
+      for (std::size_t i = 0; i < p.mask.size(); ++i)
+        p.mask[i] =
+            regions.mask.data[i] >= options_.mask_min &&
+            metrics::is_valid_gt(ground_truth.data[i], options_.accumulator.metrics.max_disp);
     }
-    const mask_view mv = mask.empty() ? mask_view() : mask_view(mask);
-    metrics::sample_set s = metrics::gather<float>(disparity.data, ground_truth.data, u, kind,
-                                                   options_.accumulator.metrics, mv);
+    const mask_view mv = p.mask.empty() ? mask_view() : mask_view(p.mask);
+    p.samples = metrics::gather<float>(disparity.data, ground_truth.data, u, kind,
+                                       options_.accumulator.metrics, mv);
+    const metrics::sample_set& s = p.samples;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      p.distribution.error[static_cast<std::size_t>(log_histogram::bin_of(s.error[i]))] += 1.0;
+      if (s.has_sigma)
+        p.distribution.sigma[static_cast<std::size_t>(log_histogram::bin_of(s.sigma[i]))] += 1.0;
+    }
+    p.result.report = metrics::evaluate(s, options_.accumulator.metrics);
+  } catch (const sedloss::invalid_argument& e) {
+    throw sedloss::invalid_argument(name + ": " + e.what());
+  }
+  p.disparity = std::move(disparity);
+  p.ground_truth = std::move(ground_truth);
+  p.uncertainty = std::move(uncertainty);
+  p.regions = std::move(regions);
+  return p;
+}
+
+const metrics_report& evaluator::commit(prepared_image p) {
+  const std::string& name = p.result.name;
+  const span<const float> u =
+      p.uncertainty.width > 0 ? span<const float>(p.uncertainty.data) : span<const float>();
+  const mask_view mv = p.mask.empty() ? mask_view() : mask_view(p.mask);
+  try {
     if (options_.accumulator.mode == metrics::accumulator_mode::exact) {
-      if (images_.empty()) plan_pooled_storage(s.size());
-      pooled_.add_samples(s);  // the samples gathered above: no second pass over the image
-    } else
-      pooled_.add<float>(disparity.data, ground_truth.data, u, mv);
+      if (images_.empty()) plan_pooled_storage(p.samples.size());
+      pooled_.add_samples(p.samples);  // the samples prepare() gathered: no second pass
+    } else {
+      pooled_.add<float>(p.disparity.data, p.ground_truth.data, u, mv);
+    }
+    const image_regions& regions = p.regions;
     if (regions.gt_noc.width > 0 || regions.obj_map.width > 0) {
       std::vector<std::uint8_t> selected;  // the mask alone: each region has its own gt rule
       if (regions.mask.width > 0)
         for (float v : regions.mask.data) selected.push_back(v >= options_.mask_min);
-      metrics::add_kitti_d1<float>(disparity.data, ground_truth.data, regions.gt_noc.data,
+      metrics::add_kitti_d1<float>(p.disparity.data, p.ground_truth.data, regions.gt_noc.data,
                                    regions.obj_map.data, options_.accumulator.metrics.max_disp,
                                    kitti_, selected.empty() ? mask_view() : mask_view(selected));
     }
-    for (std::size_t i = 0; i < s.size(); ++i) {
-      distribution_.error[static_cast<std::size_t>(log_histogram::bin_of(s.error[i]))] += 1.0;
-      if (s.has_sigma)
-        distribution_.sigma[static_cast<std::size_t>(log_histogram::bin_of(s.sigma[i]))] += 1.0;
-    }
-    result.report = metrics::evaluate(s, options_.accumulator.metrics);
   } catch (const sedloss::invalid_argument& e) {
     throw sedloss::invalid_argument(name + ": " + e.what());
   }
+  for (int b = 0; b < log_histogram::bins + 2; ++b) {  // counts: exact in any order
+    distribution_.error[static_cast<std::size_t>(b)] +=
+        p.distribution.error[static_cast<std::size_t>(b)];
+    distribution_.sigma[static_cast<std::size_t>(b)] +=
+        p.distribution.sigma[static_cast<std::size_t>(b)];
+  }
   if (!options_.plots_dir.empty() &&
       (options_.plot_images < 0 || images_.size() < static_cast<std::size_t>(options_.plot_images)))
-    write_image_maps(options_.plots_dir, name, disparity, ground_truth, uncertainty, kind,
-                     options_.accumulator.metrics.max_disp);
-  images_.push_back(std::move(result));
+    write_image_maps(options_.plots_dir, name, p.disparity, p.ground_truth, p.uncertainty,
+                     options_.accumulator.kind, options_.accumulator.metrics.max_disp);
+  images_.push_back(std::move(p.result));
   return images_.back().report;
+}
+
+const metrics_report& evaluator::add(const std::string& name, io::image<float> disparity,
+                                     io::image<float> ground_truth, io::image<float> uncertainty,
+                                     const std::string& source_prediction,
+                                     const std::string& source_ground_truth,
+                                     const std::string& source_uncertainty,
+                                     const image_regions& regions) {
+  return commit(prepare(name, std::move(disparity), std::move(ground_truth), std::move(uncertainty),
+                        source_prediction, source_ground_truth, source_uncertainty, regions));
 }
 
 void evaluator::plan_pooled_storage(std::size_t first_image_pixels) {
@@ -273,21 +316,17 @@ const metrics_report& evaluator::add_files(const std::string& name, const std::s
                                            const std::string& ground_truth,
                                            const std::string& uncertainty,
                                            io::disparity_format gt_format) {
-  // The ground truth first: a prediction of another size (without a crop) and an uncertainty
-  // map of another size than the prediction are refused from their headers, before decoding.
-  io::image<float> g = io::read_disparity(ground_truth, gt_format, {}, options_.gt_png8_scale);
-  io::expected_size like_gt;
-  if (!options_.crop.enabled()) like_gt = {g.width, g.height, "the ground truth " + ground_truth};
-  io::image<float> d = io::read_disparity(prediction, io::disparity_format::automatic, like_gt);
-  io::image<float> u;
-  if (!uncertainty.empty())
-    u = read_uncertainty(uncertainty, {d.width, d.height, "the prediction " + prediction});
-  return add(name, std::move(d), std::move(g), std::move(u), prediction, ground_truth, uncertainty);
+  return add_files(input_files{name, prediction, ground_truth, uncertainty, {}, {}, {}}, gt_format);
 }
 
 const metrics_report& evaluator::add_files(const input_files& in, io::disparity_format gt_format) {
-  if (in.mask.empty() && in.gt_noc.empty() && in.obj_map.empty())
-    return add_files(in.name, in.prediction, in.ground_truth, in.uncertainty, gt_format);
+  return commit(prepare_files(in, gt_format));
+}
+
+prepared_image evaluator::prepare_files(const input_files& in,
+                                        io::disparity_format gt_format) const {
+  // The ground truth first: a prediction of another size (without a crop) and an uncertainty
+  // map of another size than the prediction are refused from their headers, before decoding.
   io::image<float> g = io::read_disparity(in.ground_truth, gt_format, {}, options_.gt_png8_scale);
   io::expected_size like_gt;
   if (!options_.crop.enabled())
@@ -296,15 +335,16 @@ const metrics_report& evaluator::add_files(const input_files& in, io::disparity_
   const io::expected_size like_pred{d.width, d.height, "the prediction " + in.prediction};
   io::image<float> u;
   if (!in.uncertainty.empty()) u = read_uncertainty(in.uncertainty, like_pred);
-  // with a crop, a map may have the prediction's or the cropped size: add() checks after cropping
+  // with a crop, a map may have the prediction's or the cropped size: prepare() checks after
+  // cropping
   const io::expected_size like = options_.crop.enabled() ? io::expected_size{} : like_pred;
   image_regions regions;
   if (!in.mask.empty()) regions.mask = read_region_map(in.mask, like);
   if (!in.gt_noc.empty())
     regions.gt_noc = io::read_disparity(in.gt_noc, gt_format, like, options_.gt_png8_scale);
   if (!in.obj_map.empty()) regions.obj_map = read_region_map(in.obj_map, like);
-  return add(in.name, std::move(d), std::move(g), std::move(u), in.prediction, in.ground_truth,
-             in.uncertainty, regions);
+  return prepare(in.name, std::move(d), std::move(g), std::move(u), in.prediction, in.ground_truth,
+                 in.uncertainty, regions);
 }
 
 io::image<float> evaluator::read_uncertainty(const std::string& path,
@@ -340,6 +380,91 @@ io::image<float> read_region_map(const std::string& path, const io::expected_siz
                                       std::to_string(expected.width) + "x" +
                                       std::to_string(expected.height) + " of " + expected.source);
   return out;
+}
+
+void add_all_files(evaluator& ev, const std::vector<input_files>& inputs,
+                   io::disparity_format gt_format, int threads,
+                   const std::function<void(std::size_t, const metrics_report&)>& progress) {
+  std::size_t workers = threads > 0 ? static_cast<std::size_t>(threads)
+                                    : std::max(1u, std::thread::hardware_concurrency());
+  workers = std::min(workers, inputs.size());
+  if (workers <= 1) {
+    for (std::size_t i = 0; i < inputs.size(); ++i) {
+      const metrics_report& r = ev.add_files(inputs[i], gt_format);
+      if (progress) progress(i, r);
+    }
+    return;
+  }
+  // Workers prepare images in input order, at most `window` ahead of the next to commit (the
+  // memory of a few images each); this thread commits them in order.
+  struct slot {
+    std::optional<prepared_image> image;
+    std::exception_ptr error;
+    bool ready = false;
+  };
+  std::vector<slot> slots(inputs.size());
+  const std::size_t window = 2 * workers;
+  std::mutex mutex;
+  std::condition_variable changed;
+  std::size_t next = 0, committed = 0;
+  bool stop = false;
+  const auto work = [&] {
+#ifdef _OPENMP
+    omp_set_num_threads(1);  // the parallelism is across images here
+#endif
+    for (;;) {
+      std::size_t i;
+      {
+        std::unique_lock<std::mutex> lock(mutex);
+        changed.wait(lock,
+                     [&] { return stop || next == inputs.size() || next < committed + window; });
+        if (stop || next == inputs.size()) return;
+        i = next++;
+      }
+      std::optional<prepared_image> image;
+      std::exception_ptr error;
+      try {
+        image = ev.prepare_files(inputs[i], gt_format);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      std::lock_guard<std::mutex> lock(mutex);
+      slots[i].image = std::move(image);
+      slots[i].error = error;
+      slots[i].ready = true;
+      changed.notify_all();
+    }
+  };
+  std::vector<std::thread> pool;
+  const auto finish = [&] {
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      stop = true;
+    }
+    changed.notify_all();
+    for (std::thread& t : pool) t.join();
+    pool.clear();
+  };
+  for (std::size_t w = 0; w < workers; ++w) pool.emplace_back(work);
+  try {
+    for (std::size_t i = 0; i < inputs.size(); ++i) {
+      slot taken;
+      {
+        std::unique_lock<std::mutex> lock(mutex);
+        changed.wait(lock, [&] { return slots[i].ready; });
+        taken = std::move(slots[i]);
+        committed = i + 1;
+      }
+      changed.notify_all();
+      if (taken.error) std::rethrow_exception(taken.error);
+      const metrics_report& r = ev.commit(std::move(*taken.image));
+      if (progress) progress(i, r);
+    }
+  } catch (...) {
+    finish();
+    throw;
+  }
+  finish();
 }
 
 evaluation_report evaluator::report() const {

@@ -759,3 +759,42 @@ TEST_CASE("evaluator: the exact pool planned from the first image, or refused ab
   tight.accumulator.mode = sedloss::metrics::accumulator_mode::histogram;  // stores no pixel
   CHECK_NOTHROW(evaluate_all(tight));
 }
+
+TEST_CASE("sedloss-eval --threads: the same bytes for any count; the first bad image is named") {
+  fs::create_directories(at("th_pred"));
+  fs::create_directories(at("th_gt"));
+  fs::create_directories(at("th_unc"));
+  for (int i = 0; i < 7; ++i) {
+    const scene s = make_scene(48 + 4 * i, 32, 80 + static_cast<unsigned>(i));
+    const std::string name = "im" + std::to_string(i);
+    sedloss::io::write_npy(at("th_pred/" + name + ".npy"), s.pred);
+    sedloss::io::write_kitti_disparity(at("th_gt/" + name + ".png"), s.gt);
+    sedloss::io::write_npy(at("th_unc/" + name + ".npy"), s.sigma);
+  }
+  const std::string inputs = "--disp " + at("th_pred") + " --gt " + at("th_gt") + " --uncert " +
+                             at("th_unc") + " --per-image --quiet";
+  for (const std::string mode : {"exact", "histogram"}) {
+    CAPTURE(mode);
+    const std::string args = inputs + " --accumulator " + mode;
+    REQUIRE(run(args + " --threads 1 --json " + at("th1.json") + " --csv " + at("th1.csv")) == 0);
+    for (const std::string threads : {"2", "3", "0"}) {
+      CAPTURE(threads);
+      REQUIRE(run(args + " --threads " + threads + " --json " + at("thn.json") + " --csv " +
+                  at("thn.csv")) == 0);
+      CHECK(text_of(at("thn.json")) == text_of(at("th1.json")));
+      CHECK(text_of(at("thn.csv")) == text_of(at("th1.csv")));
+    }
+  }
+  // Two bad images, im2 and im5 (truncated files): every thread count names im2 only.
+  for (const std::string& bad : {at("th_pred/im2.npy"), at("th_gt/im5.png")}) {
+    const std::string bytes = text_of(bad);
+    std::ofstream(bad, std::ios::binary | std::ios::trunc) << bytes.substr(0, bytes.size() / 2);
+  }
+  for (const std::string threads : {"1", "3"}) {
+    CAPTURE(threads);
+    CHECK(exit_code(run(inputs + " --threads " + threads, "th_err.log")) == 1);
+    const std::string log = text_of(at("th_err.log"));
+    CHECK_MESSAGE(log.find("im2.npy") != std::string::npos, log);
+    CHECK_MESSAGE(log.find("im5.png") == std::string::npos, log);
+  }
+}

@@ -41,7 +41,7 @@ int main(int argc, char** argv) {
   double max_disp = 192.0, inlier_k = 3.0, mask_min = 1.0, gt_scale = 1.0;
   std::vector<double> uncert_png_scale;
   bool per_image = false, quiet = false;
-  int plot_images = 8;
+  int plot_images = 8, threads = 0;
   app.add_option("--disp", disp, "predicted disparity: file or directory");
   app.add_option("--gt", gt, "ground-truth disparity: file or directory");
   auto* o_sigma = app.add_option("--uncert", uncert,
@@ -110,6 +110,11 @@ int main(int argc, char** argv) {
   app.add_option("--accumulator", accumulator,
                  "exact (stores the pixels) or histogram (bounded memory, reported error bounds)")
       ->check(CLI::IsMember({"exact", "histogram"}))
+      ->capture_default_str();
+  app.add_option("--threads", threads,
+                 "images read and evaluated at once (0: one per hardware thread); the numbers "
+                 "are the same for any count")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   app.add_flag("--quiet", quiet, "no progress bar");
   CLI11_PARSE(app, argc, argv);
@@ -188,13 +193,12 @@ int main(int argc, char** argv) {
     options.memory_limit_bytes = cli::available_memory_bytes();
     evaluation::evaluator ev(options);
     cli::progress_bar bar(inputs.size(), "sedloss-eval", !quiet && inputs.size() > 1);
-    for (std::size_t i = 0; i < inputs.size(); ++i) {
-      const auto& in = inputs[i];
-      const auto& r = ev.add_files(in, format);
-      char status[96];
-      std::snprintf(status, sizeof status, "%s: EPE %.3f", in.name.c_str(), r.epe);
-      bar.update(i + 1, status);
-    }
+    evaluation::add_all_files(
+        ev, inputs, format, threads, [&](std::size_t i, const metrics::metrics_report& r) {
+          char status[96];
+          std::snprintf(status, sizeof status, "%s: EPE %.3f", inputs[i].name.c_str(), r.epe);
+          bar.update(i + 1, status);
+        });
     bar.finish();
     const evaluation::evaluation_report report = ev.report();
     std::cout << evaluation::format_table(report);

@@ -3,7 +3,9 @@
 /// The offline evaluation driver behind `sedloss-eval` (and the trainer's `eval` subcommand):
 /// images are added one at a time (name, disparity, ground truth, optional σ / log σ /
 /// confidence), pooled into a sedloss::metrics::accumulator and also evaluated one by one;
-/// the report is written as a table, JSON, CSV and gnuplot-rendered plots.
+/// the report is written as a table, JSON, CSV and gnuplot-rendered plots. The per-image work
+/// (reading, checks, per-image metrics) can run for several images at once (add_all_files());
+/// pooling is always in input order.
 /// Library target sedloss::evaluation (src/evaluation; links sedloss::io, nlohmann-json stays
 /// private).
 
@@ -111,6 +113,18 @@ struct input_files {
   std::string mask, gt_noc, obj_map;  ///< optional companions (empty: none)
 };
 
+/// One image read, checked, gathered and evaluated on its own by evaluator::prepare(), not yet
+/// pooled. Preparing touches nothing an evaluator shares, so images can be prepared in parallel
+/// and then committed in their order (add_all_files()).
+struct prepared_image {
+  image_result result;                                    ///< with the per-image report
+  io::image<float> disparity, ground_truth, uncertainty;  ///< after the crop
+  image_regions regions;
+  std::vector<std::uint8_t> mask;  ///< the --mask selection within the gt rule (empty: none)
+  metrics::sample_set samples;
+  log_histogram distribution;  ///< of this image's ε and σ
+};
+
 /// Accumulates images; see the file comment.
 class evaluator {
  public:
@@ -138,6 +152,19 @@ class evaluator {
   /// prediction's size, else io_error naming the file).
   const metrics::metrics_report& add_files(
       const input_files& in, io::disparity_format gt_format = io::disparity_format::automatic);
+
+  /// add() in two steps: prepare() does all the per-image work (const, safe to call from
+  /// several threads at once), commit() pools the result; commit(prepare(...)) is add(...).
+  prepared_image prepare(const std::string& name, io::image<float> disparity,
+                         io::image<float> ground_truth, io::image<float> uncertainty = {},
+                         const std::string& source_prediction = {},
+                         const std::string& source_ground_truth = {},
+                         const std::string& source_uncertainty = {},
+                         const image_regions& regions = {}) const;
+  /// add_files() in two steps, as prepare() / commit().
+  prepared_image prepare_files(const input_files& in, io::disparity_format gt_format =
+                                                          io::disparity_format::automatic) const;
+  const metrics::metrics_report& commit(prepared_image image);
   std::size_t image_count() const noexcept { return images_.size(); }
   evaluation_report report() const;
   /// An uncertainty map for options().accumulator.kind: PFM or NPY values, or a one-channel PNG
@@ -157,6 +184,16 @@ class evaluator {
   log_histogram distribution_;
   metrics::kitti_d1_counts kitti_;
 };
+
+/// Adds `inputs` to `ev` in their order, with up to `threads` images prepared at a time
+/// (reading, checks, the per-image metrics; 0: one per hardware thread). Pooling stays in input
+/// order, so every number is the same for any thread count. progress(i, report) runs after the
+/// i-th image (0-based) is added. The first failing image in input order stops the run: its
+/// exception is rethrown once the workers have stopped, and nothing after it is added.
+void add_all_files(
+    evaluator& ev, const std::vector<input_files>& inputs, io::disparity_format gt_format,
+    int threads,
+    const std::function<void(std::size_t, const metrics::metrics_report&)>& progress = {});
 
 // ------------------------------------------------------------------------------ outputs
 // Every file below is written whole or not at all (io::write_file_atomically): a failed run
