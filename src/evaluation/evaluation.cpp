@@ -267,11 +267,9 @@ const metrics_report& evaluator::commit(prepared_image p) {
   } catch (const sedloss::invalid_argument& e) {
     throw sedloss::invalid_argument(name + ": " + e.what());
   }
-  for (int b = 0; b < log_histogram::bins + 2; ++b) {  // counts: exact in any order
-    distribution_.error[static_cast<std::size_t>(b)] +=
-        p.distribution.error[static_cast<std::size_t>(b)];
-    distribution_.sigma[static_cast<std::size_t>(b)] +=
-        p.distribution.sigma[static_cast<std::size_t>(b)];
+  for (std::size_t b = 0; b < distribution_.error.size(); ++b) {  // counts: exact in any order
+    distribution_.error[b] += p.distribution.error[b];
+    distribution_.sigma[b] += p.distribution.sigma[b];
   }
   if (!options_.plots_dir.empty() &&
       (options_.plot_images < 0 || images_.size() < static_cast<std::size_t>(options_.plot_images)))
