@@ -16,6 +16,7 @@ set(SEDNET_SOURCES
   # models (reference models/)
   model.cpp            # GwcNet-g / GwcNet-gc / GwcNet-gcs (SEDNet)
   lafnet.cpp           # LAF-Net and its training loss
+  autograd_loss.cpp    # the SEDNet loss as the reference's autograd ops (--loss_impl autograd)
   checkpoint.cpp       # reference and sednet checkpoints, training state
   # datasets (reference datasets/)
   image.cpp            # float image, 8-bit reader, ImageNet normalisation
@@ -27,6 +28,7 @@ set(SEDNET_SOURCES
   # training and evaluation (reference main.py)
   distributed.cpp      # process group over c10d, local launcher
   train.cpp            # sednet train
+  step_profile.cpp     # sednet train --profile
   inference.cpp        # prediction, test-set evaluation
   evaluate.cpp         # sednet eval
   infer.cpp            # sednet infer

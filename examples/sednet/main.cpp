@@ -187,6 +187,12 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   train->add_flag("--per_rank_statistics", t.per_rank_statistics,
                   "distributed: loss statistics per process instead of over the global batch");
+  train
+      ->add_option("--loss_impl", t.loss_impl,
+                   "fused (the sedloss kernels) or autograd (the reference's tensor ops under "
+                   "autograd, for comparisons)")
+      ->check(CLI::IsMember({"fused", "autograd"}))
+      ->capture_default_str();
   train->add_option("--dataset", t.dataset, "synthetic, sceneflow, kitti, vkitti2 or drivingstereo")
       ->capture_default_str();
   train->add_option("--datapath", t.datapath, "data root of the split files");
@@ -237,6 +243,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   train->add_option("--threads", t.threads, "intra-op threads per process (0 = cores / processes)");
   train->add_flag("!--no_progress", t.progress, "no progress bar");
+  train->add_flag("--profile", t.profile,
+                  "print the time of each step's stages (data, forward, loss, backward, "
+                  "optimizer, other) and a summary table");
   train->add_flag("!--no_eval", t.evaluate_each_epoch, "skip the per-epoch evaluation");
   train->add_option("--world_size", t.world_size, "processes in the group")->capture_default_str();
   train->add_option("--rank", t.rank, "this process's rank")->capture_default_str();

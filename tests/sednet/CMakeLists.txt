@@ -5,7 +5,7 @@ if(TARGET sednet_archive)
 endif()
 if(TARGET sednet_lib)
   set(sednet_tests test_checkpoint.cpp test_checkpoint_limits.cpp test_cli.cpp test_compare.cpp
-      test_data.cpp test_distributed.cpp test_infer.cpp test_lafnet.cpp test_model.cpp test_resume.cpp
+      test_data.cpp test_distributed.cpp test_infer.cpp test_lafnet.cpp test_model.cpp test_profile.cpp test_resume.cpp
       test_synthetic.cpp test_train.cpp)
   foreach(src IN LISTS sednet_tests)
     get_filename_component(stem ${src} NAME_WE)

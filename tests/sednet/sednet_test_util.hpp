@@ -37,6 +37,16 @@ inline std::string read_text(const std::string& path) {
   return s.str();
 }
 
+/// A `sednet train --dump_step` file: the loss, then the flattened parameter gradients
+/// (float64).
+inline std::vector<double> read_dump(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::vector<double> v;
+  double x;
+  while (in.read(reinterpret_cast<char*>(&x), sizeof x)) v.push_back(x);
+  return v;
+}
+
 /// Runs `command` with stdout+stderr to `log`; returns the exit status (or 128 + signal).
 inline int run_command(const std::string& command, const std::string& log) {
   const int status = std::system((command + " > '" + log + "' 2>&1").c_str());

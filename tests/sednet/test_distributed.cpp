@@ -34,15 +34,6 @@ const std::string common =
     " train --reduced --maxdisp 16 --crop_w 64 --crop_h 32 --synthetic_train 64 --epochs 1"
     " --max_steps 1 --bn_eval --dropout 0 --no_eval --no_progress --threads 1 --seed 13";
 
-/// The --dump_step file: loss, then the flattened gradient (float64).
-std::vector<double> read_dump(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::vector<double> v;
-  double x;
-  while (in.read(reinterpret_cast<char*>(&x), sizeof x)) v.push_back(x);
-  return v;
-}
-
 /// Loss, then gradient entries [first, end) of the dump (first ≥ 1; end 0 = all).
 void check_equal(const std::vector<double>& a, const std::vector<double>& b, std::size_t first = 1,
                  std::size_t end = 0) {

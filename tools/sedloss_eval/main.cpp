@@ -8,10 +8,6 @@
 #include <string>
 #include <vector>
 
-#if defined(__GLIBC__)
-#include <malloc.h>
-#endif
-
 #include "sedloss/cli/memory.hpp"
 #include "sedloss/cli/progress_bar.hpp"
 #include "sedloss/evaluation/evaluation.hpp"
@@ -19,13 +15,7 @@
 using namespace sedloss;
 
 int main(int argc, char** argv) {
-#if defined(__GLIBC__)
-  // Each image allocates a few MB of temporaries (its valid pixels, work copies); glibc serves
-  // such blocks by mmap and returns them to the kernel on free, so every image paid the page
-  // faults again (a third of the per-image time). Keep freed memory in the heap instead.
-  mallopt(M_MMAP_MAX, 0);
-  mallopt(M_TRIM_THRESHOLD, -1);
-#endif
+  cli::keep_freed_memory();  // each image's few MB of temporaries reused, not faulted again
   CLI::App app{
       "sedloss-eval: EPE, D1, APE, density-EPE AUC, sparsification and KL scores of disparity and "
       "uncertainty maps.\nInputs: --disp/--gt (and an uncertainty) as files, or as directories "

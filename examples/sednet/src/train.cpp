@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -19,10 +20,13 @@
 #include <tuple>
 #include <vector>
 
+#include "autograd_loss.hpp"
 #include "checkpoint.hpp"
 #include "distributed.hpp"
 #include "inference.hpp"
+#include "sedloss/cli/memory.hpp"
 #include "sedloss/cli/progress_bar.hpp"
+#include "step_profile.hpp"
 #include "tensorboard.hpp"
 
 namespace sednet {
@@ -254,6 +258,15 @@ void check_train_options(const train_options& o) {
                 "train: --summary_freq and --save_freq must be > 0");
   SEDLOSS_CHECK(o.inlier_rule == "soft" || o.inlier_rule == "hard" || o.inlier_rule == "none",
                 "train: --mask '" << o.inlier_rule << "' must be soft, hard or none");
+  SEDLOSS_CHECK(o.loss_impl == "fused" || o.loss_impl == "autograd",
+                "train: --loss_impl '" << o.loss_impl << "' must be fused or autograd");
+}
+
+/// What --profile calls before each clock reading: CUDA kernels run asynchronously.
+std::function<void()> device_synchronizer(const torch::Device& device) {
+  if (!device.is_cuda()) return {};
+  const auto index = device.index();
+  return [index] { torch::cuda::synchronize(index); };
 }
 
 /// What the functions of one training run share: the process group, the networks, the
@@ -286,8 +299,9 @@ struct training_run {
   torch::nn::Module* trained = nullptr;  ///< the network the optimizer updates: model or laf
   torch::Dtype dtype = torch::kFloat32;
   std::unique_ptr<torch::optim::Adam> optimizer;
-  sedloss::torch::SEDLoss loss_fn{nullptr};
-  double gradient_scale = 1.0;  ///< applied to the summed gradients of the ranks
+  sedloss::torch::SEDLoss loss_fn{nullptr};  ///< its options also drive --loss_impl autograd
+  bool autograd_loss = false;                ///< --loss_impl autograd
+  double gradient_scale = 1.0;               ///< applied to the summed gradients of the ranks
 
   std::unique_ptr<stereo_dataset> train_set, test_set;  ///< test_set: null without evaluation
   std::unique_ptr<batch_loader> loader;
@@ -300,6 +314,8 @@ struct training_run {
   nlohmann::json options_json;  ///< stored with the resume state
   std::unique_ptr<scalar_log> log;
   std::chrono::steady_clock::time_point start;
+  /// --profile; with CUDA the device is synchronised before each clock reading.
+  step_profile profile{o.profile && main_rank, device_synchronizer(device)};
 
   bool max_steps_reached() const { return o.max_steps > 0 && global_step >= o.max_steps; }
 };
@@ -382,6 +398,8 @@ void create_loss(training_run& run) {
   // Global statistics: each rank's backward yields its share of the gradient of the one global
   // loss, so the shares are summed. Per-rank losses: the gradients are averaged.
   run.gradient_scale = global_statistics ? 1.0 : 1.0 / o.world_size;
+  run.autograd_loss = o.loss_impl == "autograd" && !run.train_laf;
+  if (run.autograd_loss) check_autograd_loss_options(run.loss_fn->options);
 }
 
 void create_data(training_run& run) {
@@ -453,17 +471,23 @@ struct step_output {
   torch::Tensor disparity;
 };
 
+/// The forward and the loss are profiled apart (LAF-Net's BCE counts as its forward).
 step_output forward_loss(training_run& run, const torch::Tensor& left, const torch::Tensor& right,
                          const torch::Tensor& gt) {
   step_output out;
   if (run.train_laf) {
     std::tie(out.loss.total, out.disparity) =
         laf_training_loss(run.model, run.laf, left, right, gt);
+    run.profile.mark(step_stage::forward);
   } else {
     ModelOutput net = run.model->forward(left, right);
+    run.profile.mark(step_stage::forward);
     const auto valid = (gt > 0) & (gt < run.max_disp);  // the reference trainer's mask
-    out.loss = run.loss_fn->forward(net.disparities, net.log_sigmas, gt, valid);
+    out.loss = run.autograd_loss ? autograd_sed_loss(net.disparities, net.log_sigmas, gt, valid,
+                                                     run.loss_fn->options)
+                                 : run.loss_fn->forward(net.disparities, net.log_sigmas, gt, valid);
     out.disparity = net.disparities.back();
+    run.profile.mark(step_stage::loss);
   }
   return out;
 }
@@ -542,19 +566,28 @@ bool train_one_epoch(training_run& run, std::int64_t epoch, double lr) {
                                  "epoch " + std::to_string(epoch), o.progress && run.main_rank);
   bool interrupted = false;
   stereo_batch b;
-  for (std::int64_t i = first; i < run.steps && run.loader->next(b); ++i) {
+  for (std::int64_t i = first; i < run.steps; ++i) {
+    run.profile.start();  // the data stage includes waiting for the loader
+    if (!run.loader->next(b)) {
+      run.profile.cancel();
+      break;
+    }
     const auto t0 = std::chrono::steady_clock::now();
     auto left = to_device(as_tensor(b.left, b.batch, 3, b.height, b.width), run.device, run.dtype);
     auto right =
         to_device(as_tensor(b.right, b.batch, 3, b.height, b.width), run.device, run.dtype);
     auto gt = to_device(as_tensor(b.disparity, b.batch, 1, b.height, b.width).squeeze(1),
                         run.device, run.dtype);
+    run.profile.mark(step_stage::data);
 
     run.optimizer->zero_grad();
+    run.profile.mark(step_stage::optimizer);
     const step_output out = forward_loss(run, left, right, gt);
     out.loss.total.backward();
     run.group.all_reduce_gradients(run.trained->parameters(), run.gradient_scale);
+    run.profile.mark(step_stage::backward);
     run.optimizer->step();
+    run.profile.mark(step_stage::optimizer);
 
     if (!o.dump_step.empty() && run.steps_this_run == 0 && run.main_rank)
       write_step_dump(o.dump_step, out.loss.total.item<double>(), run.trained->parameters());
@@ -570,6 +603,7 @@ bool train_one_epoch(training_run& run, std::int64_t epoch, double lr) {
 
     log_step(run, epoch, i, lr, out, gt, step_time, bar);
     if (o.save_steps > 0 && run.global_step % o.save_steps == 0) save_state(run, epoch);
+    run.profile.finish(run.global_step, true, std::cout);
     if (interrupted || run.max_steps_reached()) break;
   }
   if (o.progress && run.main_rank) bar.finish();
@@ -699,6 +733,7 @@ int run_train(const train_options& given) {
   check_train_options(o);
   training_run run(o);
   configure_threads(o.threads, o.world_size);
+  sedloss::cli::keep_freed_memory();  // each step's activations reused, not faulted again
   prepare_logdir(run);
   create_networks(run);
   restore_state(run);
@@ -731,6 +766,7 @@ int run_train(const train_options& given) {
     end_epoch(run, epoch);
     if (run.max_steps_reached()) break;
   }
+  run.profile.summary(std::cout);
   if (interrupted) {
     save_state(run, run.global_step / run.steps);
     if (run.main_rank)

@@ -25,6 +25,9 @@ struct train_options {
   /// Weight λ of the soft density–EPE AUC term (sedloss/losses/soft_auc.hpp); 0 = the paper's
   double lambda_auc = 0.0;
   bool per_rank_statistics = false;  ///< distributed: loss statistics per process (not global)
+  /// fused (sedloss::torch::SEDLoss) | autograd (the reference's tensor ops under autograd,
+  /// autograd_loss.hpp: for comparisons)
+  std::string loss_impl = "fused";
   // LAF-Net (model "lafnet"): the frozen disparity network it reads
   std::string disp_model = "gwcnet-gc";
   std::string disp_ckpt;
@@ -62,6 +65,7 @@ struct train_options {
   int sample_images = 2;  ///< test images written per evaluation
   int threads = 0;        ///< intra-op threads (0 = hardware concurrency / world size)
   bool progress = true;
+  bool profile = false;  ///< per-step stage times and a summary table (step_profile.hpp)
   // distributed
   int world_size = 1, rank = 0;
   /// file:///path, tcp://host:port, or env:// (MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE and
