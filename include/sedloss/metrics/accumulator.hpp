@@ -314,6 +314,8 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
     settings.thresholds[k] =
         k < n_fixed ? detail::bound_below<T>(thresholds[k]) : std::numeric_limits<T>::infinity();
   settings.shift = 32 - options_.key_bits;
+  std::copy(detail::calibration_multipliers().begin(), detail::calibration_multipliers().end(),
+            settings.multipliers);
   const std::unique_ptr<detail::add_scratch<T>> scratch(
       new detail::add_scratch<T>);  // uninitialised
   detail::add_scratch<T>& s = *scratch;
@@ -382,7 +384,7 @@ void accumulator::add_chunks(const T* pred, const T* gt, const T* uncertainty,
         if constexpr (with_sigma) {
           ape_grid[s.ape_cell[i]] += 1;
           sum_ape += std::fabs(v[0] - v[1]);  // the key is σ
-          calibration_.add(v[0], v[1]);
+          calibration_.add_to_cell(s.calibration_cell[i], v[0], v[1]);
           const double de = v[0] - pe, ds = v[1] - ps;
           se += de;
           ss += ds;

@@ -63,17 +63,20 @@ struct calibration_sums {
   double sum_nll = 0.0;                             ///< Σ (ε/σ + ln 2σ) over σ > 0
   std::uint64_t zero_sigma = 0;                     ///< pixels with σ = 0 (NLL +inf)
 
-  void add(double error, double sigma) {
-    // cell = #{i : ε > q_i·σ}; with q ascending and σ ≥ 0 the condition holds for a prefix of
-    // the multipliers, so a branch-free binary search finds its end
-    const auto& q = detail::calibration_multipliers();
+  /// The cell of a pixel, #{i : ε > q_i·σ}, counted over every multiplier: the comparisons
+  /// are independent, so the work of successive pixels overlaps, and over an array it
+  /// vectorises (a binary search chains its steps' loads, multiplies and compares: ~50 cycles
+  /// of latency a pixel).
+  static std::size_t cell_of(double error, double sigma, const double* q) {
     std::size_t cell = 0;
-    for (std::size_t len = multipliers; len > 1;) {
-      const std::size_t half = len / 2;
-      cell = error > q[cell + half - 1] * sigma ? cell + half : cell;
-      len -= half;
-    }
-    if (error > q[cell] * sigma) ++cell;
+    for (std::size_t k = 0; k < multipliers; ++k) cell += error > q[k] * sigma ? 1 : 0;
+    return cell;
+  }
+  void add(double error, double sigma) {
+    add_to_cell(cell_of(error, sigma, detail::calibration_multipliers().data()), error, sigma);
+  }
+  /// add() for a pixel whose cell_of() is known.
+  void add_to_cell(std::size_t cell, double error, double sigma) {
     count[cell] += 1;
     sum_error[cell] += error;
     if (sigma > 0.0)

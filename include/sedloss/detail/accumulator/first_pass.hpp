@@ -11,6 +11,7 @@
 #include "sedloss/detail/accumulator/ordered_bits.hpp"
 #include "sedloss/detail/config.hpp"
 #include "sedloss/detail/dispatch.hpp"
+#include "sedloss/metrics/calibration.hpp"
 #include "sedloss/metrics/common.hpp"
 
 namespace sedloss::metrics::detail {
@@ -26,8 +27,10 @@ struct add_scratch {
   double value[add_chunk][2];  ///< {ε, key}
   std::uint32_t error_bin[add_chunk], key_bin[add_chunk], ape_cell[add_chunk];
   std::uint32_t valid[add_chunk], outlier[add_chunk];
-  std::uint32_t selected[add_chunk];  ///< chunk positions of the valid pixels
-  T sigma[add_chunk];                 ///< exp(log σ) (kind log_sigma only)
+  std::uint32_t calibration_cell[add_chunk];  ///< calibration_sums::cell_of (with a σ)
+  std::uint32_t selected[add_chunk];          ///< chunk positions of the valid pixels
+  T sigma[add_chunk];                         ///< exp(log σ) (kind log_sigma only)
+  T error[add_chunk];                         ///< ε in the input precision
 };
 
 /// Constants of add()'s first pass, in the input precision T (see bound_below).
@@ -36,6 +39,8 @@ struct first_pass_settings {
   T max_disp;       ///< the validity rule gt < max_disp
   T thresholds[3];  ///< the first three thres-k (the usual 1, 2, 3 px), ∞ where there are fewer
   int shift;        ///< 32 − key_bits
+  /// calibration_multipliers(), ascending (with a σ)
+  double multipliers[calibration_sums::multipliers];
 };
 /// Counts of one chunk.
 struct first_pass_counts {
@@ -89,12 +94,22 @@ SEDLOSS_ALWAYS_INLINE first_pass_counts first_pass(const first_pass_settings<T>&
       if constexpr (with_sigma)
         s.ape_cell[i] = log_bucket(e) * log_buckets + log_bucket(std::fabs(e - ui));
     }
+    s.error[i] = e;
     s.value[i][0] = static_cast<double>(e);
     s.value[i][1] = static_cast<double>(key);
     s.range[i][0] = float_below(e);
     s.range[i][1] = -float_above(e);
     s.range[i][2] = float_below(key);
     s.range[i][3] = -float_above(key);
+  }
+  if constexpr (with_sigma) {  // calibration_sums::cell_of, one multiplier at a time (vectorised)
+    for (std::size_t i = 0; i < size; ++i) s.calibration_cell[i] = 0;
+    for (std::size_t k = 0; k < calibration_sums::multipliers; ++k) {
+      const double q = c.multipliers[k];
+      for (std::size_t i = 0; i < size; ++i)
+        s.calibration_cell[i] +=
+            static_cast<double>(s.error[i]) > q * static_cast<double>(u[i]) ? 1u : 0u;
+    }
   }
   r.n_gt = n_gt;
   r.outliers = outliers;
