@@ -398,7 +398,7 @@ void add_all_files(evaluator& ev, const std::vector<input_files>& inputs,
   struct slot {
     std::optional<prepared_image> image;
     std::exception_ptr error;
-    bool ready = false;
+    bool ready() const { return image.has_value() || error != nullptr; }
   };
   std::vector<slot> slots(inputs.size());
   const std::size_t window = 2 * workers;
@@ -429,7 +429,6 @@ void add_all_files(evaluator& ev, const std::vector<input_files>& inputs,
       std::lock_guard<std::mutex> lock(mutex);
       slots[i].image = std::move(image);
       slots[i].error = error;
-      slots[i].ready = true;
       changed.notify_all();
     }
   };
@@ -449,7 +448,7 @@ void add_all_files(evaluator& ev, const std::vector<input_files>& inputs,
       slot taken;
       {
         std::unique_lock<std::mutex> lock(mutex);
-        changed.wait(lock, [&] { return slots[i].ready; });
+        changed.wait(lock, [&] { return slots[i].ready(); });
         taken = std::move(slots[i]);
         committed = i + 1;
       }

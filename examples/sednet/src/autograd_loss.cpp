@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <sedloss/error.hpp>
+#include <sedloss/losses/bins.hpp>
+#include <sedloss/losses/option_names.hpp>
 #include <string>
 
 namespace sednet {
@@ -12,11 +14,15 @@ using torch::Tensor;
 /// A detached 0-d float64 CPU copy (what the fused loss's statistics are).
 Tensor stat(const Tensor& t) { return t.detach().to(torch::kCPU, torch::kFloat64); }
 
-/// α_j in float32, as the reference makes them (torch.logspace / linspace at the default dtype).
+/// α_j in float32, as the reference makes them (torch.logspace / linspace at the default dtype;
+/// the core reproduces those values bit for bit).
 Tensor bin_coefficients(const sedloss::torch::SEDLossOptions& o) {
-  const auto m = o.n_bins();
-  if (o.bin_scale() == "log") return torch::logspace(0, std::log10(1.0 + o.alpha_max()), m) - 1;
-  return torch::linspace(0, o.alpha_max(), m);
+  sedloss::bin_options bins;
+  bins.count = static_cast<int>(o.n_bins());
+  bins.schedule = sedloss::parse_bin_schedule(o.bin_scale());
+  bins.alpha_max = o.alpha_max();
+  return torch::tensor(sedloss::float32_bin_coefficients(bins), torch::kFloat64)
+      .to(torch::kFloat32);
 }
 
 /// H_j = (1/n) Σ_i softmax_j(λ1·exp(−(C_j − x_i)²/λ2)): the reference's n×m soft assignment.

@@ -24,6 +24,8 @@
 #include <utility>
 #include <vector>
 
+#include "sedloss/detail/config.hpp"
+
 namespace sedloss::metrics {
 
 /// The interval probabilities p of the coverage (0.05, 0.10, …, 0.95).
@@ -71,6 +73,16 @@ struct calibration_sums {
     std::size_t cell = 0;
     for (std::size_t k = 0; k < multipliers; ++k) cell += error > q[k] * sigma ? 1 : 0;
     return cell;
+  }
+  /// cell_of() of n pixels into `cell`, one multiplier at a time over the array, so that the
+  /// loop over the pixels vectorises (inlined into the accumulator's dispatched first pass).
+  template <class T>
+  SEDLOSS_ALWAYS_INLINE static void cells_of(const T* error, const T* sigma, std::size_t n,
+                                             const double* q, std::uint32_t* cell) {
+    for (std::size_t i = 0; i < n; ++i) cell[i] = 0;
+    for (std::size_t k = 0; k < multipliers; ++k)
+      for (std::size_t i = 0; i < n; ++i)
+        cell[i] += static_cast<double>(error[i]) > q[k] * static_cast<double>(sigma[i]) ? 1u : 0u;
   }
   void add(double error, double sigma) {
     add_to_cell(cell_of(error, sigma, detail::calibration_multipliers().data()), error, sigma);

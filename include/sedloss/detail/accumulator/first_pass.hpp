@@ -102,15 +102,8 @@ SEDLOSS_ALWAYS_INLINE first_pass_counts first_pass(const first_pass_settings<T>&
     s.range[i][2] = float_below(key);
     s.range[i][3] = -float_above(key);
   }
-  if constexpr (with_sigma) {  // calibration_sums::cell_of, one multiplier at a time (vectorised)
-    for (std::size_t i = 0; i < size; ++i) s.calibration_cell[i] = 0;
-    for (std::size_t k = 0; k < calibration_sums::multipliers; ++k) {
-      const double q = c.multipliers[k];
-      for (std::size_t i = 0; i < size; ++i)
-        s.calibration_cell[i] +=
-            static_cast<double>(s.error[i]) > q * static_cast<double>(u[i]) ? 1u : 0u;
-    }
-  }
+  if constexpr (with_sigma)
+    calibration_sums::cells_of(s.error, u, size, c.multipliers, s.calibration_cell);
   r.n_gt = n_gt;
   r.outliers = outliers;
   r.bad = bad;
