@@ -2,7 +2,7 @@
 sedloss_add_test(sedloss_test_metrics test_disparity_errors.cpp test_density_curve.cpp
                  test_sparsification.cpp test_uncertainty_errors.cpp test_report.cpp
                  test_distribution_match.cpp test_accumulator.cpp test_density_buckets.cpp
-                 test_calibration.cpp
+                 test_calibration.cpp test_ranking.cpp
                  LABELS metrics)
 
 # The accumulator's first pass on every instruction set (SEDLOSS_VECTOR_LEVEL caps the library's

@@ -53,46 +53,6 @@ TEST_CASE("sparsification: equals Poggi's percentile procedure, with and without
   }
 }
 
-TEST_CASE("sums_at_thresholds: the bucket table gives the plain loop's sums (ties, ±0, range)") {
-  // ≥ 4096 keys, so that the table of the key's bit patterns is used; the expected sums are the
-  // definition, added in pixel order as the pass adds them (so bit for bit the same)
-  std::mt19937 rng(11);
-  std::uniform_int_distribution<int> level(-300, 300);
-  std::normal_distribution<double> spread(0.0, 1e-3);
-  for (const int n : {4096, 20000}) {
-    std::vector<double> key(static_cast<std::size_t>(n)), value(key.size());
-    for (std::size_t i = 0; i < key.size(); ++i) {
-      // quantised keys (many ties), some ±0, some unquantised
-      key[i] = i % 7 == 0 ? level(rng) / 64.0 + spread(rng) : level(rng) / 64.0;
-      if (i % 97 == 0) key[i] = i % 2 ? -0.0 : 0.0;
-      value[i] = std::fabs(spread(rng)) * 1e3 + static_cast<double>(i % 5);
-    }
-    // thresholds: keys themselves (ties), values between keys, -0, beyond either end
-    std::vector<double> thresholds{-0.0, -100.0, 100.0, 1.0 / 128, 3.0 + 1.0 / 256};
-    for (int k = 0; k < 40; ++k) thresholds.push_back(key[static_cast<std::size_t>(k * 97 + 5)]);
-    const threshold_sums got = sums_at_thresholds(key, value, thresholds);
-    for (std::size_t j = 0; j < got.thresholds.size(); ++j) {
-      const double t = got.thresholds[j];
-      double less = 0.0, equal = 0.0;
-      std::size_t n_less = 0, n_equal = 0;
-      for (std::size_t i = 0; i < key.size(); ++i) {
-        if (key[i] < t) {
-          less += value[i];
-          ++n_less;
-        } else if (key[i] == t) {
-          equal += value[i];
-          ++n_equal;
-        }
-      }
-      CHECK(got.count_less[j] == n_less);
-      CHECK(got.count_equal[j] == n_equal);
-      CHECK(got.sum_equal[j] == equal);
-      // sum_less is a running sum of the slot sums: equal to the plain sum up to rounding
-      CHECK(got.sum_less[j] == doctest::Approx(less).epsilon(1e-12));
-    }
-  }
-}
-
 TEST_CASE("sparsification_pair: both curves as two sparsification() calls, bit for bit") {
   std::mt19937 rng(5);
   std::exponential_distribution<double> ex(1.0);

@@ -9,6 +9,7 @@
 /// ranking.hpp (the straddling group contributes its mean), so the curve is exact and
 /// independent of any sort. AUC = trapezoid rule with step 1/(P−1), ×100.
 
+#include <array>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -18,6 +19,40 @@
 
 namespace sedloss::metrics {
 
+namespace detail {
+/// The cut counts c_i = ⌊i·N/(P−1)⌋ of points i = 1..P−1 (exact in integers).
+inline std::vector<std::size_t> density_cuts(std::size_t n, int points) {
+  SEDLOSS_CHECK(points >= 2, "density_curve: points = " << points << ", need at least 2");
+  const auto steps = static_cast<std::size_t>(points - 1);
+  std::vector<std::size_t> cuts;
+  for (std::size_t i = 1; i <= steps; ++i) cuts.push_back(i * n / steps);
+  return cuts;
+}
+/// The positions a bucket_ranking needs to give density curves: c_i − 1 of each cut c_i > 0.
+inline void add_density_positions(std::size_t n, int points, std::vector<std::size_t>& positions) {
+  for (std::size_t c : density_cuts(n, points))
+    if (c > 0) positions.push_back(c - 1);
+}
+/// The density curve of each of the ranking's values (positions from add_density_positions()).
+template <std::size_t K>
+std::array<std::vector<double>, K> density_curves(const bucket_ranking<K>& ranking, int points) {
+  const std::size_t n = ranking.size();
+  std::array<std::vector<double>, K> curves;
+  for (auto& curve : curves)
+    curve.assign(static_cast<std::size_t>(points),
+                 n == 0 ? std::numeric_limits<double>::quiet_NaN() : 0.0);
+  if (n == 0) return curves;
+  const std::vector<std::size_t> cuts = density_cuts(n, points);
+  for (std::size_t i = 0; i < cuts.size(); ++i) {
+    if (cuts[i] == 0) continue;
+    const auto sums = ranking.tie_rule_sums(cuts[i]);
+    for (std::size_t k = 0; k < K; ++k)
+      curves[k][i + 1] = sums[k] / static_cast<double>(cuts[i]);
+  }
+  return curves;
+}
+}  // namespace detail
+
 /// The density curve of `value` ranked by ascending `key` (see the file comment).
 /// \param points  P ≥ 2 (21 by default)
 /// \return P values; all NaN when there is no pixel.
@@ -26,18 +61,11 @@ inline std::vector<double> density_curve(span<const double> key, span<const doub
                                          int points = 21) {
   SEDLOSS_CHECK(points >= 2, "density_curve: points = " << points << ", need at least 2");
   sedloss::detail::check_size("density_curve", "value", value.size(), "key", key.size());
-  const std::size_t n = key.size();
-  const auto steps = static_cast<std::size_t>(points - 1);
-  std::vector<double> curve(static_cast<std::size_t>(points),
-                            n == 0 ? std::numeric_limits<double>::quiet_NaN() : 0.0);
-  if (n == 0) return curve;
-  curve[0] = 0.0;
-  std::vector<std::size_t> cuts;
-  for (std::size_t i = 1; i <= steps; ++i) cuts.push_back(i * n / steps);  // ⌊i·N/(P−1)⌋, exact
-  const std::vector<double> sums = tie_rule_prefix_sums(key, value, cuts);
-  for (std::size_t i = 1; i <= steps; ++i)
-    if (cuts[i - 1] > 0) curve[i] = sums[i - 1] / static_cast<double>(cuts[i - 1]);
-  return curve;
+  std::vector<std::size_t> positions;
+  detail::add_density_positions(key.size(), points, positions);
+  const bucket_ranking<1> ranking(
+      key, [&](std::size_t i) { return std::array<double, 1>{value[i]}; }, std::move(positions));
+  return detail::density_curves(ranking, points)[0];
 }
 
 /// Area under a curve sampled at equal steps over [0, 1]: trapezoid rule, dx = 1/(size−1), ×100.

@@ -19,6 +19,7 @@ struct disparity_errors {
   std::size_t count = 0;           ///< number of valid pixels n
   double epe = 0.0;                ///< mean ε
   double d1 = 0.0;                 ///< D1 fraction (not %)
+  std::size_t outliers = 0;        ///< D1 outliers (d1 · count)
   std::vector<double> thresholds;  ///< the k of bad-k
   std::vector<double> bad;         ///< fraction with ε > k, one per threshold
 };
@@ -38,7 +39,7 @@ inline disparity_errors compute_disparity_errors(const sample_set& s,
     return r;
   }
   double sum = 0.0;
-  std::size_t outliers = 0;
+  std::size_t& outliers = r.outliers;
   std::vector<std::size_t> above(bad_thresholds.size(), 0);
   for (std::size_t i = 0; i < r.count; ++i) {
     const double e = s.error[i];

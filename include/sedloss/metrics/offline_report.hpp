@@ -24,6 +24,7 @@
 /// the multiset of pixels.
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -110,27 +111,25 @@ inline mean_std mean_std_of(span<const double> v) {
   return mean_std_where(
       v.size(), [](std::size_t) { return true; }, [&](std::size_t i) { return v[i]; });
 }
-/// The reference's keypoints: 0, then the value at position ⌊i·n/20⌋ − 1 of the ascending order
-/// (the largest when that count is 0).
-inline std::vector<double> keypoints(span<const double> v, int points) {
-  const std::size_t n = v.size(), steps = static_cast<std::size_t>(points - 1);
+/// The reference's keypoints of v over the pixels with keep(i): 0, then the value at position
+/// ⌊i·n/20⌋ − 1 of their ascending order (the largest when that count is 0).
+template <class Keep = bucket_ranking<0>::every_pixel>
+std::vector<double> keypoints(span<const double> v, int points, const Keep& keep = {}) {
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < v.size(); ++i) n += keep(i) ? 1 : 0;
+  const std::size_t steps = static_cast<std::size_t>(points - 1);
   std::vector<double> out(static_cast<std::size_t>(points),
                           std::numeric_limits<double>::quiet_NaN());
   if (n == 0) return out;
-  out[0] = 0.0;
   std::vector<std::size_t> positions;
   for (std::size_t i = 1; i <= steps; ++i) {
     const std::size_t c = i * n / steps;
     positions.push_back(c == 0 ? n - 1 : c - 1);
   }
-  std::vector<std::size_t> sorted_positions = positions;
-  std::sort(sorted_positions.begin(), sorted_positions.end());
-  const std::vector<double> values = order_statistics(v, sorted_positions);
-  for (std::size_t i = 0; i < positions.size(); ++i) {
-    const auto at =
-        std::lower_bound(sorted_positions.begin(), sorted_positions.end(), positions[i]);
-    out[i + 1] = values[static_cast<std::size_t>(at - sorted_positions.begin())];
-  }
+  const bucket_ranking<0> ranking(
+      v, [](std::size_t) { return std::array<double, 0>{}; }, positions, keep);
+  out[0] = 0.0;
+  for (std::size_t i = 0; i < positions.size(); ++i) out[i + 1] = ranking.key_at(positions[i]);
   return out;
 }
 }  // namespace detail
@@ -165,22 +164,17 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
     if (options.rule == inlier_rule::soft)
       inlier[i] = std::fabs(s.error[i] - o.error.mean) < options.inlier_k * o.error.std;
   }
-  std::vector<double> error_in, key_in;
+  const auto is_inlier = [&inlier](std::size_t i) { return inlier[i] != 0; };
   std::size_t in_count = 0, outliers_in = 0;
-  for (char v : inlier) in_count += v ? 1 : 0;
-  error_in.reserve(in_count);
-  if (s.has_key) key_in.reserve(in_count);
   for (std::size_t i = 0; i < n; ++i)
     if (inlier[i]) {
-      error_in.push_back(s.error[i]);
-      if (s.has_key) key_in.push_back(s.key[i]);
+      ++in_count;
       outliers_in += is_d1_outlier(s.error[i], s.gt[i]) ? 1 : 0;
     }
-  o.inlier_fraction = n ? static_cast<double>(error_in.size()) / static_cast<double>(n) : nan;
-  o.error_inliers = detail::mean_std_of(error_in);
-  o.d1_inliers = error_in.empty()
-                     ? nan
-                     : static_cast<double>(outliers_in) / static_cast<double>(error_in.size());
+  o.inlier_fraction = n ? static_cast<double>(in_count) / static_cast<double>(n) : nan;
+  o.error_inliers = detail::mean_std_where(n, is_inlier, [&](std::size_t i) { return s.error[i]; });
+  o.d1_inliers =
+      in_count == 0 ? nan : static_cast<double>(outliers_in) / static_cast<double>(in_count);
 
   // AUC statistic
   o.auc_opt = r.auc_opt;
@@ -194,10 +188,10 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   for (int i = 0; i < curve_points; ++i)
     o.percent.push_back(100.0 * i / static_cast<double>(curve_points - 1));
   o.key_error = detail::keypoints(s.error, curve_points);
-  o.key_error_inliers = detail::keypoints(error_in, curve_points);
+  o.key_error_inliers = detail::keypoints(s.error, curve_points, is_inlier);
   if (s.has_key) {
     o.key_uncertainty = detail::keypoints(s.key, curve_points);
-    o.key_uncertainty_inliers = detail::keypoints(key_in, curve_points);
+    o.key_uncertainty_inliers = detail::keypoints(s.key, curve_points, is_inlier);
   }
   if (!s.has_key) return o;
   if (!s.has_sigma) {  // a confidence: the key is −confidence

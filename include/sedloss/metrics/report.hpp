@@ -62,24 +62,34 @@ struct metrics_report {
   double auc_opt_error_bound = 0.0, auc_est_error_bound = 0.0, auc_d1_est_error_bound = 0.0;
 };
 
+namespace detail {
+/// The 0-based position ⌈q·n⌉ − 1 of error quantile level q ∈ (0, 1] among n > 0 pixels.
+inline std::size_t quantile_position(double q, std::size_t n) {
+  SEDLOSS_CHECK(q > 0.0 && q <= 1.0, "error quantile level " << q << " is outside (0, 1]");
+  const auto c = static_cast<std::size_t>(std::ceil(q * static_cast<double>(n)));
+  return std::max<std::size_t>(c, 1) - 1;
+}
+/// The quantiles of `levels` from a ranking by ε that holds their positions.
+template <std::size_t K>
+std::vector<double> error_quantiles(const bucket_ranking<K>& by_error,
+                                    const std::vector<double>& levels) {
+  std::vector<double> out(levels.size(), std::numeric_limits<double>::quiet_NaN());
+  if (by_error.size() == 0) return out;
+  for (std::size_t i = 0; i < levels.size(); ++i)
+    out[i] = by_error.key_at(quantile_position(levels[i], by_error.size()));
+  return out;
+}
+}  // namespace detail
+
 /// The ⌈q·n⌉-th smallest error for each level q ∈ (0, 1] (NaN for no pixel).
 inline std::vector<double> error_quantiles(span<const double> error,
                                            const std::vector<double>& levels) {
-  std::vector<double> out(levels.size(), std::numeric_limits<double>::quiet_NaN());
-  if (error.empty() || levels.empty()) return out;
   std::vector<std::size_t> positions;
-  for (double q : levels) {
-    SEDLOSS_CHECK(q > 0.0 && q <= 1.0, "error quantile level " << q << " is outside (0, 1]");
-    const auto c = static_cast<std::size_t>(std::ceil(q * static_cast<double>(error.size())));
-    positions.push_back(std::max<std::size_t>(c, 1) - 1);
-  }
-  std::vector<std::size_t> sorted = positions;
-  std::sort(sorted.begin(), sorted.end());
-  const std::vector<double> values = order_statistics(error, sorted);
-  for (std::size_t i = 0; i < levels.size(); ++i)
-    out[i] = values[static_cast<std::size_t>(
-        std::lower_bound(sorted.begin(), sorted.end(), positions[i]) - sorted.begin())];
-  return out;
+  for (double q : levels)
+    if (!error.empty()) positions.push_back(detail::quantile_position(q, error.size()));
+  const bucket_ranking<0> ranking(
+      error, [](std::size_t) { return std::array<double, 0>{}; }, std::move(positions));
+  return detail::error_quantiles(ranking, levels);
 }
 
 namespace detail {
@@ -108,38 +118,65 @@ inline metrics_report detail::evaluate_samples(const sample_set& s, const metric
   r.d1 = e.d1;
   r.bad_thresholds = e.thresholds;
   r.bad = e.bad;
-  r.quantile_levels = options.quantile_levels;
-  r.quantiles = error_quantiles(s.error, options.quantile_levels);
   {
     double sq = 0.0;
     for (double x : s.error) sq += x * x;
     r.rms = s.size() ? std::sqrt(sq / static_cast<double>(s.size())) : nan;
   }
 
-  std::vector<double> outlier(s.size());
-  for (std::size_t i = 0; i < s.size(); ++i)
-    outlier[i] = is_d1_outlier(s.error[i], s.gt[i]) ? 1.0 : 0.0;
+  // Every ranked metric reads one of two rankings: by ε (quantiles, Opt. curves, the EPE
+  // oracle, the APE cut) and by the key (Est. curves, sparsification), each with the values ε
+  // and the D1 indicator, each exact at all the positions those metrics need.
+  const std::size_t n = s.size();
+  const auto error_and_outlier = [&s](std::size_t i) {
+    return std::array<double, 2>{s.error[i], is_d1_outlier(s.error[i], s.gt[i]) ? 1.0 : 0.0};
+  };
+  const int points = options.curve_points, intervals = options.sparsification_intervals;
+  const std::size_t ape_c = s.has_sigma ? detail::ape_count(n, options.ape_fraction) : 0;
+  std::vector<std::size_t> error_positions;
+  for (double q : options.quantile_levels)
+    if (n > 0) error_positions.push_back(detail::quantile_position(q, n));
+  detail::add_density_positions(n, points, error_positions);
+  if (s.has_key) detail::add_sparsification_positions(n, intervals, error_positions);
+  if (ape_c > 0) error_positions.push_back(ape_c - 1);
+  const bucket_ranking<2> by_error(s.error, error_and_outlier, std::move(error_positions));
 
-  r.curve_opt = density_curve(s.error, s.error, options.curve_points);
-  r.curve_d1_opt = density_curve(s.error, outlier, options.curve_points);
+  r.quantile_levels = options.quantile_levels;
+  r.quantiles = detail::error_quantiles(by_error, options.quantile_levels);
+  auto opt = detail::density_curves(by_error, points);
+  r.curve_opt = std::move(opt[0]);
+  r.curve_d1_opt = std::move(opt[1]);
   r.auc_opt = curve_auc(r.curve_opt);
   r.auc_d1_opt_curve = curve_auc(r.curve_d1_opt);
-  r.auc_d1_opt = s.size() == 0 ? nan : optimal_d1_auc(r.d1);
+  r.auc_d1_opt = n == 0 ? nan : optimal_d1_auc(r.d1);
 
   r.ape_mean = r.ape_median = r.pearson = nan;
   r.auc_est = r.auc_d1_est = nan;
   r.kl.value = nan;
   if (s.has_key) {
-    r.curve_est = density_curve(s.key, s.error, options.curve_points);
-    r.curve_d1_est = density_curve(s.key, outlier, options.curve_points);
+    std::vector<std::size_t> key_positions;
+    detail::add_density_positions(n, points, key_positions);
+    detail::add_sparsification_positions(n, intervals, key_positions);
+    const bucket_ranking<2> by_key(s.key, error_and_outlier, std::move(key_positions));
+    auto est = detail::density_curves(by_key, points);
+    r.curve_est = std::move(est[0]);
+    r.curve_d1_est = std::move(est[1]);
     r.auc_est = curve_auc(r.curve_est);
     r.auc_d1_est = curve_auc(r.curve_d1_est);
-    auto sp = sparsification_pair(s.key, s.error, outlier, options.sparsification_intervals);
-    r.sparsification_epe = std::move(sp[0]);
-    r.sparsification_d1 = std::move(sp[1]);
+    auto curves = detail::sparsification_curves(by_key, intervals);
+    r.sparsification_epe = detail::finish_sparsification(
+        std::move(curves[0]), detail::sparsification_curves(by_error, intervals)[0],
+        n ? r.epe : nan);
+    r.sparsification_d1 = detail::finish_sparsification(
+        std::move(curves[1]), detail::indicator_oracle(e.outliers, n, intervals), n ? r.d1 : nan);
   } else {
     r.sparsification_epe.ause = r.sparsification_epe.aurg = nan;
     r.sparsification_d1.ause = r.sparsification_d1.aurg = nan;
+  }
+  if (ape_c > 0) {
+    const double t = by_error.key_at(ape_c - 1);
+    const auto cut = by_error.split_at(t);
+    r.ape_median = detail::ape_median_at(s.error, s.sigma, ape_c, t, cut.less, cut.equal);
   }
   r.signed_error_mean = s.signed_error.mean_or_nan();
   r.signed_error_std = s.signed_error.std_biased();
@@ -153,7 +190,6 @@ inline metrics_report detail::evaluate_samples(const sample_set& s, const metric
   }
   if (s.has_sigma) {
     r.ape_mean = ape_mean(s.error, s.sigma);
-    r.ape_median = ape_median(s.error, s.sigma, options.ape_fraction);
     r.pearson = pearson(s.error, s.sigma);
     r.kl = compute_distribution_match(s.error, s.sigma);
   }
