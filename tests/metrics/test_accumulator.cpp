@@ -122,6 +122,18 @@ TEST_CASE("accumulator: serialisation round trip and rejection of corrupt bytes"
     longer.push_back(0);
     CHECK_THROWS_WITH_AS(accumulator::deserialize(longer), doctest::Contains("trailing"),
                          sedloss::io_error);
+    if (mode == accumulator_mode::exact) {
+      // each stored sample is (ε, d, key, σ) with the key equal to σ: the last sample's key
+      // changed is refused
+      std::vector<std::uint8_t> other_key = bytes;
+      const std::size_t key_at = bytes.size() - 2 * sizeof(double);
+      double key = 0.0;
+      std::memcpy(&key, other_key.data() + key_at, sizeof key);
+      key += 1.0;
+      std::memcpy(other_key.data() + key_at, &key, sizeof key);
+      CHECK_THROWS_WITH_AS(accumulator::deserialize(other_key),
+                           doctest::Contains("key differs from its sigma"), sedloss::io_error);
+    }
     // random corruption: an error or a valid accumulator, never a crash
     for (int k = 0; k < (mode == accumulator_mode::exact ? 200 : 30); ++k) {
       std::vector<std::uint8_t> f = bytes;

@@ -4,7 +4,8 @@
 /// serialises to bytes, and report() yields every metric of report.hpp for all pixels pooled.
 ///
 /// **Modes.**
-/// - `exact`: stores the valid pixels (32 bytes each); report() = evaluate() of all of them.
+/// - `exact`: stores the valid pixels (24 bytes each with an uncertainty); report() = evaluate()
+///   of all of them.
 /// - `histogram` (default): memory bounded independently of the pixel count (≈ 7.2 MB with the
 ///   default 16 key bits). Exact running sums give n, EPE, D1, thres-k, APE mean and Pearson.
 ///   Two histograms keyed on the order-preserving bit pattern of the float key (the top
@@ -133,13 +134,15 @@ class accumulator {
     if (options_.mode != accumulator_mode::exact) return;
     exact_.error.reserve(pixels);
     exact_.gt.reserve(pixels);
-    if (exact_.has_key) exact_.key.reserve(pixels);
-    if (exact_.has_sigma) exact_.sigma.reserve(pixels);
+    if (exact_.has_sigma)
+      exact_.sigma.reserve(pixels);
+    else if (exact_.has_key)
+      exact_.key.reserve(pixels);
   }
   /// Bytes one stored sample takes in exact mode (0 in histogram mode, which stores none).
   std::size_t bytes_per_stored_pixel() const noexcept {
     if (options_.mode != accumulator_mode::exact) return 0;
-    return sizeof(double) * (2 + (exact_.has_key ? 1 : 0) + (exact_.has_sigma ? 1 : 0));
+    return sizeof(double) * (exact_.has_key ? 3 : 2);  // ε, gt and the key (σ or −confidence)
   }
 
   /// Adds the pixels of another accumulator with equal options.

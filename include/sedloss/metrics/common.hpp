@@ -83,8 +83,9 @@ struct sample_set {
   std::vector<double> error;  ///< ε_i = |d̂_i − d_i|
   std::vector<double> gt;     ///< d_i
   std::vector<double> sigma;  ///< σ_i; empty unless the uncertainty is σ or log σ
-  std::vector<double>
-      key;  ///< sort key, ascending = most certain first (σ, or −confidence); empty if none
+  /// −confidence_i for a confidence; empty otherwise (with a σ, σ itself is the key and is
+  /// stored once: read the key through ranking_key())
+  std::vector<double> key;
   std::size_t n_gt = 0;  ///< pixels with gt > 0 (any ground truth), for the per-image skip rule
   running_moments signed_error;  ///< of d − d̂ (the reference's signed error) over the samples
 
@@ -92,6 +93,11 @@ struct sample_set {
   bool has_sigma = false;  ///< that uncertainty is a σ (sigma holds one entry per sample)
 
   std::size_t size() const noexcept { return error.size(); }
+  /// The sort key, ascending = most certain first: σ, or −confidence; empty without an
+  /// uncertainty.
+  span<const double> ranking_key() const noexcept {
+    return has_sigma ? span<const double>(sigma) : span<const double>(key);
+  }
 
   /// Appends the samples of `other` (pooling over images); both must carry the same inputs.
   void append(const sample_set& other) {
@@ -159,7 +165,8 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
   s.error.resize(count + 1);
   s.gt.resize(count + 1);
   if (has_sigma) s.sigma.resize(count + 1);
-  if (has_key) s.key.resize(count + 1);
+  const bool confidence = kind == uncertainty_kind::confidence;
+  if (confidence) s.key.resize(count + 1);
   const double shift = count ? static_cast<double>(gt[first] - pred[first]) : 0.0;  // d − d̂
   double sum = 0.0, sum_sq = 0.0;
   bool bad = false;
@@ -181,8 +188,10 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
       bad |= valid & (std::isnan(u) | (kind == uncertainty_kind::sigma && u < Scalar(0)));
       double v = static_cast<double>(u);
       if (kind == uncertainty_kind::log_sigma) v = valid ? static_cast<double>(std::exp(u)) : 0.0;
-      if (has_sigma) s.sigma[m] = v;
-      s.key[m] = kind == uncertainty_kind::confidence ? -v : v;
+      if (confidence)
+        s.key[m] = -v;
+      else
+        s.sigma[m] = v;
     }
     m += valid ? 1 : 0;
   }

@@ -182,7 +182,7 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   o.coef_opt = o.error.std > 0.0 ? 1.0 : nan;  // Pearson(ε, ε)
   o.auc_est = r.auc_est;
   o.auc_d1_est = r.auc_d1_est;
-  o.coef_est = s.has_key ? pearson(s.key, s.error) : nan;
+  o.coef_est = s.has_key ? pearson(s.ranking_key(), s.error) : nan;
 
   // keypoints
   for (int i = 0; i < curve_points; ++i)
@@ -190,8 +190,8 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   o.key_error = detail::keypoints(s.error, curve_points);
   o.key_error_inliers = detail::keypoints(s.error, curve_points, is_inlier);
   if (s.has_key) {
-    o.key_uncertainty = detail::keypoints(s.key, curve_points);
-    o.key_uncertainty_inliers = detail::keypoints(s.key, curve_points, is_inlier);
+    o.key_uncertainty = detail::keypoints(s.ranking_key(), curve_points);
+    o.key_uncertainty_inliers = detail::keypoints(s.ranking_key(), curve_points, is_inlier);
   }
   if (!s.has_key) return o;
   if (!s.has_sigma) {  // a confidence: the key is −confidence

@@ -157,7 +157,7 @@ inline metrics_report detail::evaluate_samples(const sample_set& s, const metric
     std::vector<std::size_t> key_positions;
     detail::add_density_positions(n, points, key_positions);
     detail::add_sparsification_positions(n, intervals, key_positions);
-    const bucket_ranking<2> by_key(s.key, error_and_outlier, std::move(key_positions));
+    const bucket_ranking<2> by_key(s.ranking_key(), error_and_outlier, std::move(key_positions));
     auto est = detail::density_curves(by_key, points);
     r.curve_est = std::move(est[0]);
     r.curve_d1_est = std::move(est[1]);

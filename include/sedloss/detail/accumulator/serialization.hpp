@@ -85,7 +85,7 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
     for (std::size_t i = 0; i < exact_.size(); ++i) {
       w.put(exact_.error[i]);
       w.put(exact_.gt[i]);
-      if (exact_.has_key) w.put(exact_.key[i]);
+      if (exact_.has_key) w.put(exact_.ranking_key()[i]);  // the key field, σ itself with a σ
       if (exact_.has_sigma) w.put(exact_.sigma[i]);
     }
     return std::move(w.bytes);
@@ -153,11 +153,14 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
     for (std::uint64_t i = 0; i < n; ++i) {
       a.exact_.error.push_back(rd.get<double>("error"));
       a.exact_.gt.push_back(rd.get<double>("gt"));
-      if (a.exact_.has_key) a.exact_.key.push_back(rd.get<double>("key"));
-      if (a.exact_.has_sigma) a.exact_.sigma.push_back(rd.get<double>("sigma"));
-      if (std::isnan(a.exact_.error.back()) ||
-          (a.exact_.has_key && std::isnan(a.exact_.key.back())))
-        fail("NaN sample");
+      const double key = a.exact_.has_key ? rd.get<double>("key") : 0.0;
+      const double sigma = a.exact_.has_sigma ? rd.get<double>("sigma") : key;
+      if (std::isnan(a.exact_.error.back()) || std::isnan(key)) fail("NaN sample");
+      if (!(key == sigma)) fail("sample key differs from its sigma");  // σ is the key
+      if (a.exact_.has_sigma)
+        a.exact_.sigma.push_back(sigma);
+      else if (a.exact_.has_key)
+        a.exact_.key.push_back(key);
     }
   } else {
     const auto get_buckets = [&](auto& buckets, const char* what) {
