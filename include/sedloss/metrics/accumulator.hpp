@@ -56,6 +56,7 @@
 #include "sedloss/detail/accumulator/buckets.hpp"
 #include "sedloss/detail/accumulator/first_pass.hpp"
 #include "sedloss/detail/accumulator/ordered_bits.hpp"
+#include "sedloss/detail/huge_pages.hpp"
 #include "sedloss/metrics/calibration.hpp"
 #include "sedloss/metrics/report.hpp"
 
@@ -138,6 +139,8 @@ class accumulator {
       exact_.sigma.reserve(pixels);
     else if (exact_.has_key)
       exact_.key.reserve(pixels);
+    for (const std::vector<double>* v : {&exact_.error, &exact_.gt, &exact_.sigma, &exact_.key})
+      sedloss::detail::advise_huge_pages(v->data(), v->capacity() * sizeof(double));
   }
   /// Bytes one stored sample takes in exact mode (0 in histogram mode, which stores none).
   std::size_t bytes_per_stored_pixel() const noexcept {

@@ -40,11 +40,15 @@ struct metric_options {
 };
 
 /// The validity rule of the reference: 0 < gt < max_disp (false for NaN).
-inline bool is_valid_gt(double gt, double max_disp) noexcept { return gt > 0.0 && gt < max_disp; }
+// Both tests are evaluated (`&`, not `&&`): a branch on whether a pixel has ground truth
+// mispredicts on sparse LiDAR maps, a comparison each does not.
+inline bool is_valid_gt(double gt, double max_disp) noexcept {
+  return (gt > 0.0) & (gt < max_disp);
+}
 
 /// D1 outlier (KITTI 2015): ε > 3 px **and** ε / |gt| > 5 %.
 inline bool is_d1_outlier(double error, double gt) noexcept {
-  return error > 3.0 && error > 0.05 * std::fabs(gt);
+  return (error > 3.0) & (error > 0.05 * std::fabs(gt));
 }
 
 /// Count, mean and sum of squared deviations of a value, merged by Chan et al.'s rule; the
@@ -152,8 +156,10 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
   sample_set s;
   s.has_key = has_key;
   s.has_sigma = has_sigma;
-  const auto is_valid = [&](std::size_t i) {
-    return mask.empty() ? is_valid_gt(static_cast<double>(gt[i]), options.max_disp) : mask[i] != 0;
+  const double max_disp = options.max_disp;
+  const bool masked = !mask.empty();
+  const auto is_valid = [&, max_disp, masked](std::size_t i) {
+    return masked ? mask[i] != 0 : is_valid_gt(static_cast<double>(gt[i]), max_disp);
   };
   // Pass 1 (it vectorises): the valid count, so that the vectors are allocated once.
   std::size_t count = 0;
