@@ -6,6 +6,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
+#include <cstring>
 #include <exception>
 #include <filesystem>
 #include <fstream>
@@ -128,23 +129,40 @@ io::image<float> apply_crop(const io::image<float>& img, const crop_window& crop
 // ------------------------------------------------------------------------------ log histogram
 
 int log_histogram::bin_of(double v) {
-  // the bin whose [edge(i), edge(i + 1)) holds v, by a branch-free search of the 61 edges
-  // (a table instead of a log10 per value: two per valid pixel were a visible part of add())
-  static const std::array<double, bins + 1> edges = [] {
-    std::array<double, bins + 1> e{};
-    for (int i = 1; i <= bins + 1; ++i) e[static_cast<std::size_t>(i - 1)] = edge(i);
-    return e;
+  // The bin whose [edge(i), edge(i + 1)) holds v, from a table over the top bits of v's bit
+  // pattern (a log10 per value, or a search of the 61 edges, was a visible part of an image's
+  // time): a cell of the table is 2^-7 wide relative to v, a bin 10^0.1 ≈ 1.26, so at most one
+  // edge lies inside a cell, and one comparison with it finishes the lookup.
+  constexpr int cell_shift = 52 - 7;
+  const auto pattern = [](double x) {
+    std::uint64_t b;
+    std::memcpy(&b, &x, sizeof b);
+    return b;  // positive doubles order as their patterns
+  };
+  struct table {
+    std::array<double, bins + 1> edges{};  // edges[j] = edge(j + 1): bin j's upper edge
+    std::uint64_t first_cell = 0;
+    std::vector<std::uint8_t> first_bin;  // the bin of each cell's lowest value ≥ lo
+  };
+  static const table t = [&] {
+    table r;
+    for (int i = 1; i <= bins + 1; ++i) r.edges[static_cast<std::size_t>(i - 1)] = edge(i);
+    r.first_cell = pattern(lo) >> cell_shift;
+    const std::uint64_t last_cell = pattern(hi) >> cell_shift;
+    for (std::uint64_t c = r.first_cell; c <= last_cell; ++c) {
+      const std::uint64_t low_bits = c << cell_shift;
+      double low;
+      std::memcpy(&low, &low_bits, sizeof low);
+      low = std::max(low, lo);
+      const auto above = std::upper_bound(r.edges.begin(), r.edges.end(), low) - r.edges.begin();
+      r.first_bin.push_back(static_cast<std::uint8_t>(std::clamp<long>(above, 1, bins)));
+    }
+    return r;
   }();
   if (!(v >= lo)) return 0;
   if (v >= hi) return bins + 1;
-  std::size_t j = 0;  // the number of edges ≤ v, at least 1 here
-  for (std::size_t len = edges.size(); len > 1;) {
-    const std::size_t half = len / 2;
-    j = edges[j + half - 1] <= v ? j + half : j;
-    len -= half;
-  }
-  if (edges[j] <= v) ++j;
-  return std::clamp(static_cast<int>(j), 1, bins);
+  const int first = t.first_bin[static_cast<std::size_t>((pattern(v) >> cell_shift) - t.first_cell)];
+  return first < bins && v >= t.edges[static_cast<std::size_t>(first)] ? first + 1 : first;
 }
 double log_histogram::edge(int i) {
   return lo * std::pow(hi / lo, static_cast<double>(i - 1) / bins);

@@ -4,6 +4,7 @@
 #include <cstring>
 #include <limits>
 #include <string>
+#include <type_traits>
 
 #include "file_bytes.hpp"
 #include "sedloss/io/formats.hpp"
@@ -224,6 +225,12 @@ void convert(const npy_layout& l, Out* out) {
   const std::uint8_t* src = l.data;
   const dtype_info info = l.info;
   if (!l.fortran || l.shape.size() < 2) {
+    // The common case, native float32 into float (a network's output): the same values as the
+    // loop below, without a dispatch per element.
+    if (std::is_same_v<Out, float> && info.type == npy_dtype::float32 && !l.swap) {
+      std::memcpy(out, src, l.count * sizeof(float));
+      return;
+    }
     for (std::size_t i = 0; i < l.count; ++i)
       out[i] = static_cast<Out>(element(src + i * info.size, info.type, l.swap));
     return;

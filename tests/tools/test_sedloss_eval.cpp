@@ -798,3 +798,28 @@ TEST_CASE("sedloss-eval --threads: the same bytes for any count; the first bad i
     CHECK_MESSAGE(log.find("im5.png") == std::string::npos, log);
   }
 }
+
+TEST_CASE("log_histogram::bin_of: the bin whose edges hold the value, at and beside every edge") {
+  using sedloss::evaluation::log_histogram;
+  // the definition: the number of edges edge(1..61) at or below v, 0 below the range and
+  // bins + 1 at or above its top
+  const auto by_definition = [](double v) {
+    if (!(v >= log_histogram::lo)) return 0;
+    if (v >= log_histogram::hi) return log_histogram::bins + 1;
+    int below = 0;
+    for (int i = 1; i <= log_histogram::bins + 1; ++i) below += log_histogram::edge(i) <= v;
+    return std::clamp(below, 1, log_histogram::bins);
+  };
+  std::vector<double> values = {0.0, -1.0, 1e-300, 1e300, std::nan(""), INFINITY};
+  for (int i = 1; i <= log_histogram::bins + 1; ++i) {
+    const double e = log_histogram::edge(i);
+    values.insert(values.end(), {e, std::nextafter(e, 0.0), std::nextafter(e, INFINITY)});
+  }
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> exponent(-3.5, 3.5);
+  for (int k = 0; k < 100000; ++k) values.push_back(std::pow(10.0, exponent(rng)));
+  for (double v : values) {
+    CAPTURE(v);
+    CHECK(log_histogram::bin_of(v) == by_definition(v));
+  }
+}
