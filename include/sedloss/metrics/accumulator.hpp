@@ -107,10 +107,7 @@ class accumulator {
   void add(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty = {},
            mask_view mask = {}) {
     if (options_.mode == accumulator_mode::exact) {
-      sample_set s = gather(pred, gt, uncertainty, options_.kind, options_.metrics, mask);
-      add_exact_sums(s);
-      signed_.merge(s.signed_error);
-      exact_.append(s);
+      add_samples(gather(pred, gt, uncertainty, options_.kind, options_.metrics, mask));
       return;
     }
     add_histogram(pred, gt, uncertainty, mask);
@@ -124,9 +121,9 @@ class accumulator {
                   "accumulator::add_samples: only the exact mode takes gathered samples");
     SEDLOSS_CHECK(s.has_key == exact_.has_key && s.has_sigma == exact_.has_sigma,
                   "accumulator::add_samples: the samples carry another kind of uncertainty");
-    add_exact_sums(s);
-    signed_.merge(s.signed_error);
-    exact_.append(s);
+    count_ += s.size();
+    n_gt_ += s.n_gt;
+    exact_.append(s);  // with its signed-error moments and calibration sums
   }
 
   /// Exact mode: room for `pixels` stored samples in all, allocated now (one allocation instead
@@ -193,7 +190,9 @@ class accumulator {
     }
   };
 
-  void add_exact_sums(const sample_set& s);
+  /// The running sums of `s` added as the histogram mode keeps them (for serialize() in exact
+  /// mode, whose state is the samples).
+  void add_running_sums(const sample_set& s);
   template <class Scalar>
   void add_histogram(span<const Scalar> pred, span<const Scalar> gt, span<const Scalar> uncertainty,
                      mask_view mask);
@@ -209,17 +208,14 @@ class accumulator {
   static void visit_state(Io& io, Self& a);
 
   accumulator_options options_;
-  // exact running sums (both modes)
-  std::size_t count_ = 0, n_gt_ = 0, outliers_ = 0;
+  std::size_t count_ = 0, n_gt_ = 0;
+  // exact running sums of the histogram mode (the exact mode derives them from its samples)
+  std::size_t outliers_ = 0;
   double sum_error_ = 0.0, sum_ape_ = 0.0, sum_sq_error_ = 0.0;
   std::vector<std::uint64_t> bad_counts_;
   co_moments moments_;
   running_moments signed_;        // of d − d̂
   calibration_sums calibration_;  // with a σ
-  // exact mode: calibration_ was added up in the order of exact_'s samples (no merge of two
-  // non-empty accumulators, no deserialize), so that report() takes it as evaluate() would
-  // sum it
-  bool calibration_in_sample_order_ = true;
   // exact mode
   sample_set exact_;
   // histogram mode
@@ -230,7 +226,7 @@ class accumulator {
 
 // ------------------------------------------------------------------------------------ adding
 
-inline void accumulator::add_exact_sums(const sample_set& s) {
+inline void accumulator::add_running_sums(const sample_set& s) {
   co_moments image;
   double se = 0, ss = 0, see = 0, sss = 0, ses = 0;
   const double pe = s.size() ? s.error[0] : 0.0, ps = s.has_sigma && s.size() ? s.sigma[0] : 0.0;
@@ -244,7 +240,6 @@ inline void accumulator::add_exact_sums(const sample_set& s) {
     if (s.has_sigma) {
       const double sg = s.sigma[i];
       sum_ape_ += std::fabs(e - sg);
-      calibration_.add(e, sg);
       const double de = e - pe, ds = sg - ps;  // shifted sums: no cancellation
       se += de;
       ss += ds;
@@ -255,6 +250,8 @@ inline void accumulator::add_exact_sums(const sample_set& s) {
   }
   count_ += s.size();
   n_gt_ += s.n_gt;
+  signed_.merge(s.signed_error);
+  calibration_.merge(s.calibration);
   if (s.has_sigma && s.size() > 0) {
     const double n = static_cast<double>(s.size());
     image.n = n;
@@ -453,11 +450,12 @@ inline void accumulator::merge(const accumulator& other) {
   SEDLOSS_CHECK(detail::same_options(options_, other.options_),
                 "accumulator::merge: the two accumulators have different options (mode, kind, "
                 "key_bits or metric settings)");
-  // (an empty side adds 0 to each sum: the other side's order is kept)
-  calibration_in_sample_order_ = (count_ == 0 && other.calibration_in_sample_order_) ||
-                                 (other.count_ == 0 && calibration_in_sample_order_);
   count_ += other.count_;
   n_gt_ += other.n_gt_;
+  if (options_.mode == accumulator_mode::exact) {
+    exact_.append(other.exact_);
+    return;
+  }
   outliers_ += other.outliers_;
   sum_error_ += other.sum_error_;
   sum_ape_ += other.sum_ape_;
@@ -466,10 +464,6 @@ inline void accumulator::merge(const accumulator& other) {
   moments_.merge(other.moments_);
   signed_.merge(other.signed_);
   calibration_.merge(other.calibration_);
-  if (options_.mode == accumulator_mode::exact) {
-    exact_.append(other.exact_);
-    return;
-  }
   for (std::size_t i = 0; i < by_error_.size(); ++i) by_error_[i].merge(other.by_error_[i]);
   for (std::size_t i = 0; i < by_key_.size(); ++i) by_key_[i].merge(other.by_key_[i]);
   for (std::size_t i = 0; i < ape_grid_.size(); ++i) ape_grid_[i] += other.ape_grid_[i];

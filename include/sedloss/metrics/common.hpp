@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "sedloss/error.hpp"
+#include "sedloss/metrics/calibration.hpp"
 #include "sedloss/view.hpp"
 
 namespace sedloss::metrics {
@@ -92,6 +93,9 @@ struct sample_set {
   std::vector<double> key;
   std::size_t n_gt = 0;  ///< pixels with gt > 0 (any ground truth), for the per-image skip rule
   running_moments signed_error;  ///< of d − d̂ (the reference's signed error) over the samples
+  /// The calibration readings' sums of (ε, σ) (with a σ): added in sample order by gather(),
+  /// merged by append(); a set filled by hand adds its samples itself (calibration_sums::add).
+  calibration_sums calibration;
 
   bool has_key = false;    ///< an uncertainty was given (key holds one entry per sample)
   bool has_sigma = false;  ///< that uncertainty is a σ (sigma holds one entry per sample)
@@ -114,6 +118,7 @@ struct sample_set {
     key.insert(key.end(), other.key.begin(), other.key.end());
     n_gt += other.n_gt;
     signed_error.merge(other.signed_error);
+    calibration.merge(other.calibration);
     has_key = has_key || other.has_key;
     has_sigma = has_sigma || other.has_sigma;
   }
@@ -213,6 +218,8 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
   for (auto* v : {&s.error, &s.gt, &s.sigma, &s.key})
     if (!v->empty()) v->resize(count);
   s.signed_error.add_shifted(static_cast<double>(s.size()), shift, sum, sum_sq);
+  if (has_sigma)
+    for (std::size_t i = 0; i < s.size(); ++i) s.calibration.add(s.error[i], s.sigma[i]);
   return s;
 }
 

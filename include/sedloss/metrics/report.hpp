@@ -92,21 +92,8 @@ inline std::vector<double> error_quantiles(span<const double> error,
   return detail::error_quantiles(ranking, levels);
 }
 
-namespace detail {
-/// evaluate(), with the calibration sums of the samples given when the caller already added
-/// them up in sample order (the exact accumulator does, image by image): the same values, one
-/// pass over the samples fewer. `calibration` = nullptr: summed here.
-inline metrics_report evaluate_samples(const sample_set& s, const metric_options& options,
-                                       const calibration_sums* calibration);
-}  // namespace detail
-
 /// Exact evaluation of gathered samples (one image, or many appended).
 inline metrics_report evaluate(const sample_set& s, const metric_options& options = {}) {
-  return detail::evaluate_samples(s, options, nullptr);
-}
-
-inline metrics_report detail::evaluate_samples(const sample_set& s, const metric_options& options,
-                                               const calibration_sums* calibration) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   metrics_report r;
   r.n_pixels = s.size();
@@ -180,14 +167,7 @@ inline metrics_report detail::evaluate_samples(const sample_set& s, const metric
   }
   r.signed_error_mean = s.signed_error.mean_or_nan();
   r.signed_error_std = s.signed_error.std_biased();
-  if (s.has_sigma) {
-    calibration_sums sums;
-    if (calibration != nullptr)
-      sums = *calibration;
-    else
-      for (std::size_t i = 0; i < s.size(); ++i) sums.add(s.error[i], s.sigma[i]);
-    r.calibration = finish_calibration(sums, r.auc_est, r.epe);
-  }
+  if (s.has_sigma) r.calibration = finish_calibration(s.calibration, r.auc_est, r.epe);
   if (s.has_sigma) {
     r.ape_mean = ape_mean(s.error, s.sigma);
     r.pearson = pearson(s.error, s.sigma);

@@ -78,8 +78,10 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
   for (char ch : detail::accumulator_magic) w.put(ch);
   w.put(detail::accumulator_version);
   visit_options(w, options_);
-  visit_state(w, *this);
   if (options_.mode == accumulator_mode::exact) {
+    accumulator state(options_);  // the running sums of the samples, for the same byte format
+    state.add_running_sums(exact_);
+    visit_state(w, state);
     w.put(static_cast<std::uint64_t>(exact_.size()));
     w.put(static_cast<std::uint64_t>(exact_.n_gt));
     for (std::size_t i = 0; i < exact_.size(); ++i) {
@@ -90,6 +92,7 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
     }
     return std::move(w.bytes);
   }
+  visit_state(w, *this);
   // Nonzero entries only: (count, (index, value)…), for the buckets and the grid alike.
   const auto put_nonzero = [&](const auto& entries, auto is_nonzero) {
     std::uint64_t nonzero = 0;
@@ -140,7 +143,6 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
       a.calibration_.zero_sigma > a.count_)
     fail("calibration counts do not add up");
   a.exact_.signed_error = a.signed_;
-  a.calibration_in_sample_order_ = false;  // the bytes may come from a merge: sum again
   for (auto b : a.bad_counts_)
     if (b > a.count_) fail("more bad pixels than pixels");
   if (o.mode == accumulator_mode::exact) {
@@ -162,6 +164,9 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
       else if (a.exact_.has_key)
         a.exact_.key.push_back(key);
     }
+    if (a.exact_.has_sigma)  // in sample order, as gather() adds them
+      for (std::size_t i = 0; i < a.exact_.size(); ++i)
+        a.exact_.calibration.add(a.exact_.error[i], a.exact_.sigma[i]);
   } else {
     const auto get_buckets = [&](auto& buckets, const char* what) {
       using bucket = typename std::decay_t<decltype(buckets)>::value_type;
