@@ -28,6 +28,13 @@ inline std::vector<std::size_t> density_cuts(std::size_t n, int points) {
   for (std::size_t i = 1; i <= steps; ++i) cuts.push_back(i * n / steps);
   return cuts;
 }
+/// The positions of the reference's keypoints (offline_report.hpp): c_i − 1 of each cut, or
+/// n − 1 (the reference's index −1, the largest) for a cut c_i = 0; n > 0.
+inline std::vector<std::size_t> keypoint_positions(std::size_t n, int points) {
+  std::vector<std::size_t> positions;
+  for (std::size_t c : density_cuts(n, points)) positions.push_back(c == 0 ? n - 1 : c - 1);
+  return positions;
+}
 /// The positions a bucket_ranking needs to give density curves: c_i − 1 of each cut c_i > 0.
 inline void add_density_positions(std::size_t n, int points, std::vector<std::size_t>& positions) {
   for (std::size_t c : density_cuts(n, points))

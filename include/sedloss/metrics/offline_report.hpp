@@ -117,15 +117,10 @@ template <class Keep = bucket_ranking<0>::every_pixel>
 std::vector<double> keypoints(span<const double> v, int points, const Keep& keep = {}) {
   std::size_t n = 0;
   for (std::size_t i = 0; i < v.size(); ++i) n += keep(i) ? 1 : 0;
-  const std::size_t steps = static_cast<std::size_t>(points - 1);
   std::vector<double> out(static_cast<std::size_t>(points),
                           std::numeric_limits<double>::quiet_NaN());
   if (n == 0) return out;
-  std::vector<std::size_t> positions;
-  for (std::size_t i = 1; i <= steps; ++i) {
-    const std::size_t c = i * n / steps;
-    positions.push_back(c == 0 ? n - 1 : c - 1);
-  }
+  const std::vector<std::size_t> positions = keypoint_positions(n, points);
   const bucket_ranking<0> ranking(
       v, [](std::size_t) { return std::array<double, 0>{}; }, positions, keep);
   out[0] = 0.0;
@@ -153,28 +148,93 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   const std::size_t n = s.size();
 
   o.signed_error = {r.signed_error_mean, r.signed_error_std};
-  o.error = detail::mean_std_of(s.error);
   o.d1 = r.d1;
   o.ape_median = r.ape_median;
+  const bool sigma = s.has_sigma;
+  const std::vector<double>& ts = options.precision_thresholds;
+  const std::size_t rows = ts.size();
+  const auto ape_at = [&](std::size_t i) { return std::fabs(s.error[i] - s.sigma[i]); };
 
-  // inliers
-  std::vector<char> inlier(n, 1);
+  // Every mean and std below in four passes: the sums, the squared deviations, then the same
+  // over the inliers and the Precision rows (which need the first two). Each sum is added in
+  // pixel order, as one mean_std_where() per quantity would add it (the same values).
+  double sum_e = 0.0, sum_s = 0.0, sum_a = 0.0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (options.rule == inlier_rule::fixed) inlier[i] = s.error[i] < options.inlier_k;
-    if (options.rule == inlier_rule::soft)
-      inlier[i] = std::fabs(s.error[i] - o.error.mean) < options.inlier_k * o.error.std;
+    sum_e += s.error[i];
+    if (sigma) {
+      sum_s += s.sigma[i];
+      sum_a += ape_at(i);
+    }
   }
-  const auto is_inlier = [&inlier](std::size_t i) { return inlier[i] != 0; };
+  const double count = static_cast<double>(n);
+  double ss_e = 0.0, ss_s = 0.0, ss_a = 0.0;
+  const double mean_e = sum_e / count, mean_s = sum_s / count, mean_a = sum_a / count;
+  for (std::size_t i = 0; i < n; ++i) {
+    ss_e += (s.error[i] - mean_e) * (s.error[i] - mean_e);
+    if (sigma) {
+      ss_s += (s.sigma[i] - mean_s) * (s.sigma[i] - mean_s);
+      ss_a += (ape_at(i) - mean_a) * (ape_at(i) - mean_a);
+    }
+  }
+  if (n > 0) {
+    o.error = {mean_e, std::sqrt(ss_e / count)};
+    if (sigma) {
+      o.uncertainty = {mean_s, std::sqrt(ss_s / count)};
+      o.ape = {mean_a, std::sqrt(ss_a / count)};
+    }
+  }
+
+  // the inliers, and the Precision rows: the pixels with |ε − μ| < t·std(ε)
+  std::vector<char> inlier(n, 1);
   std::size_t in_count = 0, outliers_in = 0;
-  for (std::size_t i = 0; i < n; ++i)
+  double in_sum = 0.0;
+  std::vector<double> bound(rows), row_sum_e(rows, 0.0), row_sum_s(rows, 0.0);
+  std::vector<std::size_t> row_count(rows, 0);
+  for (std::size_t k = 0; k < rows; ++k) bound[k] = ts[k] * o.error.std;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double e = s.error[i], deviation = std::fabs(e - o.error.mean);
+    if (options.rule == inlier_rule::fixed) inlier[i] = e < options.inlier_k;
+    if (options.rule == inlier_rule::soft) inlier[i] = deviation < options.inlier_k * o.error.std;
     if (inlier[i]) {
       ++in_count;
-      outliers_in += is_d1_outlier(s.error[i], s.gt[i]) ? 1 : 0;
+      in_sum += e;
+      outliers_in += is_d1_outlier(e, s.gt[i]) ? 1 : 0;
     }
-  o.inlier_fraction = n ? static_cast<double>(in_count) / static_cast<double>(n) : nan;
-  o.error_inliers = detail::mean_std_where(n, is_inlier, [&](std::size_t i) { return s.error[i]; });
+    if (!sigma) continue;
+    // Branch-free: an outside pixel adds +0.0, which leaves each sum as it is (the sums start
+    // at +0.0 and add values ≥ 0, so none is −0.0), where a branch per row and pixel mispredicts.
+    for (std::size_t k = 0; k < rows; ++k) {
+      const bool inside = deviation < bound[k];
+      row_count[k] += inside ? 1 : 0;
+      row_sum_e[k] += inside ? e : 0.0;
+      row_sum_s[k] += inside ? s.sigma[i] : 0.0;
+    }
+  }
+  const double in_mean = in_count ? in_sum / static_cast<double>(in_count) : nan;
+  std::vector<double> row_mean_e(rows, nan), row_mean_s(rows, nan), row_ss_e(rows, 0.0),
+      row_ss_s(rows, 0.0);
+  for (std::size_t k = 0; k < rows; ++k)
+    if (row_count[k]) {
+      row_mean_e[k] = row_sum_e[k] / static_cast<double>(row_count[k]);
+      row_mean_s[k] = row_sum_s[k] / static_cast<double>(row_count[k]);
+    }
+  double in_ss = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double e = s.error[i];
+    if (inlier[i]) in_ss += (e - in_mean) * (e - in_mean);
+    if (!sigma) continue;
+    const double deviation = std::fabs(e - o.error.mean), sg = s.sigma[i];
+    for (std::size_t k = 0; k < rows; ++k) {
+      const bool inside = deviation < bound[k];
+      row_ss_e[k] += inside ? (e - row_mean_e[k]) * (e - row_mean_e[k]) : 0.0;
+      row_ss_s[k] += inside ? (sg - row_mean_s[k]) * (sg - row_mean_s[k]) : 0.0;
+    }
+  }
+  o.inlier_fraction = n ? static_cast<double>(in_count) / count : nan;
+  if (in_count) o.error_inliers = {in_mean, std::sqrt(in_ss / static_cast<double>(in_count))};
   o.d1_inliers =
       in_count == 0 ? nan : static_cast<double>(outliers_in) / static_cast<double>(in_count);
+  const auto is_inlier = [&inlier](std::size_t i) { return inlier[i] != 0; };
 
   // AUC statistic
   o.auc_opt = r.auc_opt;
@@ -182,76 +242,45 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
   o.coef_opt = o.error.std > 0.0 ? 1.0 : nan;  // Pearson(ε, ε)
   o.auc_est = r.auc_est;
   o.auc_d1_est = r.auc_d1_est;
-  o.coef_est = s.has_key ? pearson(s.ranking_key(), s.error) : nan;
+  // Pearson(σ, ε) is r's Pearson(ε, σ), bit for bit (every product and sum commutes)
+  o.coef_est = sigma ? r.pearson : s.has_key ? pearson(s.ranking_key(), s.error) : nan;
 
-  // keypoints
+  // keypoints: over all pixels they are r's (evaluate() ranked the pixels already), unless r
+  // has another number of curve points
   for (int i = 0; i < curve_points; ++i)
     o.percent.push_back(100.0 * i / static_cast<double>(curve_points - 1));
-  o.key_error = detail::keypoints(s.error, curve_points);
+  const auto over_all = [&](const std::vector<double>& keys, span<const double> v) {
+    if (keys.size() + 1 != static_cast<std::size_t>(curve_points))
+      return detail::keypoints(v, curve_points);
+    std::vector<double> out{0.0};
+    out.insert(out.end(), keys.begin(), keys.end());
+    return out;
+  };
+  o.key_error = over_all(r.keypoints_error, s.error);
   o.key_error_inliers = detail::keypoints(s.error, curve_points, is_inlier);
   if (s.has_key) {
-    o.key_uncertainty = detail::keypoints(s.ranking_key(), curve_points);
+    o.key_uncertainty = over_all(r.keypoints_key, s.ranking_key());
     o.key_uncertainty_inliers = detail::keypoints(s.ranking_key(), curve_points, is_inlier);
   }
   if (!s.has_key) return o;
-  if (!s.has_sigma) {  // a confidence: the key is −confidence
+  if (!sigma) {  // a confidence: the key is −confidence
     o.uncertainty = detail::mean_std_where(
         n, [](std::size_t) { return true; }, [&](std::size_t i) { return -s.key[i]; });
     return o;
   }
-  o.uncertainty = detail::mean_std_of(s.sigma);
-  o.ape = detail::mean_std_where(
-      n, [](std::size_t) { return true; },
-      [&](std::size_t i) { return std::fabs(s.error[i] - s.sigma[i]); });
-
   o.multiples = r.calibration.multiples;
   o.within_fraction = r.calibration.within_fraction;
   o.within_epe = r.calibration.within_epe;
-
-  {  // the Precision rows: every t in the same two passes over the pixels (each sum added in
-     // pixel order, as mean_std_where adds it: the same values as one mean_std_where per row)
-    const std::vector<double>& ts = options.precision_thresholds;
-    const std::size_t rows = ts.size();
-    const double mu = o.error.mean;
-    std::vector<double> bound(rows), sum_e(rows, 0.0), sum_s(rows, 0.0), ss_e(rows, 0.0),
-        ss_s(rows, 0.0), mean_e(rows, nan), mean_s(rows, nan);
-    std::vector<std::size_t> count(rows, 0);
-    for (std::size_t k = 0; k < rows; ++k) bound[k] = ts[k] * o.error.std;
-    // Branch-free: an outside pixel adds +0.0, which leaves each sum as it is (the sums start at
-    // +0.0 and add values ≥ 0, so none is −0.0), where a branch per row and pixel mispredicts.
-    for (std::size_t i = 0; i < n; ++i) {
-      const double d = std::fabs(s.error[i] - mu), e = s.error[i], sg = s.sigma[i];
-      for (std::size_t k = 0; k < rows; ++k) {
-        const bool inside = d < bound[k];
-        count[k] += inside ? 1 : 0;
-        sum_e[k] += inside ? e : 0.0;
-        sum_s[k] += inside ? sg : 0.0;
-      }
+  for (std::size_t k = 0; k < rows; ++k) {
+    offline_report::precision_row row;
+    row.t = ts[k];
+    row.fraction = n ? static_cast<double>(row_count[k]) / count : nan;
+    if (row_count[k]) {
+      const auto c = static_cast<double>(row_count[k]);
+      row.error = {row_mean_e[k], std::sqrt(row_ss_e[k] / c)};
+      row.sigma = {row_mean_s[k], std::sqrt(row_ss_s[k] / c)};
     }
-    for (std::size_t k = 0; k < rows; ++k)
-      if (count[k]) {
-        mean_e[k] = sum_e[k] / static_cast<double>(count[k]);
-        mean_s[k] = sum_s[k] / static_cast<double>(count[k]);
-      }
-    for (std::size_t i = 0; i < n; ++i) {
-      const double d = std::fabs(s.error[i] - mu), e = s.error[i], sg = s.sigma[i];
-      for (std::size_t k = 0; k < rows; ++k) {
-        const bool inside = d < bound[k];
-        ss_e[k] += inside ? (e - mean_e[k]) * (e - mean_e[k]) : 0.0;
-        ss_s[k] += inside ? (sg - mean_s[k]) * (sg - mean_s[k]) : 0.0;
-      }
-    }
-    for (std::size_t k = 0; k < rows; ++k) {
-      offline_report::precision_row row;
-      row.t = ts[k];
-      row.fraction = n ? static_cast<double>(count[k]) / static_cast<double>(n) : nan;
-      if (count[k]) {
-        const auto c = static_cast<double>(count[k]);
-        row.error = {mean_e[k], std::sqrt(ss_e[k] / c)};
-        row.sigma = {mean_s[k], std::sqrt(ss_s[k] / c)};
-      }
-      o.precision.push_back(row);
-    }
+    o.precision.push_back(row);
   }
   return o;
 }

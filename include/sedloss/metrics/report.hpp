@@ -42,6 +42,10 @@ struct metrics_report {
   distribution_match kl;                    ///< KL(H_ε ‖ H_σ) and the two soft histograms
 
   std::vector<double> curve_opt, curve_est;        ///< density–EPE, ranked by ε / by the key
+  /// The ε and the key at the density cuts, i = 1..P−1: the reference's keypoints
+  /// (offline_report.hpp, detail::keypoint_positions()); empty for no pixel (the key's without
+  /// an uncertainty).
+  std::vector<double> keypoints_error, keypoints_key;
   std::vector<double> curve_d1_opt, curve_d1_est;  ///< density–D1, ranked by ε / by the key
   double auc_opt = 0.0, auc_est = 0.0;             ///< ×100
   double auc_d1_opt = 0.0;        ///< closed form b + (1−b) ln(1−b), ×100 (as the reference)
@@ -124,6 +128,7 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   for (double q : options.quantile_levels)
     if (n > 0) error_positions.push_back(detail::quantile_position(q, n));
   detail::add_density_positions(n, points, error_positions);
+  if (n > 0) error_positions.push_back(n - 1);  // a keypoint when a cut is 0 (n < P − 1)
   if (s.has_key) detail::add_sparsification_positions(n, intervals, error_positions);
   if (ape_c > 0) error_positions.push_back(ape_c - 1);
   const bucket_ranking<2> by_error(s.error, error_and_outlier, std::move(error_positions));
@@ -136,6 +141,9 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   r.auc_opt = curve_auc(r.curve_opt);
   r.auc_d1_opt_curve = curve_auc(r.curve_d1_opt);
   r.auc_d1_opt = n == 0 ? nan : optimal_d1_auc(r.d1);
+  if (n > 0)
+    for (std::size_t p : detail::keypoint_positions(n, points))
+      r.keypoints_error.push_back(by_error.key_at(p));
 
   r.ape_mean = r.ape_median = r.pearson = nan;
   r.auc_est = r.auc_d1_est = nan;
@@ -144,7 +152,11 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
     std::vector<std::size_t> key_positions;
     detail::add_density_positions(n, points, key_positions);
     detail::add_sparsification_positions(n, intervals, key_positions);
+    if (n > 0) key_positions.push_back(n - 1);
     const bucket_ranking<2> by_key(s.ranking_key(), error_and_outlier, std::move(key_positions));
+    if (n > 0)
+      for (std::size_t p : detail::keypoint_positions(n, points))
+        r.keypoints_key.push_back(by_key.key_at(p));
     auto est = detail::density_curves(by_key, points);
     r.curve_est = std::move(est[0]);
     r.curve_d1_est = std::move(est[1]);
