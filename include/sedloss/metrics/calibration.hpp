@@ -74,6 +74,31 @@ struct calibration_sums {
     for (std::size_t k = 0; k < multipliers; ++k) cell += error > q[k] * sigma ? 1 : 0;
     return cell;
   }
+  /// cell_of() with the multipliers two at a time in vector registers (GCC/Clang vector
+  /// extensions; plain SSE2 on x86-64): the same products and comparisons, a third of the time
+  /// of the scalar loop, which compilers do not vectorise over the multipliers.
+  static std::size_t cell_of(double error, double sigma) {
+#if defined(__GNUC__)
+    using pair = double __attribute__((vector_size(16)));
+    using mask = std::int64_t __attribute__((vector_size(16)));
+    // the multipliers and one +inf (never counted: ε > +inf·σ is false, also for σ = 0)
+    static const std::array<pair, (multipliers + 2) / 2> q = [] {
+      std::array<double, 2 * ((multipliers + 2) / 2)> padded{};
+      padded.fill(std::numeric_limits<double>::infinity());
+      const auto& m = detail::calibration_multipliers();
+      std::copy(m.begin(), m.end(), padded.begin());
+      std::array<pair, (multipliers + 2) / 2> out{};
+      for (std::size_t k = 0; k < out.size(); ++k) out[k] = pair{padded[2 * k], padded[2 * k + 1]};
+      return out;
+    }();
+    const pair e = {error, error}, s = {sigma, sigma};
+    mask count = {0, 0};
+    for (const pair& qk : q) count += e > qk * s;  // a true comparison is −1
+    return static_cast<std::size_t>(-(count[0] + count[1]));
+#else
+    return cell_of(error, sigma, detail::calibration_multipliers().data());
+#endif
+  }
   /// cell_of() of n pixels into `cell`, one multiplier at a time over the array, so that the
   /// loop over the pixels vectorises (inlined into the accumulator's dispatched first pass).
   template <class T>
@@ -85,7 +110,7 @@ struct calibration_sums {
         cell[i] += static_cast<double>(error[i]) > q[k] * static_cast<double>(sigma[i]) ? 1u : 0u;
   }
   void add(double error, double sigma) {
-    add_to_cell(cell_of(error, sigma, detail::calibration_multipliers().data()), error, sigma);
+    add_to_cell(cell_of(error, sigma), error, sigma);
   }
   /// add() for a pixel whose cell_of() is known.
   void add_to_cell(std::size_t cell, double error, double sigma) {
