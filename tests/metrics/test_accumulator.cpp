@@ -123,16 +123,33 @@ TEST_CASE("accumulator: serialisation round trip and rejection of corrupt bytes"
     CHECK_THROWS_WITH_AS(accumulator::deserialize(longer), doctest::Contains("trailing"),
                          sedloss::io_error);
     if (mode == accumulator_mode::exact) {
-      // each stored sample is (ε, d, key, σ) with the key equal to σ: the last sample's key
-      // changed is refused
-      std::vector<std::uint8_t> other_key = bytes;
-      const std::size_t key_at = bytes.size() - 2 * sizeof(double);
-      double key = 0.0;
-      std::memcpy(&key, other_key.data() + key_at, sizeof key);
-      key += 1.0;
-      std::memcpy(other_key.data() + key_at, &key, sizeof key);
-      CHECK_THROWS_WITH_AS(accumulator::deserialize(other_key),
-                           doctest::Contains("key differs from its sigma"), sedloss::io_error);
+      // each stored sample is (ε, D1 outlier flag, key): a flag other than 0 or 1 is refused
+      const std::size_t record = 2 * sizeof(double) + 1;
+      std::vector<std::uint8_t> bad_flag = bytes;
+      bad_flag[bytes.size() - record + sizeof(double)] = 2;
+      CHECK_THROWS_WITH_AS(accumulator::deserialize(bad_flag),
+                           doctest::Contains("outlier flag 2 is not 0 or 1"), sedloss::io_error);
+      // version 3 stored (ε, d, key, σ): read with the flag taken from d (d = 0: ε > 3 decides,
+      // d = 1e9: never an outlier), the same report
+      const std::size_t n = a.pixel_count(), header = bytes.size() - n * record;
+      std::vector<std::uint8_t> v3(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(header));
+      const std::uint32_t three = 3;
+      std::memcpy(v3.data() + 8, &three, sizeof three);
+      const auto put = [&](double x) {
+        const auto* p = reinterpret_cast<const std::uint8_t*>(&x);
+        v3.insert(v3.end(), p, p + sizeof x);
+      };
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::uint8_t* r = bytes.data() + header + i * record;
+        double error = 0.0, key = 0.0;
+        std::memcpy(&error, r, sizeof error);
+        std::memcpy(&key, r + sizeof(double) + 1, sizeof key);
+        put(error);
+        put(r[sizeof(double)] ? 0.0 : 1e9);
+        put(key);
+        put(key);
+      }
+      check_reports_equal(accumulator::deserialize(v3).report(), a.report(), 1e-15);
     }
     // random corruption: an error or a valid accumulator, never a crash
     for (int k = 0; k < (mode == accumulator_mode::exact ? 200 : 30); ++k) {

@@ -745,7 +745,7 @@ TEST_CASE("evaluator: the exact pool planned from the first image, or refused ab
   CHECK(evaluate_all(planned) == evaluate_all(unplanned));  // a reservation changes no value
 
   ev::evaluation_options tight = planned;
-  tight.memory_limit_bytes = 1000;  // 3 images of ~1100 valid pixels × 24 bytes need ~80 kB
+  tight.memory_limit_bytes = 1000;  // 3 images of ~1100 valid pixels × 17 bytes need ~56 kB
   std::string message;
   try {
     evaluate_all(tight);
@@ -753,7 +753,7 @@ TEST_CASE("evaluator: the exact pool planned from the first image, or refused ab
     message = e.what();
   }
   CHECK(message.find("for 3 images") != std::string::npos);
-  CHECK(message.find("24 bytes each") != std::string::npos);
+  CHECK(message.find("17 bytes each") != std::string::npos);
   CHECK(message.find("--accumulator histogram") != std::string::npos);
 
   tight.accumulator.mode = sedloss::metrics::accumulator_mode::histogram;  // stores no pixel

@@ -4,8 +4,8 @@
 /// serialises to bytes, and report() yields every metric of report.hpp for all pixels pooled.
 ///
 /// **Modes.**
-/// - `exact`: stores the valid pixels (24 bytes each with an uncertainty); report() = evaluate()
-///   of all of them.
+/// - `exact`: stores the valid pixels (17 bytes each with an uncertainty: ε, the D1 outlier flag,
+///   σ or the key); report() = evaluate() of all of them.
 /// - `histogram` (default): memory bounded independently of the pixel count (≈ 7.2 MB with the
 ///   default 16 key bits). Exact running sums give n, EPE, D1, thres-k, APE mean and Pearson.
 ///   Two histograms keyed on the order-preserving bit pattern of the float key (the top
@@ -131,18 +131,20 @@ class accumulator {
   void reserve(std::size_t pixels) {
     if (options_.mode != accumulator_mode::exact) return;
     exact_.error.reserve(pixels);
-    exact_.gt.reserve(pixels);
+    exact_.outlier.reserve(pixels);
     if (exact_.has_sigma)
       exact_.sigma.reserve(pixels);
     else if (exact_.has_key)
       exact_.key.reserve(pixels);
-    for (const std::vector<double>* v : {&exact_.error, &exact_.gt, &exact_.sigma, &exact_.key})
+    for (const std::vector<double>* v : {&exact_.error, &exact_.sigma, &exact_.key})
       sedloss::detail::advise_huge_pages(v->data(), v->capacity() * sizeof(double));
+    sedloss::detail::advise_huge_pages(exact_.outlier.data(), exact_.outlier.capacity());
   }
   /// Bytes one stored sample takes in exact mode (0 in histogram mode, which stores none).
   std::size_t bytes_per_stored_pixel() const noexcept {
     if (options_.mode != accumulator_mode::exact) return 0;
-    return sizeof(double) * (exact_.has_key ? 3 : 2);  // ε, gt and the key (σ or −confidence)
+    // ε, the D1 outlier flag and the key (σ or −confidence)
+    return sizeof(double) * (exact_.has_key ? 2 : 1) + 1;
   }
 
   /// Adds the pixels of another accumulator with equal options.
@@ -234,7 +236,7 @@ inline void accumulator::add_running_sums(const sample_set& s) {
     const double e = s.error[i];
     sum_error_ += e;
     sum_sq_error_ += e * e;
-    outliers_ += is_d1_outlier(e, s.gt[i]) ? 1 : 0;
+    outliers_ += s.outlier[i];
     for (std::size_t k = 0; k < bad_counts_.size(); ++k)
       bad_counts_[k] += e > options_.metrics.bad_thresholds[k] ? 1 : 0;
     if (s.has_sigma) {

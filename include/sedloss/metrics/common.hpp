@@ -86,7 +86,9 @@ struct running_moments {
 /// The valid pixels of one image (or of many, concatenated), as the exact metrics consume them.
 struct sample_set {
   std::vector<double> error;  ///< ε_i = |d̂_i − d_i|
-  std::vector<double> gt;     ///< d_i
+  /// 1 where pixel i is a D1 outlier (is_d1_outlier(ε_i, d_i)), else 0: all the metrics need
+  /// of d_i once ε_i is known
+  std::vector<std::uint8_t> outlier;
   std::vector<double> sigma;  ///< σ_i; empty unless the uncertainty is σ or log σ
   /// −confidence_i for a confidence; empty otherwise (with a σ, σ itself is the key and is
   /// stored once: read the key through ranking_key())
@@ -113,7 +115,7 @@ struct sample_set {
                       (has_key == other.has_key && has_sigma == other.has_sigma),
                   "sample_set::append: one set has an uncertainty (or a sigma), the other has not");
     error.insert(error.end(), other.error.begin(), other.error.end());
-    gt.insert(gt.end(), other.gt.begin(), other.gt.end());
+    outlier.insert(outlier.end(), other.outlier.begin(), other.outlier.end());
     sigma.insert(sigma.end(), other.sigma.begin(), other.sigma.end());
     key.insert(key.end(), other.key.begin(), other.key.end());
     n_gt += other.n_gt;
@@ -174,7 +176,7 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
   // Pass 2 writes every pixel at the next free slot and advances the slot by its validity: no
   // data-dependent branch; a NaN (or a negative σ) at a valid pixel only sets a flag here.
   s.error.resize(count + 1);
-  s.gt.resize(count + 1);
+  s.outlier.resize(count + 1);
   if (has_sigma) s.sigma.resize(count + 1);
   const bool confidence = kind == uncertainty_kind::confidence;
   if (confidence) s.key.resize(count + 1);
@@ -189,8 +191,9 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
     const double p = static_cast<double>(pred[i]);
     bad |= valid & (std::isnan(p) | std::isnan(g));
     // ε and d − d̂ in the input precision, as the reference computes them (float32)
-    s.error[m] = static_cast<double>(std::fabs(pred[i] - gt[i]));
-    s.gt[m] = g;
+    const double e = static_cast<double>(std::fabs(pred[i] - gt[i]));
+    s.error[m] = e;
+    s.outlier[m] = is_d1_outlier(e, g) ? 1 : 0;
     const double d = valid ? static_cast<double>(gt[i] - pred[i]) - shift : 0.0;
     sum += d;
     sum_sq += d * d;
@@ -215,8 +218,9 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
       if (has_key) (void)detail::checked_uncertainty(uncertainty[i], kind, i);
     }
   }
-  for (auto* v : {&s.error, &s.gt, &s.sigma, &s.key})
+  for (auto* v : {&s.error, &s.sigma, &s.key})
     if (!v->empty()) v->resize(count);
+  s.outlier.resize(count);
   s.signed_error.add_shifted(static_cast<double>(s.size()), shift, sum, sum_sq);
   if (has_sigma)
     for (std::size_t i = 0; i < s.size(); ++i) s.calibration.add(s.error[i], s.sigma[i]);

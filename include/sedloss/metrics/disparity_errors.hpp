@@ -44,7 +44,7 @@ inline disparity_errors compute_disparity_errors(const sample_set& s,
   for (std::size_t i = 0; i < r.count; ++i) {
     const double e = s.error[i];
     sum += e;
-    outliers += is_d1_outlier(e, s.gt[i]) ? 1 : 0;
+    outliers += s.outlier[i];
     for (std::size_t k = 0; k < bad_thresholds.size(); ++k)
       above[k] += e > bad_thresholds[k] ? 1 : 0;
   }

@@ -198,7 +198,7 @@ inline offline_report compute_offline_report(const sample_set& s, const metrics_
     if (inlier[i]) {
       ++in_count;
       in_sum += e;
-      outliers_in += is_d1_outlier(e, s.gt[i]) ? 1 : 0;
+      outliers_in += s.outlier[i];
     }
     if (!sigma) continue;
     // Branch-free: an outside pixel adds +0.0, which leaves each sum as it is (the sums start

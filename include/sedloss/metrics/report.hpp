@@ -120,7 +120,7 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   // and the D1 indicator, each exact at all the positions those metrics need.
   const std::size_t n = s.size();
   const auto error_and_outlier = [&s](std::size_t i) {
-    return std::array<double, 2>{s.error[i], is_d1_outlier(s.error[i], s.gt[i]) ? 1.0 : 0.0};
+    return std::array<double, 2>{s.error[i], static_cast<double>(s.outlier[i])};
   };
   const int points = options.curve_points, intervals = options.sparsification_intervals;
   const std::size_t ape_c = s.has_sigma ? detail::ape_count(n, options.ape_fraction) : 0;

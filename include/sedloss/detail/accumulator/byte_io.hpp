@@ -17,8 +17,9 @@
 namespace sedloss::metrics::detail {
 
 constexpr char accumulator_magic[8] = {'S', 'E', 'D', 'L', 'A', 'C', 'C', '1'};
-// 2: compact buckets (error_bucket, key_bucket); 3: signed-error moments, calibration sums
-constexpr std::uint32_t accumulator_version = 3;
+// 2: compact buckets (error_bucket, key_bucket); 3: signed-error moments, calibration sums;
+// 4: an exact sample is (ε, D1 outlier flag, key) instead of (ε, d, key, σ) (3 is still read)
+constexpr std::uint32_t accumulator_version = 4;
 
 /// Writes the fields of a visit.
 struct byte_writer {

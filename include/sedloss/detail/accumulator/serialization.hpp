@@ -84,11 +84,11 @@ inline std::vector<std::uint8_t> accumulator::serialize() const {
     visit_state(w, state);
     w.put(static_cast<std::uint64_t>(exact_.size()));
     w.put(static_cast<std::uint64_t>(exact_.n_gt));
+    const span<const double> key = exact_.ranking_key();  // σ itself with a σ
     for (std::size_t i = 0; i < exact_.size(); ++i) {
       w.put(exact_.error[i]);
-      w.put(exact_.gt[i]);
-      if (exact_.has_key) w.put(exact_.ranking_key()[i]);  // the key field, σ itself with a σ
-      if (exact_.has_sigma) w.put(exact_.sigma[i]);
+      w.put(exact_.outlier[i]);
+      if (exact_.has_key) w.put(key[i]);
     }
     return std::move(w.bytes);
   }
@@ -118,7 +118,7 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
       ::sedloss::detail::throw_io_error(
           "accumulator::deserialize: not sedloss accumulator data (bad magic)");
   const auto version = rd.get<std::uint32_t>("version");
-  if (version != detail::accumulator_version)
+  if (version != detail::accumulator_version && version != 3)
     ::sedloss::detail::throw_io_error("accumulator::deserialize: unsupported version " +
                                       std::to_string(version));
   accumulator_options o;
@@ -148,21 +148,27 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
   if (o.mode == accumulator_mode::exact) {
     const auto n = rd.get<std::uint64_t>("sample count");
     a.exact_.n_gt = rd.get<std::uint64_t>("sample gt count");
+    // version 3: (ε, d, key, σ) with the key equal to σ; 4: (ε, outlier flag, key)
+    const bool v3 = version == 3;
     const std::size_t record =
-        sizeof(double) * (2 + (a.exact_.has_key ? 1 : 0) + (a.exact_.has_sigma ? 1 : 0));
+        sizeof(double) * (1 + (a.exact_.has_key ? 1 : 0) +
+                          (v3 ? 1 + (a.exact_.has_sigma ? 1 : 0) : 0)) +
+        (v3 ? 0 : 1);
     rd.expect(n, record, "sample list");
     if (n != a.count_) fail("sample count differs from the pixel count");
+    std::vector<double>& keys = a.exact_.has_sigma ? a.exact_.sigma : a.exact_.key;
     for (std::uint64_t i = 0; i < n; ++i) {
-      a.exact_.error.push_back(rd.get<double>("error"));
-      a.exact_.gt.push_back(rd.get<double>("gt"));
+      const double error = rd.get<double>("error");
+      const std::uint8_t outlier =
+          v3 ? (is_d1_outlier(error, rd.get<double>("gt")) ? 1 : 0) : rd.get<std::uint8_t>("outlier");
       const double key = a.exact_.has_key ? rd.get<double>("key") : 0.0;
-      const double sigma = a.exact_.has_sigma ? rd.get<double>("sigma") : key;
-      if (std::isnan(a.exact_.error.back()) || std::isnan(key)) fail("NaN sample");
+      const double sigma = v3 && a.exact_.has_sigma ? rd.get<double>("sigma") : key;
+      if (std::isnan(error) || std::isnan(key)) fail("NaN sample");
+      if (outlier > 1) fail("outlier flag " + std::to_string(outlier) + " is not 0 or 1");
       if (!(key == sigma)) fail("sample key differs from its sigma");  // σ is the key
-      if (a.exact_.has_sigma)
-        a.exact_.sigma.push_back(sigma);
-      else if (a.exact_.has_key)
-        a.exact_.key.push_back(key);
+      a.exact_.error.push_back(error);
+      a.exact_.outlier.push_back(outlier);
+      if (a.exact_.has_key) keys.push_back(key);
     }
     if (a.exact_.has_sigma)  // in sample order, as gather() adds them
       for (std::size_t i = 0; i < a.exact_.size(); ++i)
