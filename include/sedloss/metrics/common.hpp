@@ -168,46 +168,58 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
   const auto is_valid = [&, max_disp, masked](std::size_t i) {
     return masked ? mask[i] != 0 : is_valid_gt(static_cast<double>(gt[i]), max_disp);
   };
-  // Pass 1 (it vectorises): the valid count, so that the vectors are allocated once.
+  // Pass 1 (it vectorises): the valid count, so that the vectors are allocated once, and the
+  // count of pixels with any ground truth.
   std::size_t count = 0;
-  for (std::size_t i = 0; i < n; ++i) count += is_valid(i) ? 1 : 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    count += is_valid(i) ? 1 : 0;
+    s.n_gt += gt[i] > Scalar(0) ? 1 : 0;
+  }
   std::size_t first = 0;
   while (count > 0 && !is_valid(first)) ++first;
-  // Pass 2 writes every pixel at the next free slot and advances the slot by its validity: no
-  // data-dependent branch; a NaN (or a negative σ) at a valid pixel only sets a flag here.
-  s.error.resize(count + 1);
-  s.outlier.resize(count + 1);
-  if (has_sigma) s.sigma.resize(count + 1);
+  s.error.resize(count);
+  s.outlier.resize(count);
+  if (has_sigma) s.sigma.resize(count);
   const bool confidence = kind == uncertainty_kind::confidence;
-  if (confidence) s.key.resize(count + 1);
+  if (confidence) s.key.resize(count);
   const double shift = count ? static_cast<double>(gt[first] - pred[first]) : 0.0;  // d − d̂
   double sum = 0.0, sum_sq = 0.0;
   bool bad = false;
+  // Pass 2, a block of pixels at a time: the indices of its valid pixels (every pixel writes
+  // its index at the next free slot, which advances by its validity: no data-dependent branch),
+  // then the samples of those alone. A NaN (or a negative σ) only sets a flag here.
+  constexpr std::size_t block = 2048;
+  std::uint32_t valid_index[block];
   std::size_t m = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double g = static_cast<double>(gt[i]);
-    s.n_gt += g > 0.0 ? 1 : 0;
-    const bool valid = is_valid(i);
-    const double p = static_cast<double>(pred[i]);
-    bad |= valid & (std::isnan(p) | std::isnan(g));
-    // ε and d − d̂ in the input precision, as the reference computes them (float32)
-    const double e = static_cast<double>(std::fabs(pred[i] - gt[i]));
-    s.error[m] = e;
-    s.outlier[m] = is_d1_outlier(e, g) ? 1 : 0;
-    const double d = valid ? static_cast<double>(gt[i] - pred[i]) - shift : 0.0;
-    sum += d;
-    sum_sq += d * d;
-    if (has_key) {
-      const Scalar u = uncertainty[i];
-      bad |= valid & (std::isnan(u) | (kind == uncertainty_kind::sigma && u < Scalar(0)));
-      double v = static_cast<double>(u);
-      if (kind == uncertainty_kind::log_sigma) v = valid ? static_cast<double>(std::exp(u)) : 0.0;
-      if (confidence)
-        s.key[m] = -v;
-      else
-        s.sigma[m] = v;
+  for (std::size_t start = 0; start < n; start += block) {
+    const std::uint32_t len = static_cast<std::uint32_t>(std::min(block, n - start));
+    std::size_t valid = 0;
+    for (std::uint32_t j = 0; j < len; ++j) {
+      valid_index[valid] = j;
+      valid += is_valid(start + j) ? 1 : 0;
     }
-    m += valid ? 1 : 0;
+    for (std::size_t q = 0; q < valid; ++q, ++m) {
+      const std::size_t i = start + valid_index[q];
+      const double g = static_cast<double>(gt[i]), p = static_cast<double>(pred[i]);
+      bad |= std::isnan(p) | std::isnan(g);
+      // ε and d − d̂ in the input precision, as the reference computes them (float32)
+      const double e = static_cast<double>(std::fabs(pred[i] - gt[i]));
+      s.error[m] = e;
+      s.outlier[m] = is_d1_outlier(e, g) ? 1 : 0;
+      const double d = static_cast<double>(gt[i] - pred[i]) - shift;
+      sum += d;
+      sum_sq += d * d;
+      if (has_key) {
+        const Scalar u = uncertainty[i];
+        bad |= std::isnan(u) | (kind == uncertainty_kind::sigma && u < Scalar(0));
+        double v = static_cast<double>(u);
+        if (kind == uncertainty_kind::log_sigma) v = static_cast<double>(std::exp(u));
+        if (confidence)
+          s.key[m] = -v;
+        else
+          s.sigma[m] = v;
+      }
+    }
   }
   if (bad) {  // rare: the first offending pixel, named
     for (std::size_t i = 0; i < n; ++i) {
@@ -218,9 +230,6 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
       if (has_key) (void)detail::checked_uncertainty(uncertainty[i], kind, i);
     }
   }
-  for (auto* v : {&s.error, &s.sigma, &s.key})
-    if (!v->empty()) v->resize(count);
-  s.outlier.resize(count);
   s.signed_error.add_shifted(static_cast<double>(s.size()), shift, sum, sum_sq);
   if (has_sigma)
     for (std::size_t i = 0; i < s.size(); ++i) s.calibration.add(s.error[i], s.sigma[i]);
