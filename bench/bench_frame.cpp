@@ -3,6 +3,9 @@
 // pooled accumulation (evaluation::evaluator::add_files). items/s = frames/s.
 //   BM_Frame/0: exact accumulator (sedloss-eval's default; stores the pixels)
 //   BM_Frame/1: histogram accumulator (bounded memory)
+//   BM_PooledReport/<frames>: the exact accumulator's report over that many frames pooled (every
+//     metric and the reference's statistic.txt values, evaluation::evaluator::report), the part
+//     of a whole directory's run that is not per frame; items/s = frames/s of that part alone
 // The frame is written once to a temporary folder; 40 % of its pixels have ground truth.
 
 #include <benchmark/benchmark.h>
@@ -84,5 +87,21 @@ void BM_Frame(benchmark::State& state) {
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_Frame)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_PooledReport(benchmark::State& state) {
+  const frame_files& f = files();
+  sedloss::evaluation::evaluation_options o;
+  o.accumulator.kind = sedloss::metrics::uncertainty_kind::sigma;
+  const auto frames = static_cast<std::size_t>(state.range(0));
+  o.expected_images = frames;
+  sedloss::evaluation::evaluator ev(o);
+  for (std::size_t i = 0; i < frames; ++i) ev.add_files("frame", f.pred, f.gt, f.sigma);
+  for (auto _ : state) {
+    const sedloss::evaluation::evaluation_report r = ev.report();
+    benchmark::DoNotOptimize(r.pooled.auc_est);
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+BENCHMARK(BM_PooledReport)->Arg(40)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 
 }  // namespace
