@@ -161,7 +161,8 @@ int log_histogram::bin_of(double v) {
   }();
   if (!(v >= lo)) return 0;
   if (v >= hi) return bins + 1;
-  const int first = t.first_bin[static_cast<std::size_t>((pattern(v) >> cell_shift) - t.first_cell)];
+  const int first =
+      t.first_bin[static_cast<std::size_t>((pattern(v) >> cell_shift) - t.first_cell)];
   return first < bins && v >= t.edges[static_cast<std::size_t>(first)] ? first + 1 : first;
 }
 double log_histogram::edge(int i) {

@@ -132,7 +132,8 @@ TEST_CASE("accumulator: serialisation round trip and rejection of corrupt bytes"
       // version 3 stored (ε, d, key, σ): read with the flag taken from d (d = 0: ε > 3 decides,
       // d = 1e9: never an outlier), the same report
       const std::size_t n = a.pixel_count(), header = bytes.size() - n * record;
-      std::vector<std::uint8_t> v3(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(header));
+      std::vector<std::uint8_t> v3(bytes.begin(),
+                                   bytes.begin() + static_cast<std::ptrdiff_t>(header));
       const std::uint32_t three = 3;
       std::memcpy(v3.data() + 8, &three, sizeof three);
       const auto put = [&](double x) {

@@ -83,7 +83,11 @@ TEST_CASE("bucket_ranking: keys, tie-rule sums and splits equal a sort of a copy
     positions.push_back(0);
     positions.push_back(n - 1);
     const bucket_ranking<2> ranking(
-        k, [&](std::size_t i) { return std::array<double, 2>{v[i], w[i]}; }, positions);
+        k,
+        [&](std::size_t i) {
+          return std::array<double, 2>{v[i], w[i]};
+        },
+        positions);
     std::vector<double> sorted = k;
     std::sort(sorted.begin(), sorted.end());
     CAPTURE(trial);
@@ -98,8 +102,11 @@ TEST_CASE("bucket_ranking: keys, tie-rule sums and splits equal a sort of a copy
       const brute_split h = split_by_hand(k, v, t), hw = split_by_hand(k, w, t);
       const auto s = ranking.tie_rule_sums(c);
       const double taken = static_cast<double>(c - h.less);
-      CHECK(s[0] == doctest::Approx(h.sum_less + taken * h.sum_equal / static_cast<double>(h.equal)).epsilon(1e-12));
-      CHECK(s[1] == doctest::Approx(hw.sum_less + taken * hw.sum_equal / static_cast<double>(hw.equal)).epsilon(1e-12));
+      CHECK(s[0] == doctest::Approx(h.sum_less + taken * h.sum_equal / static_cast<double>(h.equal))
+                        .epsilon(1e-12));
+      CHECK(s[1] ==
+            doctest::Approx(hw.sum_less + taken * hw.sum_equal / static_cast<double>(hw.equal))
+                .epsilon(1e-12));
       // the split at a position's key, and at a threshold between it and its neighbour (the
       // sparsification thresholds lie there, possibly in a bucket that holds no key)
       std::vector<double> thresholds = {t};
@@ -138,8 +145,8 @@ TEST_CASE("bucket_ranking: a selection ranks the kept pixels only, as a copy of 
     std::vector<std::size_t> positions;
     for (int q = 0; q < 10; ++q) positions.push_back(rng() % kept.size());
     const auto none = [](std::size_t) { return std::array<double, 0>{}; };
-    const bucket_ranking<0> selected(
-        k, none, positions, [&](std::size_t i) { return keep[i] != 0; });
+    const bucket_ranking<0> selected(k, none, positions,
+                                     [&](std::size_t i) { return keep[i] != 0; });
     const bucket_ranking<0> copy(kept, none, positions);
     std::sort(kept.begin(), kept.end());
     CAPTURE(trial);

@@ -19,7 +19,8 @@ inline void advise_huge_pages(const void* data, std::size_t bytes) noexcept {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
   constexpr std::uintptr_t huge = std::uintptr_t{2} << 20;
   const auto begin = reinterpret_cast<std::uintptr_t>(data);
-  const std::uintptr_t first = (begin + huge - 1) & ~(huge - 1), last = (begin + bytes) & ~(huge - 1);
+  const std::uintptr_t first = (begin + huge - 1) & ~(huge - 1),
+                       last = (begin + bytes) & ~(huge - 1);
   if (data != nullptr && last > first)  // the whole huge pages inside the buffer
     (void)madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);
 #else

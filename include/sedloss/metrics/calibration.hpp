@@ -109,9 +109,7 @@ struct calibration_sums {
       for (std::size_t i = 0; i < n; ++i)
         cell[i] += static_cast<double>(error[i]) > q[k] * static_cast<double>(sigma[i]) ? 1u : 0u;
   }
-  void add(double error, double sigma) {
-    add_to_cell(cell_of(error, sigma), error, sigma);
-  }
+  void add(double error, double sigma) { add_to_cell(cell_of(error, sigma), error, sigma); }
   /// add() for a pixel whose cell_of() is known.
   void add_to_cell(std::size_t cell, double error, double sigma) {
     count[cell] += 1;

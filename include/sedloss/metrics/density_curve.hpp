@@ -53,8 +53,7 @@ std::array<std::vector<double>, K> density_curves(const bucket_ranking<K>& ranki
   for (std::size_t i = 0; i < cuts.size(); ++i) {
     if (cuts[i] == 0) continue;
     const auto sums = ranking.tie_rule_sums(cuts[i]);
-    for (std::size_t k = 0; k < K; ++k)
-      curves[k][i + 1] = sums[k] / static_cast<double>(cuts[i]);
+    for (std::size_t k = 0; k < K; ++k) curves[k][i + 1] = sums[k] / static_cast<double>(cuts[i]);
   }
   return curves;
 }

@@ -182,10 +182,12 @@ class bucket_ranking {
       std::vector<std::size_t> ranks;
       for (std::size_t q = first; q < last; ++q) ranks.push_back(positions[q] - count_before_[b]);
       const std::size_t s = slot_of_[b];
-      const std::vector<double> keys = detail::select_on_copy(
-          span<const double>(local_key_.data() + slot_begin_[s], slot_begin_[s + 1] - slot_begin_[s]),
-          ranks);
-      std::copy(keys.begin(), keys.end(), position_key_.begin() + static_cast<std::ptrdiff_t>(first));
+      const std::vector<double> keys =
+          detail::select_on_copy(span<const double>(local_key_.data() + slot_begin_[s],
+                                                    slot_begin_[s + 1] - slot_begin_[s]),
+                                 ranks);
+      std::copy(keys.begin(), keys.end(),
+                position_key_.begin() + static_cast<std::ptrdiff_t>(first));
       first = last;
     }
   }

@@ -41,7 +41,7 @@ struct metrics_report {
   double pearson = 0.0;                     ///< correlation of ε and σ
   distribution_match kl;                    ///< KL(H_ε ‖ H_σ) and the two soft histograms
 
-  std::vector<double> curve_opt, curve_est;        ///< density–EPE, ranked by ε / by the key
+  std::vector<double> curve_opt, curve_est;  ///< density–EPE, ranked by ε / by the key
   /// The ε and the key at the density cuts, i = 1..P−1: the reference's keypoints
   /// (offline_report.hpp, detail::keypoint_positions()); empty for no pixel (the key's without
   /// an uncertainty).

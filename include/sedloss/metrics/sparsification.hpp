@@ -122,9 +122,8 @@ inline std::vector<double> indicator_oracle(std::size_t ones, std::size_t n, int
     const percentile_step h = sparsification_step(n, t, m);
     const double a = h.lower < ones ? -1.0 : 0.0;
     const double b = h.lower + 1 < n ? (h.lower + 1 < ones ? -1.0 : 0.0) : a;
-    curve[t] = numpy_lerp(a, b, h.frac) <= -1.0
-                   ? static_cast<double>(ones) / static_cast<double>(n)
-                   : 0.0;
+    curve[t] =
+        numpy_lerp(a, b, h.frac) <= -1.0 ? static_cast<double>(ones) / static_cast<double>(n) : 0.0;
   }
   return curve;
 }
@@ -155,10 +154,10 @@ inline sparsification_result finish_sparsification(std::vector<double> curve,
     sum += v;
     ones += v == 1.0 ? 1.0 : 0.0;
   }
-  std::vector<double> oracle = is_indicator(value)
-                                   ? indicator_oracle(static_cast<std::size_t>(ones), value.size(),
-                                                      intervals)
-                                   : sparsification_curve(value, value, intervals);
+  std::vector<double> oracle =
+      is_indicator(value)
+          ? indicator_oracle(static_cast<std::size_t>(ones), value.size(), intervals)
+          : sparsification_curve(value, value, intervals);
   return finish_sparsification(std::move(curve), std::move(oracle),
                                value.empty() ? std::numeric_limits<double>::quiet_NaN()
                                              : sum / static_cast<double>(value.size()));
@@ -184,7 +183,11 @@ inline std::array<sparsification_result, 2> sparsification_pair(span<const doubl
   std::vector<std::size_t> positions;
   detail::add_sparsification_positions(key.size(), intervals, positions);
   const bucket_ranking<2> ranking(
-      key, [&](std::size_t i) { return std::array<double, 2>{a[i], b[i]}; }, std::move(positions));
+      key,
+      [&](std::size_t i) {
+        return std::array<double, 2>{a[i], b[i]};
+      },
+      std::move(positions));
   std::array<std::vector<double>, 2> curves = detail::sparsification_curves(ranking, intervals);
   return {detail::finish_sparsification(std::move(curves[0]), a, intervals),
           detail::finish_sparsification(std::move(curves[1]), b, intervals)};

@@ -59,8 +59,7 @@ double weighted_median_of(std::size_t n, const Value& value, const Weight& weigh
       covered += bucket_weight[b++];
     return std::pair<std::size_t, double>{b, covered};
   };
-  const std::array<std::pair<std::size_t, double>, 2> at = {place(0.5 * (c - 1.0)),
-                                                            place(0.5 * c)};
+  const std::array<std::pair<std::size_t, double>, 2> at = {place(0.5 * (c - 1.0)), place(0.5 * c)};
   std::array<std::vector<std::pair<double, double>>, 2> inside;
   for (std::size_t i = 0; i < n; ++i) {
     const double w = weight(i);
@@ -105,7 +104,9 @@ inline double ape_median_at(span<const double> error, span<const double> sigma, 
   const double tie_weight = static_cast<double>(c - less) / static_cast<double>(equal);
   return weighted_median_of(
       error.size(), [&](std::size_t i) { return std::fabs(error[i] - sigma[i]); },
-      [&](std::size_t i) { return error[i] < t ? 1.0 : error[i] == t ? tie_weight : 0.0; },
+      [&](std::size_t i) { return error[i] < t    ? 1.0
+                                  : error[i] == t ? tie_weight
+                                                  : 0.0; },
       static_cast<double>(c));
 }
 /// The number of pixels the APE median takes: the reference's int(fraction · n).
@@ -124,8 +125,8 @@ inline double ape_median(span<const double> error, span<const double> sigma,
   sedloss::detail::check_size("ape_median", "sigma", sigma.size(), "error", error.size());
   const std::size_t c = detail::ape_count(error.size(), fraction);
   if (c == 0) return std::numeric_limits<double>::quiet_NaN();
-  const bucket_ranking<0> by_error(
-      error, [](std::size_t) { return std::array<double, 0>{}; }, {c - 1});
+  const bucket_ranking<0> by_error(error, [](std::size_t) { return std::array<double, 0>{}; },
+                                   {c - 1});
   const double t = by_error.key_at(c - 1);
   const auto cut = by_error.split_at(t);
   return detail::ape_median_at(error, sigma, c, t, cut.less, cut.equal);

@@ -87,8 +87,7 @@ inline std::size_t sparsification_keep(std::size_t n, std::size_t t, std::size_t
 }  // namespace detail
 
 inline metrics_report accumulator::report() const {
-  if (options_.mode == accumulator_mode::exact)
-    return evaluate(exact_, options_.metrics);
+  if (options_.mode == accumulator_mode::exact) return evaluate(exact_, options_.metrics);
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const metric_options& mo = options_.metrics;
   metrics_report r;

@@ -150,17 +150,16 @@ inline accumulator accumulator::deserialize(span<const std::uint8_t> bytes) {
     a.exact_.n_gt = rd.get<std::uint64_t>("sample gt count");
     // version 3: (ε, d, key, σ) with the key equal to σ; 4: (ε, outlier flag, key)
     const bool v3 = version == 3;
-    const std::size_t record =
-        sizeof(double) * (1 + (a.exact_.has_key ? 1 : 0) +
-                          (v3 ? 1 + (a.exact_.has_sigma ? 1 : 0) : 0)) +
-        (v3 ? 0 : 1);
+    const std::size_t record = sizeof(double) * (1 + (a.exact_.has_key ? 1 : 0) +
+                                                 (v3 ? 1 + (a.exact_.has_sigma ? 1 : 0) : 0)) +
+                               (v3 ? 0 : 1);
     rd.expect(n, record, "sample list");
     if (n != a.count_) fail("sample count differs from the pixel count");
     std::vector<double>& keys = a.exact_.has_sigma ? a.exact_.sigma : a.exact_.key;
     for (std::uint64_t i = 0; i < n; ++i) {
       const double error = rd.get<double>("error");
-      const std::uint8_t outlier =
-          v3 ? (is_d1_outlier(error, rd.get<double>("gt")) ? 1 : 0) : rd.get<std::uint8_t>("outlier");
+      const std::uint8_t outlier = v3 ? (is_d1_outlier(error, rd.get<double>("gt")) ? 1 : 0)
+                                      : rd.get<std::uint8_t>("outlier");
       const double key = a.exact_.has_key ? rd.get<double>("key") : 0.0;
       const double sigma = v3 && a.exact_.has_sigma ? rd.get<double>("sigma") : key;
       if (std::isnan(error) || std::isnan(key)) fail("NaN sample");
