@@ -12,6 +12,25 @@
 
 namespace metrics_oracle {
 
+/// The pixels with key < t and key = t and their value sums, by one plain loop in pixel order.
+struct split {
+  std::size_t less = 0, equal = 0;
+  double sum_less = 0.0, sum_equal = 0.0;
+};
+inline split split_at(const std::vector<double>& key, const std::vector<double>& value, double t) {
+  split r;
+  for (std::size_t i = 0; i < key.size(); ++i) {
+    if (key[i] < t) {
+      ++r.less;
+      r.sum_less += value[i];
+    } else if (key[i] == t) {
+      ++r.equal;
+      r.sum_equal += value[i];
+    }
+  }
+  return r;
+}
+
 /// Density curve by full sort: cut c takes the pixels before the tied group of the c-th key,
 /// plus (c − start) times the group mean.
 inline std::vector<double> oracle_density(const std::vector<double>& key,

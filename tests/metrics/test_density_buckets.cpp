@@ -8,6 +8,7 @@
 #include <random>
 #include <vector>
 
+#include "metrics_oracle.hpp"
 #include "sedloss/metrics/density_curve.hpp"
 
 namespace {
@@ -20,20 +21,10 @@ std::vector<double> oracle_curve(const std::vector<double>& k, const std::vector
   for (int i = 1; i < points; ++i) {
     const std::size_t cut = static_cast<std::size_t>(i) * n / static_cast<std::size_t>(points - 1);
     if (cut == 0) continue;
-    const double t = sorted[cut - 1];
-    double less = 0, equal = 0;
-    std::size_t n_less = 0, n_equal = 0;
-    for (std::size_t j = 0; j < n; ++j) {
-      if (k[j] < t) {
-        less += v[j];
-        ++n_less;
-      } else if (k[j] == t) {
-        equal += v[j];
-        ++n_equal;
-      }
-    }
+    const metrics_oracle::split h = metrics_oracle::split_at(k, v, sorted[cut - 1]);
     c[static_cast<std::size_t>(i)] =
-        (less + static_cast<double>(cut - n_less) * (equal / static_cast<double>(n_equal))) /
+        (h.sum_less +
+         static_cast<double>(cut - h.less) * (h.sum_equal / static_cast<double>(h.equal))) /
         static_cast<double>(cut);
   }
   return c;

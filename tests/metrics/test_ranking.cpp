@@ -10,6 +10,7 @@
 #include <random>
 #include <vector>
 
+#include "metrics_oracle.hpp"
 #include "sedloss/metrics/ranking.hpp"
 
 using sedloss::span;
@@ -46,25 +47,6 @@ std::vector<double> stress_keys(int kind, std::size_t n, std::mt19937_64& rng) {
   return k;
 }
 
-/// Σ over key < t and key = t, by brute force in pixel order.
-struct brute_split {
-  std::size_t less = 0, equal = 0;
-  double sum_less = 0, sum_equal = 0;
-};
-brute_split split_by_hand(const std::vector<double>& k, const std::vector<double>& v, double t) {
-  brute_split r;
-  for (std::size_t i = 0; i < k.size(); ++i) {
-    if (k[i] < t) {
-      ++r.less;
-      r.sum_less += v[i];
-    } else if (k[i] == t) {
-      ++r.equal;
-      r.sum_equal += v[i];
-    }
-  }
-  return r;
-}
-
 }  // namespace
 
 TEST_CASE("bucket_ranking: keys, tie-rule sums and splits equal a sort of a copy") {
@@ -99,7 +81,8 @@ TEST_CASE("bucket_ranking: keys, tie-rule sums and splits equal a sort of a copy
       // S(c) for c = p + 1: the tie group at the cut contributes its mean
       const std::size_t c = p + 1;
       const double t = sorted[p];
-      const brute_split h = split_by_hand(k, v, t), hw = split_by_hand(k, w, t);
+      const metrics_oracle::split h = metrics_oracle::split_at(k, v, t),
+                                  hw = metrics_oracle::split_at(k, w, t);
       const auto s = ranking.tie_rule_sums(c);
       const double taken = static_cast<double>(c - h.less);
       CHECK(s[0] == doctest::Approx(h.sum_less + taken * h.sum_equal / static_cast<double>(h.equal))
@@ -115,7 +98,7 @@ TEST_CASE("bucket_ranking: keys, tie-rule sums and splits equal a sort of a copy
       for (double x : thresholds) {
         if (!std::isfinite(x)) continue;
         const auto got = ranking.split_at(x);
-        const brute_split want = split_by_hand(k, v, x);
+        const metrics_oracle::split want = metrics_oracle::split_at(k, v, x);
         CHECK(got.less == want.less);
         CHECK(got.equal == want.equal);
         CHECK(got.sum_less[0] == doctest::Approx(want.sum_less).epsilon(1e-12));
