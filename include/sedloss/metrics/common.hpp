@@ -201,7 +201,7 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
     for (std::size_t q = 0; q < valid; ++q, ++m) {
       const std::size_t i = start + valid_index[q];
       const double g = static_cast<double>(gt[i]), p = static_cast<double>(pred[i]);
-      bad |= std::isnan(p) | std::isnan(g);
+      bad |= std::isnan(p) || std::isnan(g);
       // ε and d − d̂ in the input precision, as the reference computes them (float32)
       const double e = static_cast<double>(std::fabs(pred[i] - gt[i]));
       s.error[m] = e;
@@ -211,7 +211,7 @@ sample_set gather(span<const Scalar> pred, span<const Scalar> gt, span<const Sca
       sum_sq += d * d;
       if (has_key) {
         const Scalar u = uncertainty[i];
-        bad |= std::isnan(u) | (kind == uncertainty_kind::sigma && u < Scalar(0));
+        bad |= std::isnan(u) || (kind == uncertainty_kind::sigma && u < Scalar(0));
         double v = static_cast<double>(u);
         if (kind == uncertainty_kind::log_sigma) v = static_cast<double>(std::exp(u));
         if (confidence)
