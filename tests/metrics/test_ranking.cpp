@@ -161,3 +161,34 @@ TEST_CASE("bucket_ranking: empty input, one pixel, and the errors") {
   CHECK_THROWS_WITH_AS(r.key_at(1), doctest::Contains("position 1 was not asked for"),
                        sedloss::invalid_argument);
 }
+
+TEST_CASE("bucket_ranking: thresholds in binades without a key, and buckets of one key") {
+  // exact zeros beside errors on a 1/256 px grid (KITTI's 16-bit PNGs): many binades between
+  // them hold no key, and every bucket holds one error value (a tie group)
+  std::vector<double> k, v;
+  for (int i = 0; i < 40000; ++i) {
+    k.push_back(i % 5 == 0 ? 0.0 : static_cast<double>(i % 700) / 256.0);
+    v.push_back(static_cast<double>(i % 3));
+  }
+  std::vector<std::size_t> positions = {0, 7999, 8000, 20000, 39999};
+  const bucket_ranking<1> ranking(
+      k, [&](std::size_t i) { return std::array<double, 1>{v[i]}; }, positions);
+  std::vector<double> sorted = k;
+  std::sort(sorted.begin(), sorted.end());
+  for (std::size_t p : positions) {
+    CAPTURE(p);
+    CHECK(ranking.key_at(p) == sorted[p]);
+    const metrics_oracle::split h = metrics_oracle::split_at(k, v, sorted[p]);
+    const double taken = static_cast<double>(p + 1 - h.less);
+    CHECK(ranking.tie_rule_sums(p + 1)[0] ==
+          doctest::Approx(h.sum_less + taken * h.sum_equal / static_cast<double>(h.equal)));
+  }
+  for (double t : {1e-300, 1e-10, 0.5 / 256.0, 1.0 / 256.0, 1e3, -1e-10}) {
+    CAPTURE(t);
+    const auto got = ranking.split_at(t);
+    const metrics_oracle::split want = metrics_oracle::split_at(k, v, t);
+    CHECK(got.less == want.less);
+    CHECK(got.equal == want.equal);
+    CHECK(got.sum_at_most(0) == doctest::Approx(want.sum_less + want.sum_equal));
+  }
+}

@@ -36,6 +36,13 @@ inline std::uint64_t ordered_bits64(double x) noexcept {
   std::memcpy(&b, &x, sizeof b);
   return (b >> 63) ? ~b : (b | (std::uint64_t{1} << 63));
 }
+/// The double of an ordered_bits64() pattern (+0 for a folded −0).
+inline double from_ordered_bits64(std::uint64_t b) noexcept {
+  b = (b >> 63) ? (b & ~(std::uint64_t{1} << 63)) : ~b;
+  double x;
+  std::memcpy(&x, &b, sizeof x);
+  return x;
+}
 
 /// Places the order statistics of the absolute positions [pos_begin, pos_end) (ascending,
 /// unique, inside [base, base + (last − first))) at their places: nth_element at the middle
@@ -66,22 +73,50 @@ inline std::vector<double> select_on_copy(span<const double> key,
 }
 
 /// The buckets of the keys' order-preserving bit patterns that the rankings below use: about
-/// n/4 of them (at least 4, at most 2^16, so that their sums stay in L2) spanning [lo, hi].
-/// Equal keys have equal patterns, so a tie group never spans two buckets.
+/// n/4 of them (at least 4, at most 2^16, so that their sums stay in L2), shared equally by the
+/// binades that hold a key (the patterns' top 12 bits: sign and exponent), each binade cut by
+/// its top mantissa bits. Binades without a key get no bucket, so a key range that spans many
+/// empty binades (an error of exactly 0 beside errors of 1/256 px and up) still gets fine
+/// buckets where the keys are. Equal keys have equal patterns, so a tie group never spans two
+/// buckets; the buckets follow the keys' order.
 struct key_buckets {
-  std::uint64_t lo = 0;
-  int shift = 0;
+  static constexpr int binade_shift = 52;
+  static constexpr std::size_t binades = std::size_t{1} << 12;
+  std::uint64_t lo = 0, hi = 0;  ///< the smallest and the largest pattern
+  int shift = binade_shift;      ///< mantissa bits dropped inside a binade
   std::size_t count = 0;
+  /// For each binade its first bucket; for one without a key the next binade's first (then the
+  /// buckets before it hold exactly the keys below the binade).
+  std::vector<std::uint32_t> first;
 
   key_buckets() = default;
-  key_buckets(std::uint64_t lo_bits, std::uint64_t hi_bits, std::size_t n) : lo(lo_bits) {
+  /// `occupied[j]`: whether binade j holds a key.
+  key_buckets(std::uint64_t lo_bits, std::uint64_t hi_bits, const std::uint8_t* occupied,
+              std::size_t n)
+      : lo(lo_bits), hi(hi_bits), first(binades + 1) {
     int bits = 16;
     while (bits > 2 && (std::size_t{1} << (bits + 2)) > n) --bits;
-    while (((hi_bits - lo) >> shift) >= (std::uint64_t{1} << bits)) ++shift;
-    count = static_cast<std::size_t>((hi_bits - lo) >> shift) + 1;
+    std::size_t used = 0;
+    for (std::size_t j = 0; j < binades; ++j) used += occupied[j];
+    int per = bits;  // 2^per buckets a binade
+    while (per > 0 && (used << per) > (std::size_t{1} << bits)) --per;
+    shift = binade_shift - per;
+    std::uint32_t next = 0;
+    for (std::size_t j = 0; j < binades; ++j) {
+      first[j] = next;
+      next += occupied[j] ? std::uint32_t{1} << per : 0;
+    }
+    first[binades] = next;
+    count = next;
   }
+  /// Whether pattern b's binade holds a key.
+  bool binade_holds_keys(std::uint64_t b) const noexcept {
+    return first[(b >> binade_shift) + 1] != first[b >> binade_shift];
+  }
+  /// The bucket of pattern b, in a binade that holds a key.
   std::size_t of_bits(std::uint64_t b) const noexcept {
-    return static_cast<std::size_t>((b - lo) >> shift);
+    return first[b >> binade_shift] +
+           static_cast<std::size_t>((b & ((std::uint64_t{1} << binade_shift) - 1)) >> shift);
   }
   std::size_t of(double key) const noexcept { return of_bits(ordered_bits64(key)); }
 };
@@ -91,11 +126,13 @@ struct key_buckets {
 /// positions chosen up front: every density curve, sparsification curve and quantile of a set of
 /// pixels reads one such ranking instead of ranking the pixels again.
 ///
-/// Three streaming passes over the pixels, whatever the number of positions: the range of the
-/// key's bit patterns; the count and the K value sums of each bucket (detail::key_buckets); the
-/// pixels of the buckets that hold a position, gathered in pixel order. Queries then resolve
-/// inside those few buckets. Sums are added in pixel order within a bucket and in bucket order
-/// across buckets, so every answer is a function of the pixels and their order only.
+/// Three streaming passes over the pixels, whatever the number of positions: the range and the
+/// binades of the key's bit patterns; the count, the K value sums and the smallest and largest
+/// key of each bucket (detail::key_buckets); the pixels of the buckets that hold a position and
+/// more than one key, gathered in pixel order. Queries then resolve inside those few buckets;
+/// a bucket of one key (a tie group) answers from its count and sums. Sums are added in pixel
+/// order within a bucket and in bucket order across buckets, so every answer is a function of
+/// the pixels and their order only.
 template <std::size_t K>
 class bucket_ranking {
  public:
@@ -116,33 +153,46 @@ class bucket_ranking {
     std::sort(positions.begin(), positions.end());
     positions.erase(std::unique(positions.begin(), positions.end()), positions.end());
     std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
+    std::array<std::uint8_t, detail::key_buckets::binades> occupied{};
     for (std::size_t i = 0; i < key.size(); ++i) {
       if (!keep(i)) continue;
       const std::uint64_t b = detail::ordered_bits64(key[i]);
       lo = std::min(lo, b);
       hi = std::max(hi, b);
+      occupied[b >> detail::key_buckets::binade_shift] = 1;
       ++n_;
     }
     SEDLOSS_CHECK(positions.empty() || positions.back() < n_,
                   "bucket_ranking: position " << positions.back() << " >= size " << n_);
     if (n_ == 0) return;
-    grid_ = detail::key_buckets(lo, hi, n_);
+    grid_ = detail::key_buckets(lo, hi, occupied.data(), n_);
     const std::size_t nb = grid_.count;
     std::vector<std::uint32_t> count(nb, 0);
-    std::vector<double> bucket_sum(nb * K, 0.0);
+    bucket_sum_.assign(nb * K, 0.0);
+    // the smallest and largest pattern of each bucket: a bucket of one key (often a large tie
+    // group of quantised values) is then known without gathering its pixels
+    std::vector<std::uint64_t> min_bits(nb, std::numeric_limits<std::uint64_t>::max()),
+        max_bits(nb, 0);
     for (std::size_t i = 0; i < key.size(); ++i) {
       if (!keep(i)) continue;
-      const std::size_t b = grid_.of(key[i]);
+      const std::uint64_t bits = detail::ordered_bits64(key[i]);
+      const std::size_t b = grid_.of_bits(bits);
       const std::array<double, K> v = values(i);
       ++count[b];
-      for (std::size_t k = 0; k < K; ++k) bucket_sum[b * K + k] += v[k];
+      min_bits[b] = std::min(min_bits[b], bits);
+      max_bits[b] = std::max(max_bits[b], bits);
+      for (std::size_t k = 0; k < K; ++k) bucket_sum_[b * K + k] += v[k];
     }
     count_before_.assign(nb + 1, 0);
     sum_before_.assign((nb + 1) * K, 0.0);
+    one_key_.assign(nb, 0);
+    bucket_key_.resize(nb);
     for (std::size_t b = 0; b < nb; ++b) {
       count_before_[b + 1] = count_before_[b] + count[b];
       for (std::size_t k = 0; k < K; ++k)
-        sum_before_[(b + 1) * K + k] = sum_before_[b * K + k] + bucket_sum[b * K + k];
+        sum_before_[(b + 1) * K + k] = sum_before_[b * K + k] + bucket_sum_[b * K + k];
+      one_key_[b] = count[b] > 0 && min_bits[b] == max_bits[b];
+      bucket_key_[b] = detail::from_ordered_bits64(min_bits[b]);
     }
     // the bucket of each position, and a slot for each such bucket
     slot_of_.assign(nb, no_slot);
@@ -150,7 +200,7 @@ class bucket_ranking {
     for (std::size_t q = 0, b = 0; q < positions.size(); ++q) {
       while (count_before_[b + 1] <= positions[q]) ++b;
       position_bucket[q] = b;
-      if (slot_of_[b] == no_slot) {
+      if (!one_key_[b] && slot_of_[b] == no_slot) {
         slot_of_[b] = static_cast<std::uint32_t>(slot_bucket_.size());
         slot_bucket_.push_back(b);
       }
@@ -179,6 +229,12 @@ class bucket_ranking {
       std::size_t last = first;
       const std::size_t b = position_bucket[first];
       while (last < positions.size() && position_bucket[last] == b) ++last;
+      if (one_key_[b]) {
+        std::fill(position_key_.begin() + static_cast<std::ptrdiff_t>(first),
+                  position_key_.begin() + static_cast<std::ptrdiff_t>(last), bucket_key_[b]);
+        first = last;
+        continue;
+      }
       std::vector<std::size_t> ranks;
       for (std::size_t q = first; q < last; ++q) ranks.push_back(positions[q] - count_before_[b]);
       const std::size_t s = slot_of_[b];
@@ -230,10 +286,14 @@ class bucket_ranking {
     if (n_ == 0) return out;
     const std::uint64_t bits = detail::ordered_bits64(t);
     if (bits < grid_.lo) return out;
-    const std::size_t b = std::min(grid_.of_bits(bits), grid_.count);  // past the top: all
+    // past the top: every key below; in a binade without keys: the keys of the binades before
+    const bool past = bits > grid_.hi, in_binade = !past && grid_.binade_holds_keys(bits);
+    const std::size_t b = past        ? grid_.count
+                          : in_binade ? grid_.of_bits(bits)
+                                      : grid_.first[bits >> detail::key_buckets::binade_shift];
     out.less = count_before_[b];
     for (std::size_t k = 0; k < K; ++k) out.sum_less[k] = sum_before_[b * K + k];
-    if (b == grid_.count || count_before_[b + 1] == count_before_[b]) return out;
+    if (!in_binade || count_before_[b + 1] == count_before_[b]) return out;
     const split in = inside(b, t);
     out.less += in.less;
     out.equal = in.equal;
@@ -255,9 +315,17 @@ class bucket_ranking {
   }
   /// The split at t of bucket b's pixels alone, summed in pixel order.
   split inside(std::size_t b, double t) const {
+    split r;
+    if (one_key_[b]) {  // all of the bucket below t, at t, or neither
+      const double key = bucket_key_[b];
+      if (!(key < t) && !(key == t)) return r;
+      (key < t ? r.less : r.equal) = count_before_[b + 1] - count_before_[b];
+      sums& sum = key < t ? r.sum_less : r.sum_equal;
+      for (std::size_t k = 0; k < K; ++k) sum[k] = bucket_sum_[b * K + k];
+      return r;
+    }
     const std::uint32_t s = slot_of_[b];
     SEDLOSS_CHECK(s != no_slot, "bucket_ranking: a query inside a bucket that was not gathered");
-    split r;
     for (std::size_t i = slot_begin_[s]; i < slot_begin_[s + 1]; ++i) {
       const double key = local_key_[i];
       if (key < t) {
@@ -275,6 +343,9 @@ class bucket_ranking {
   detail::key_buckets grid_;
   std::vector<std::size_t> count_before_;  ///< pixels in the buckets before b
   std::vector<double> sum_before_;         ///< their value sums, [b · K + k]
+  std::vector<double> bucket_sum_;         ///< bucket b's value sums, [b · K + k]
+  std::vector<std::uint8_t> one_key_;      ///< whether bucket b's pixels share one key,
+  std::vector<double> bucket_key_;         ///< then that key (its pixels are not gathered)
   std::vector<std::uint32_t> slot_of_;     ///< bucket → its gathered slot, or no_slot
   std::vector<std::size_t> slot_bucket_, slot_begin_;
   std::vector<double> local_key_, local_value_;  ///< the gathered pixels, [i · K + k] for values

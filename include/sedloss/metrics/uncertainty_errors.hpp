@@ -36,6 +36,7 @@ namespace detail {
 template <class Value, class Weight>
 double weighted_median_of(std::size_t n, const Value& value, const Weight& weight, double c) {
   std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
+  std::array<std::uint8_t, key_buckets::binades> occupied{};
   double last_taken = std::numeric_limits<double>::quiet_NaN();
   for (std::size_t i = 0; i < n; ++i)
     if (weight(i) > 0.0) {
@@ -43,9 +44,10 @@ double weighted_median_of(std::size_t n, const Value& value, const Weight& weigh
       const std::uint64_t b = ordered_bits64(last_taken);
       lo = std::min(lo, b);
       hi = std::max(hi, b);
+      occupied[b >> key_buckets::binade_shift] = 1;
     }
   if (lo > hi) return std::numeric_limits<double>::quiet_NaN();  // nothing taken
-  const key_buckets grid(lo, hi, n);
+  const key_buckets grid(lo, hi, occupied.data(), n);
   std::vector<double> bucket_weight(grid.count, 0.0);
   for (std::size_t i = 0; i < n; ++i) {
     const double w = weight(i);
