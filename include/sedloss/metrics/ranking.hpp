@@ -21,6 +21,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 #include <vector>
 
 #include "sedloss/error.hpp"
@@ -85,6 +86,10 @@ struct key_buckets {
   std::uint64_t lo = 0, hi = 0;  ///< the smallest and the largest pattern
   int shift = binade_shift;      ///< mantissa bits dropped inside a binade
   std::size_t count = 0;
+  /// The binades with a key are consecutive (continuous keys): then a bucket is plain
+  /// arithmetic on the pattern, (b − base) >> shift, without the table.
+  bool consecutive = false;
+  std::uint64_t base = 0;
   /// For each binade its first bucket; for one without a key the next binade's first (then the
   /// buckets before it hold exactly the keys below the binade).
   std::vector<std::uint32_t> first;
@@ -98,6 +103,9 @@ struct key_buckets {
     while (bits > 2 && (std::size_t{1} << (bits + 2)) > n) --bits;
     std::size_t used = 0;
     for (std::size_t j = 0; j < binades; ++j) used += occupied[j];
+    const std::size_t first_binade = lo >> binade_shift, last_binade = hi >> binade_shift;
+    consecutive = used == last_binade - first_binade + 1;
+    base = static_cast<std::uint64_t>(first_binade) << binade_shift;
     int per = bits;  // 2^per buckets a binade
     while (per > 0 && (used << per) > (std::size_t{1} << bits)) --per;
     shift = binade_shift - per;
@@ -115,11 +123,29 @@ struct key_buckets {
   }
   /// The bucket of pattern b, in a binade that holds a key.
   std::size_t of_bits(std::uint64_t b) const noexcept {
+    if (consecutive) return static_cast<std::size_t>((b - base) >> shift);
     return first[b >> binade_shift] +
            static_cast<std::size_t>((b & ((std::uint64_t{1} << binade_shift) - 1)) >> shift);
   }
   std::size_t of(double key) const noexcept { return of_bits(ordered_bits64(key)); }
 };
+}  // namespace detail
+
+namespace detail {
+/// Whether a quarter or more of a sample of the kept keys (the first 2048) equal another key of
+/// the sample: quantised values, whose tie groups fill whole buckets.
+template <class Keep>
+bool keys_tie_often(span<const double> key, const Keep& keep) {
+  std::vector<double> sample;
+  for (std::size_t i = 0; i < key.size() && sample.size() < 2048; ++i)
+    if (keep(i)) sample.push_back(key[i]);
+  std::sort(sample.begin(), sample.end(),
+            [](double a, double b) { return ordered_bits64(a) < ordered_bits64(b); });
+  std::size_t ties = 0;
+  for (std::size_t i = 1; i < sample.size(); ++i)
+    ties += ordered_bits64(sample[i]) == ordered_bits64(sample[i - 1]) ? 1 : 0;
+  return 4 * ties >= sample.size() && !sample.empty();
+}
 }  // namespace detail
 
 /// A ranking of n pixels by a key, with K values per pixel (say ε and the D1 indicator), exact at
@@ -153,36 +179,59 @@ class bucket_ranking {
     std::sort(positions.begin(), positions.end());
     positions.erase(std::unique(positions.begin(), positions.end()), positions.end());
     std::uint64_t lo = std::numeric_limits<std::uint64_t>::max(), hi = 0;
-    std::array<std::uint8_t, detail::key_buckets::binades> occupied{};
     for (std::size_t i = 0; i < key.size(); ++i) {
       if (!keep(i)) continue;
       const std::uint64_t b = detail::ordered_bits64(key[i]);
       lo = std::min(lo, b);
       hi = std::max(hi, b);
-      occupied[b >> detail::key_buckets::binade_shift] = 1;
       ++n_;
     }
     SEDLOSS_CHECK(positions.empty() || positions.back() < n_,
                   "bucket_ranking: position " << positions.back() << " >= size " << n_);
     if (n_ == 0) return;
+    // Which binades hold a key: all of the range when it spans few (then every one has ≥ 2^10
+    // buckets anyway), else found in a pass of its own (e.g. errors of 0 and of 1/256 px and up)
+    std::array<std::uint8_t, detail::key_buckets::binades> occupied{};
+    const std::size_t first_binade = lo >> detail::key_buckets::binade_shift,
+                      last_binade = hi >> detail::key_buckets::binade_shift;
+    if (last_binade - first_binade < 64) {
+      std::fill(occupied.begin() + static_cast<std::ptrdiff_t>(first_binade),
+                occupied.begin() + static_cast<std::ptrdiff_t>(last_binade + 1), std::uint8_t{1});
+    } else {
+      for (std::size_t i = 0; i < key.size(); ++i)
+        if (keep(i))
+          occupied[detail::ordered_bits64(key[i]) >> detail::key_buckets::binade_shift] = 1;
+    }
     grid_ = detail::key_buckets(lo, hi, occupied.data(), n_);
     const std::size_t nb = grid_.count;
     std::vector<std::uint32_t> count(nb, 0);
     bucket_sum_.assign(nb * K, 0.0);
-    // the smallest and largest pattern of each bucket: a bucket of one key (often a large tie
-    // group of quantised values) is then known without gathering its pixels
-    std::vector<std::uint64_t> min_bits(nb, std::numeric_limits<std::uint64_t>::max()),
-        max_bits(nb, 0);
-    for (std::size_t i = 0; i < key.size(); ++i) {
-      if (!keep(i)) continue;
-      const std::uint64_t bits = detail::ordered_bits64(key[i]);
-      const std::size_t b = grid_.of_bits(bits);
-      const std::array<double, K> v = values(i);
-      ++count[b];
-      min_bits[b] = std::min(min_bits[b], bits);
-      max_bits[b] = std::max(max_bits[b], bits);
-      for (std::size_t k = 0; k < K; ++k) bucket_sum_[b * K + k] += v[k];
-    }
+    // The smallest and largest pattern of each bucket, where the keys tie a lot (quantised
+    // values, as a sorted sample of them shows): a bucket of one key, often a large tie group,
+    // is then known without gathering its pixels. Elsewhere the two ranges would cost a third of
+    // this pass for nothing.
+    const bool track_ranges = detail::keys_tie_often(key, keep);
+    std::vector<std::uint64_t> min_bits(track_ranges ? nb : 0, ~std::uint64_t{0}),
+        max_bits(track_ranges ? nb : 0, 0);
+    const auto bucket_pass = [&](auto track) {
+      for (std::size_t i = 0; i < key.size(); ++i) {
+        if (!keep(i)) continue;
+        const std::uint64_t bits = detail::ordered_bits64(key[i]);
+        const std::size_t b = grid_.of_bits(bits);
+        const std::array<double, K> v = values(i);
+        ++count[b];
+        if constexpr (decltype(track)::value) {
+          min_bits[b] = std::min(min_bits[b], bits);
+          max_bits[b] = std::max(max_bits[b], bits);
+        }
+        if constexpr (K > 0)
+          for (std::size_t k = 0; k < K; ++k) bucket_sum_[b * K + k] += v[k];
+      }
+    };
+    if (track_ranges)
+      bucket_pass(std::true_type{});
+    else
+      bucket_pass(std::false_type{});
     count_before_.assign(nb + 1, 0);
     sum_before_.assign((nb + 1) * K, 0.0);
     one_key_.assign(nb, 0);
@@ -191,6 +240,7 @@ class bucket_ranking {
       count_before_[b + 1] = count_before_[b] + count[b];
       for (std::size_t k = 0; k < K; ++k)
         sum_before_[(b + 1) * K + k] = sum_before_[b * K + k] + bucket_sum_[b * K + k];
+      if (!track_ranges) continue;
       one_key_[b] = count[b] > 0 && min_bits[b] == max_bits[b];
       bucket_key_[b] = detail::from_ordered_bits64(min_bits[b]);
     }
