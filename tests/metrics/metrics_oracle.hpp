@@ -7,10 +7,53 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <limits>
 #include <numeric>
+#include <random>
 #include <vector>
 
 namespace metrics_oracle {
+
+/// Keys that stress bucketed rankings, by kind (any int; taken modulo 9): normal; ±0 and 1;
+/// integers; errors on KITTI's 1/256 px grid; one far key beside nearly equal ones; one far key
+/// beside normal ones; negative keys over many binades; all equal; normal with some ±inf.
+inline std::vector<double> stress_keys(int kind, std::size_t n, std::mt19937_64& rng) {
+  std::normal_distribution<double> g(0, 1);
+  std::vector<double> k(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    switch (kind % 9) {
+      case 0:
+        k[i] = g(rng);
+        break;
+      case 1:
+        k[i] = rng() % 5 == 0 ? 1.0 : (rng() % 2 ? 0.0 : -0.0);
+        break;
+      case 2:
+        k[i] = std::floor(g(rng) * 3);
+        break;
+      case 3:
+        k[i] = std::floor(g(rng) * 3) / 256.0;
+        break;
+      case 4:
+        k[i] = i == 0 ? 1e300 : 1.0 + 1e-12 * static_cast<double>(rng() % 1000);
+        break;
+      case 5:
+        k[i] = i == 0 ? 1e300 : g(rng);
+        break;
+      case 6:
+        k[i] = -std::exp(g(rng) * 5);
+        break;
+      case 7:
+        k[i] = 2.5;
+        break;
+      default:
+        k[i] = rng() % 50 == 0 ? (rng() % 2 ? std::numeric_limits<double>::infinity()
+                                            : -std::numeric_limits<double>::infinity())
+                               : g(rng);
+    }
+  }
+  return k;
+}
 
 /// The pixels with key < t and key = t and their value sums, by one plain loop in pixel order.
 struct split {

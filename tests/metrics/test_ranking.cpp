@@ -16,38 +16,7 @@
 using sedloss::span;
 using sedloss::metrics::bucket_ranking;
 
-namespace {
-
-std::vector<double> stress_keys(int kind, std::size_t n, std::mt19937_64& rng) {
-  std::normal_distribution<double> g(0, 1);
-  std::vector<double> k(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    switch (kind % 6) {
-      case 0:
-        k[i] = g(rng);
-        break;
-      case 1:
-        k[i] = rng() % 5 == 0 ? 1.0 : (rng() % 2 ? 0.0 : -0.0);
-        break;
-      case 2:
-        k[i] = std::floor(g(rng) * 3) / 256.0;  // quantised, as KITTI's 1/256 px
-        break;
-      case 3:
-        k[i] = i == 0 ? 1e300 : g(rng);  // one far key: nearly every pixel in one bucket
-        break;
-      case 4:
-        k[i] = 2.5;
-        break;
-      default:
-        k[i] = rng() % 50 == 0 ? (rng() % 2 ? std::numeric_limits<double>::infinity()
-                                            : -std::numeric_limits<double>::infinity())
-                               : g(rng);
-    }
-  }
-  return k;
-}
-
-}  // namespace
+using metrics_oracle::stress_keys;
 
 TEST_CASE("bucket_ranking: keys, tie-rule sums and splits equal a sort of a copy") {
   std::mt19937_64 rng(11);

@@ -29,18 +29,15 @@ inline std::vector<std::size_t> density_cuts(std::size_t n, int points) {
   return cuts;
 }
 /// The positions of the reference's keypoints (offline_report.hpp): c_i − 1 of each cut, or
-/// n − 1 (the reference's index −1, the largest) for a cut c_i = 0; n > 0.
+/// n − 1 (the reference's index −1, the largest) for a cut c_i = 0; none for n = 0. They are
+/// also every position a bucket_ranking needs to give density curves.
 inline std::vector<std::size_t> keypoint_positions(std::size_t n, int points) {
   std::vector<std::size_t> positions;
+  if (n == 0) return positions;
   for (std::size_t c : density_cuts(n, points)) positions.push_back(c == 0 ? n - 1 : c - 1);
   return positions;
 }
-/// The positions a bucket_ranking needs to give density curves: c_i − 1 of each cut c_i > 0.
-inline void add_density_positions(std::size_t n, int points, std::vector<std::size_t>& positions) {
-  for (std::size_t c : density_cuts(n, points))
-    if (c > 0) positions.push_back(c - 1);
-}
-/// The density curve of each of the ranking's values (positions from add_density_positions()).
+/// The density curve of each of the ranking's values (positions from keypoint_positions()).
 template <std::size_t K>
 std::array<std::vector<double>, K> density_curves(const bucket_ranking<K>& ranking, int points) {
   const std::size_t n = ranking.size();
@@ -67,10 +64,9 @@ inline std::vector<double> density_curve(span<const double> key, span<const doub
                                          int points = 21) {
   SEDLOSS_CHECK(points >= 2, "density_curve: points = " << points << ", need at least 2");
   sedloss::detail::check_size("density_curve", "value", value.size(), "key", key.size());
-  std::vector<std::size_t> positions;
-  detail::add_density_positions(key.size(), points, positions);
   const bucket_ranking<1> ranking(
-      key, [&](std::size_t i) { return std::array<double, 1>{value[i]}; }, std::move(positions));
+      key, [&](std::size_t i) { return std::array<double, 1>{value[i]}; },
+      detail::keypoint_positions(key.size(), points));
   return detail::density_curves(ranking, points)[0];
 }
 

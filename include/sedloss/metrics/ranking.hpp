@@ -235,7 +235,7 @@ class bucket_ranking {
     count_before_.assign(nb + 1, 0);
     sum_before_.assign((nb + 1) * K, 0.0);
     one_key_.assign(nb, 0);
-    bucket_key_.resize(nb);
+    bucket_key_.resize(track_ranges ? nb : 0);
     for (std::size_t b = 0; b < nb; ++b) {
       count_before_[b + 1] = count_before_[b] + count[b];
       for (std::size_t k = 0; k < K; ++k)

@@ -124,11 +124,10 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   };
   const int points = options.curve_points, intervals = options.sparsification_intervals;
   const std::size_t ape_c = s.has_sigma ? detail::ape_count(n, options.ape_fraction) : 0;
-  std::vector<std::size_t> error_positions;
+  const std::vector<std::size_t> keypoints = detail::keypoint_positions(n, points);
+  std::vector<std::size_t> error_positions = keypoints;  // the density cuts' too
   for (double q : options.quantile_levels)
     if (n > 0) error_positions.push_back(detail::quantile_position(q, n));
-  detail::add_density_positions(n, points, error_positions);
-  if (n > 0) error_positions.push_back(n - 1);  // a keypoint when a cut is 0 (n < P − 1)
   if (s.has_key) detail::add_sparsification_positions(n, intervals, error_positions);
   if (ape_c > 0) error_positions.push_back(ape_c - 1);
   const bucket_ranking<2> by_error(s.error, error_and_outlier, std::move(error_positions));
@@ -141,22 +140,16 @@ inline metrics_report evaluate(const sample_set& s, const metric_options& option
   r.auc_opt = curve_auc(r.curve_opt);
   r.auc_d1_opt_curve = curve_auc(r.curve_d1_opt);
   r.auc_d1_opt = n == 0 ? nan : optimal_d1_auc(r.d1);
-  if (n > 0)
-    for (std::size_t p : detail::keypoint_positions(n, points))
-      r.keypoints_error.push_back(by_error.key_at(p));
+  for (std::size_t p : keypoints) r.keypoints_error.push_back(by_error.key_at(p));
 
   r.ape_mean = r.ape_median = r.pearson = nan;
   r.auc_est = r.auc_d1_est = nan;
   r.kl.value = nan;
   if (s.has_key) {
-    std::vector<std::size_t> key_positions;
-    detail::add_density_positions(n, points, key_positions);
+    std::vector<std::size_t> key_positions = keypoints;
     detail::add_sparsification_positions(n, intervals, key_positions);
-    if (n > 0) key_positions.push_back(n - 1);
     const bucket_ranking<2> by_key(s.ranking_key(), error_and_outlier, std::move(key_positions));
-    if (n > 0)
-      for (std::size_t p : detail::keypoint_positions(n, points))
-        r.keypoints_key.push_back(by_key.key_at(p));
+    for (std::size_t p : keypoints) r.keypoints_key.push_back(by_key.key_at(p));
     auto est = detail::density_curves(by_key, points);
     r.curve_est = std::move(est[0]);
     r.curve_d1_est = std::move(est[1]);
